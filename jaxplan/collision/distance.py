@@ -1,0 +1,97 @@
+"""Differentiable signed distances (clearance) to axis-aligned boxes.
+
+Signed distance of a point to a box: Euclidean distance when outside, minus the distance to
+the boundary when inside (the standard box SDF). Signed distance of a segment to a box: the
+minimum of the point SDF over the segment. The point SDF is convex, so that minimum is attained
+at one of a fixed set of candidate parameters (end points, projections of the corners, crossings
+of the box's edge lines, centre lines and the four lines where the inside SDF switches face);
+evaluating all of them gives the exact minimum with no iteration; gradients flow through the
+minimising candidate, including its dependence on the end points (needed where the minimum
+sits on a kink of the SDF, such as a segment crossing the inside of a box).
+
+All functions are safe under ``jax.grad``: no NaN from the norm at zero, no division by zero.
+Masked-out boxes are at distance :data:`FAR`, a large finite number (never inf).
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+
+FAR = 1e30
+"""Distance reported for masked-out boxes and empty box sets (finite on purpose)."""
+
+
+def _safe_norm(v: chex.Array) -> chex.Array:
+    sq = jnp.sum(v * v, axis=-1)
+    pos = sq > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+
+def point_box_distance(p: chex.Array, box: chex.Array) -> chex.Array:
+    """Signed distance from a point ``(2,)`` to a box ``(4,)``; negative inside."""
+    chex.assert_shape(p, (2,))
+    chex.assert_shape(box, (4,))
+    center = 0.5 * (box[:2] + box[2:])
+    half = 0.5 * (box[2:] - box[:2])
+    q = jnp.abs(p - center) - half
+    outside = _safe_norm(jnp.maximum(q, 0.0))
+    inside = jnp.minimum(jnp.max(q), 0.0)
+    return outside + inside
+
+
+def _candidates(p0: chex.Array, p1: chex.Array, box: chex.Array) -> chex.Array:
+    """Candidate parameters ``(16,)`` in [0, 1] containing the minimiser of the SDF."""
+    d = p1 - p0
+    dd = jnp.sum(d * d)
+    safe_dd = jnp.where(dd > 0, dd, 1.0)
+    corners = jnp.array([[box[0], box[1]], [box[2], box[1]], [box[0], box[3]], [box[2], box[3]]])
+    proj = jnp.where(dd > 0, (corners - p0) @ d / safe_dd, 0.0)
+    center = 0.5 * (box[:2] + box[2:])
+    half = 0.5 * (box[2:] - box[:2])
+
+    def crossing(coef: chex.Array, offset: chex.Array) -> chex.Array:
+        # parameter where coef . (p0 + t d) == offset
+        den = coef @ d
+        ok = jnp.abs(den) > 0
+        return jnp.where(ok, (offset - coef @ p0) / jnp.where(ok, den, 1.0), 0.0)
+
+    ex, ey = jnp.array([1.0, 0.0], p0.dtype), jnp.array([0.0, 1.0], p0.dtype)
+    lines = [crossing(ex, box[0]), crossing(ex, box[2]), crossing(ey, box[1]),
+             crossing(ey, box[3]), crossing(ex, center[0]), crossing(ey, center[1])]
+    # |x - cx| - hx == |y - cy| - hy  <=>  sx (x - cx) - sy (y - cy) == hx - hy
+    for sx in (1.0, -1.0):
+        for sy in (1.0, -1.0):
+            coef = jnp.array([sx, -sy], p0.dtype)
+            lines.append(crossing(coef, coef @ center + half[0] - half[1]))
+    t = jnp.concatenate([jnp.array([0.0, 1.0], p0.dtype), proj, jnp.stack(lines)])
+    return jnp.clip(t, 0.0, 1.0)
+
+
+def segment_box_distance(p0: chex.Array, p1: chex.Array, box: chex.Array) -> chex.Array:
+    """Signed distance from a segment to a box: ``min_t sdf(p0 + t (p1 - p0))``."""
+    chex.assert_shape([p0, p1], (2,))
+    t = _candidates(p0, p1, box)
+    pts = p0[None, :] + t[:, None] * (p1 - p0)[None, :]
+    return jnp.min(jax.vmap(point_box_distance, in_axes=(0, None))(pts, box))
+
+
+def point_clearance(p: chex.Array, boxes: chex.Array, mask: chex.Array | None = None
+                    ) -> chex.Array:
+    """Signed distance from a point ``(2,)`` to the nearest of ``boxes (B, 4)``."""
+    d = jax.vmap(point_box_distance, in_axes=(None, 0))(p, boxes)
+    return _masked_min(d, mask)
+
+
+def segment_clearance(p0: chex.Array, p1: chex.Array, boxes: chex.Array,
+                      mask: chex.Array | None = None) -> chex.Array:
+    """Signed distance from a segment to the nearest of ``boxes (B, 4)``."""
+    d = jax.vmap(segment_box_distance, in_axes=(None, None, 0))(p0, p1, boxes)
+    return _masked_min(d, mask)
+
+
+def _masked_min(d: chex.Array, mask: chex.Array | None) -> chex.Array:
+    if mask is not None:
+        d = jnp.where(mask, d, FAR)
+    return jnp.min(d, initial=FAR)

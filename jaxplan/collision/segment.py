@@ -1,0 +1,170 @@
+"""Exact-or-conservative segment and point tests against axis-aligned boxes.
+
+Conventions (the whole package uses them):
+
+* A box is ``[xmin, ymin, xmax, ymax]`` (shape ``(4,)``), closed: touching is a hit.
+* A box set is ``boxes: (B, 4)`` with ``mask: (B,) bool``; masked-out rows are padding and
+  never hit anything, so box sets of different sizes share one compiled program.
+* A segment is two points ``p0, p1: (2,)``. Zero-length segments are points.
+
+Kernels are written for one segment (or point) against a whole box set and batched with
+``jax.vmap`` at the edge (see :mod:`jaxplan.collision.batch`).
+
+The segment test is the separating-axis test, which for a segment and a box in 2-D has only
+three candidate axes: x, y (the box's normals) and the segment's normal. The x/y part is a
+bounding-box comparison, exact in floating point. The normal part compares the signs of the
+cross products of the segment direction with the box's corners; it is evaluated with the
+direction normalised to unit max-norm (no overflow) and with an explicit rounding-error bound,
+so a pair is reported free only when it is free in exact arithmetic. Consequences:
+
+* no false negatives in float32 or float64, for coordinates up to about ``1e37`` in magnitude
+  (beyond that the coordinate differences themselves overflow);
+* false positives only for boxes whose nearest corner lies within
+  ``16 * eps * (|segment|_max + |boxes|_max)`` of the segment's supporting line (``eps`` the
+  machine epsilon of the dtype: about ``2e-3`` units for an 800-unit map in float32), and only
+  when the bounding boxes already overlap;
+* axis-parallel and zero-length segments are exact (the bounds vanish there), and no NaN or inf
+  is ever produced.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import chex
+import jax.numpy as jnp
+
+# Bound on the rounding error of the corner cross products, in units of eps * (M_seg + M_box)
+# (M the largest coordinate magnitude of the segment and of the box set), with a margin of
+# more than two over the worst case: roundings of the coordinate difference, the normalised
+# direction, the products and the differences.
+_ERR_ULPS = 16.0
+# Coordinate given to the padding rows of a prepared box set: they can never be hit.
+_EMPTY = 1e30
+
+
+class BoxSet(NamedTuple):
+    """A box set prepared for repeated segment tests (struct of arrays).
+
+    Padding rows are turned into empty boxes (``lo = +1e30, hi = -1e30``) so the kernels need
+    no mask. Build it with :func:`prepare_boxes` once per box set, outside hot loops.
+    """
+
+    lox: chex.Array  # (B,)
+    loy: chex.Array  # (B,)
+    hix: chex.Array  # (B,)
+    hiy: chex.Array  # (B,)
+    mag: chex.Array  # () largest |coordinate| of any unmasked box
+
+
+def prepare_boxes(boxes: chex.Array, mask: chex.Array | None = None) -> BoxSet:
+    """Convert ``boxes (B, 4)`` and ``mask (B,)`` into a :class:`BoxSet`."""
+    chex.assert_rank(boxes, 2)
+    chex.assert_axis_dimension(boxes, 1, 4)
+    if mask is None:
+        mask = jnp.ones(boxes.shape[:1], bool)
+    chex.assert_shape(mask, boxes.shape[:1])
+    empty = jnp.asarray(_EMPTY, boxes.dtype)
+    lo = jnp.where(mask[:, None], boxes[:, :2], empty)
+    hi = jnp.where(mask[:, None], boxes[:, 2:], -empty)
+    mag = jnp.max(jnp.where(mask[:, None], jnp.abs(boxes), 0.0), initial=0.0)
+    return BoxSet(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1], mag)
+
+
+def segment_hits_set(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
+    """Per-box hit flags ``(B,)`` of one segment ``p0, p1: (2,)`` against a prepared set."""
+    chex.assert_shape([p0, p1], (2,))
+    # Separating axes x and y: exact comparisons of the bounding boxes.
+    smin = jnp.minimum(p0, p1)
+    smax = jnp.maximum(p0, p1)
+    hit = (smin[0] <= bs.hix) & (smax[0] >= bs.lox) & (smin[1] <= bs.hiy) & (smax[1] >= bs.loy)
+    # Separating axis: the segment's normal. With u = d / |d|_max the line function is
+    # f(x, y) = ux * y - uy * x - k; the box lies on one side iff its four corners share a
+    # strict sign, i.e. max over corners < 0 or min over corners > 0.
+    d = p1 - p0
+    m = jnp.max(jnp.abs(d))
+    u = d / jnp.where(m > 0, m, 1.0)
+    k = u[0] * p0[1] - u[1] * p0[0]
+    seg_mag = jnp.maximum(jnp.max(jnp.abs(p0)), jnp.max(jnp.abs(p1)))
+    eps = jnp.finfo(p0.dtype).eps
+    tol = _ERR_ULPS * eps * (seg_mag + bs.mag) + 4.0 * jnp.finfo(p0.dtype).tiny
+    a, b = u[0] * bs.loy, u[0] * bs.hiy
+    c, e = u[1] * bs.lox, u[1] * bs.hix
+    f_max = jnp.maximum(a, b) - jnp.minimum(c, e)
+    f_min = jnp.minimum(a, b) - jnp.maximum(c, e)
+    return hit & (f_max >= k - tol) & (f_min <= k + tol)
+
+
+def segment_hits_boxes(p0: chex.Array, p1: chex.Array, boxes: chex.Array,
+                       mask: chex.Array | None = None) -> chex.Array:
+    """Per-box hit flags of one segment.
+
+    Args:
+      p0, p1: ``(2,)`` segment end points.
+      boxes: ``(B, 4)`` boxes ``[xmin, ymin, xmax, ymax]``.
+      mask: optional ``(B,)`` bool, False rows are padding.
+
+    Returns:
+      ``(B,)`` bool: the closed segment touches or crosses box ``b``.
+    """
+    return segment_hits_set(p0, p1, prepare_boxes(boxes, mask))
+
+
+def segment_hits_any(p0: chex.Array, p1: chex.Array, boxes: chex.Array,
+                     mask: chex.Array | None = None) -> chex.Array:
+    """Whether one segment touches any (unmasked) box. Returns a scalar bool."""
+    return jnp.any(segment_hits_boxes(p0, p1, boxes, mask))
+
+
+def segment_first_contact_set(p0: chex.Array, p1: chex.Array, bs: BoxSet
+                              ) -> tuple[chex.Array, chex.Array]:
+    """Fraction along one segment of its first contact with a prepared box set.
+
+    Args:
+      p0, p1: ``(2,)`` segment from ``p0`` (t = 0) to ``p1`` (t = 1).
+      bs: the prepared box set.
+
+    Returns:
+      ``(t, index)``: ``t`` scalar in ``[0, 1]``, the entry parameter of the first box hit
+      (``1.0`` when nothing is hit); ``index`` int32, the box hit first (``-1`` when none).
+      ``t`` is rounded down by a few ulps, so ``p0 + t (p1 - p0)`` never lies past the true
+      first contact; points strictly before it (e.g. EXTEND's midpoint) are free.
+    """
+    hits = segment_hits_set(p0, p1, bs)
+    d = p1 - p0
+    near_x = jnp.where(d[0] > 0, bs.lox, bs.hix)
+    near_y = jnp.where(d[1] > 0, bs.loy, bs.hiy)
+    tx = jnp.where(d[0] == 0, -1.0, (near_x - p0[0]) / jnp.where(d[0] == 0, 1.0, d[0]))
+    ty = jnp.where(d[1] == 0, -1.0, (near_y - p0[1]) / jnp.where(d[1] == 0, 1.0, d[1]))
+    t = jnp.maximum(tx, ty)
+    eps = jnp.finfo(t.dtype).eps
+    t = jnp.clip(t - 8.0 * eps * (1.0 + jnp.abs(t)), 0.0, 1.0)
+    t = jnp.where(hits, t, 2.0)
+    idx = jnp.argmin(t)
+    any_hit = hits[idx]
+    return (jnp.where(any_hit, t[idx], 1.0).astype(p0.dtype),
+            jnp.where(any_hit, idx, -1).astype(jnp.int32))
+
+
+def segment_first_contact(p0: chex.Array, p1: chex.Array, boxes: chex.Array,
+                          mask: chex.Array | None = None) -> tuple[chex.Array, chex.Array]:
+    """:func:`segment_first_contact_set` on ``boxes (B, 4)`` with optional ``mask (B,)``."""
+    return segment_first_contact_set(p0, p1, prepare_boxes(boxes, mask))
+
+
+def point_in_boxes(p: chex.Array, boxes: chex.Array,
+                   mask: chex.Array | None = None) -> chex.Array:
+    """Per-box containment of one point, ``(B,)`` bool (closed boxes, exact)."""
+    chex.assert_shape(p, (2,))
+    inside = ((p[0] >= boxes[:, 0]) & (p[0] <= boxes[:, 2])
+              & (p[1] >= boxes[:, 1]) & (p[1] <= boxes[:, 3]))
+    return inside if mask is None else inside & mask
+
+
+def box_overlaps_boxes(box: chex.Array, boxes: chex.Array,
+                       mask: chex.Array | None = None) -> chex.Array:
+    """Per-box overlap of one box with a box set, ``(B,)`` bool (closed, exact)."""
+    chex.assert_shape(box, (4,))
+    ov = ((box[0] <= boxes[:, 2]) & (box[2] >= boxes[:, 0])
+          & (box[1] <= boxes[:, 3]) & (box[3] >= boxes[:, 1]))
+    return ov if mask is None else ov & mask
