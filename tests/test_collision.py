@@ -17,6 +17,8 @@ from tests import reference as ref
 hit_any = jax.jit(C.segments_hit_any)
 hit_matrix = jax.jit(C.segments_hit_matrix)
 first_contact = jax.jit(C.segments_first_contact)
+_hit_one = jax.jit(C.segment_hits_any)
+_contact_one = jax.jit(C.segment_first_contact)
 
 
 def _grid(rng, shape, scale=4096.0, step=2.0**-10):
@@ -134,7 +136,7 @@ def adversarial_case(draw):
 def test_adversarial_cases_are_conservative(case):
     p0, p1, box = (v.astype(np.float32) for v in case)
     want = ref.seg_box_exact(p0, p1, box)  # exact on the float32 values actually tested
-    got = bool(C.segment_hits_any(jnp.asarray(p0), jnp.asarray(p1), jnp.asarray(box[None])))
+    got = bool(_hit_one(jnp.asarray(p0), jnp.asarray(p1), jnp.asarray(box[None])))
     if want:
         assert got, "false negative"
     elif got:  # a false positive must be within the documented band of the box
@@ -142,7 +144,7 @@ def test_adversarial_cases_are_conservative(case):
         band = 32.0 * np.finfo(np.float32).eps * mag + 1e-30
         assert ref.segment_box_sdf_dense(p0.astype(float), p1.astype(float),
                                          box.astype(float), n=2001) <= band * 1.01
-    t, idx = C.segment_first_contact(jnp.asarray(p0), jnp.asarray(p1), jnp.asarray(box[None]))
+    t, idx = _contact_one(jnp.asarray(p0), jnp.asarray(p1), jnp.asarray(box[None]))
     assert np.isfinite(float(t)) and 0.0 <= float(t) <= 1.0
     if want:
         assert int(idx) == 0
@@ -243,16 +245,16 @@ def test_no_nan_or_inf_and_float64_mode():
     boxes = _random_boxes(rng, 8, scale=1e6, step=1.0, max_size=1e5)
     t, _ = first_contact(p0, p1, boxes)
     assert np.all(np.isfinite(np.asarray(t)))
-    for fn in (C.points_clearance,):
-        assert np.all(np.isfinite(np.asarray(fn(p0, boxes))))
-    assert np.all(np.isfinite(np.asarray(C.segments_clearance(p0, p1, boxes))))
-    gs = jax.grad(lambda a: C.segments_clearance(a, jnp.asarray(p1), boxes).sum())(p0)
+    assert np.all(np.isfinite(np.asarray(jax.jit(C.points_clearance)(p0, boxes))))
+    assert np.all(np.isfinite(np.asarray(jax.jit(C.segments_clearance)(p0, p1, boxes))))
+    gs = jax.jit(jax.grad(lambda a: C.segments_clearance(a, jnp.asarray(p1), boxes).sum()))(p0)
     assert np.all(np.isfinite(np.asarray(gs)))
     empty = C.point_clearance(jnp.zeros(2), jnp.zeros((0, 4)))
     assert math.isfinite(float(empty))
     with jax.enable_x64(True):
-        out = C.segments_first_contact(jnp.asarray(p0, jnp.float64), jnp.asarray(p1, jnp.float64),
-                                       jnp.asarray(boxes, jnp.float64))
+        out = jax.jit(C.segments_first_contact)(
+            jnp.asarray(p0, jnp.float64), jnp.asarray(p1, jnp.float64),
+            jnp.asarray(boxes, jnp.float64))
         assert out[0].dtype == jnp.float64
 
 

@@ -44,7 +44,13 @@ class Map:
         return int(self.boxes.shape[0])
 
     def summary(self) -> str:
-        kinds = ", ".join(f"{n} {k}{'s' if n != 1 else ''} -> {b} boxes"
+        kinds = ", ".join(f"{n} {_plural(k, n)} -> {b} boxes"
                           for k, (n, b) in self.shape_boxes.items())
         return (f"map {self.name}: {self.width:g} x {self.height:g}, {self.num_boxes} boxes"
                 + (f" ({kinds})" if kinds else ""))
+
+
+def _plural(kind: str, n: int) -> str:
+    if n == 1:
+        return kind
+    return kind + ("es" if kind.endswith(("x", "s")) else "s")

@@ -1,0 +1,49 @@
+"""Where the built-in maps, scenarios and experiments live, and name resolution.
+
+Lookup order for the config folder: ``$JAXPLAN_CONFIG_DIR``; the ``configs/`` folder beside the
+package (a source checkout or editable install); ``<prefix>/share/jaxplan/configs`` (a wheel
+install). A name (``office-dynamic``) resolves to ``<dir>/<kind>/<name>.toml``; anything that
+looks like a path (has a suffix or a separator) is used as a path.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from jaxplan.errors import ConfigError
+
+
+def config_dir() -> Path:
+    env = os.environ.get("JAXPLAN_CONFIG_DIR")
+    candidates = [Path(env)] if env else []
+    candidates += [Path(__file__).resolve().parent.parent / "configs",
+                   Path(sys.prefix) / "share" / "jaxplan" / "configs"]
+    for c in candidates:
+        if (c / "scenarios").is_dir():
+            return c
+    return candidates[0]
+
+
+def available(kind: str) -> list[str]:
+    """Names of the built-in configs of one kind (``maps``, ``scenarios``, ``experiments``)."""
+    return sorted(p.stem for p in (config_dir() / kind).glob("*.toml"))
+
+
+def resolve(name_or_path: str | os.PathLike, kind: str, base: Path | None = None) -> Path:
+    """Path of a named built-in config or of a file, or a :class:`ConfigError`."""
+    s = str(name_or_path)
+    looks_like_path = os.sep in s or "/" in s or s.endswith(".toml")
+    if looks_like_path:
+        p = Path(s)
+        if not p.is_absolute() and base is not None:
+            p = base / p
+        if not p.is_file():
+            raise ConfigError(s, "", f"no such {kind[:-1]} file")
+        return p
+    p = config_dir() / kind / f"{s}.toml"
+    if not p.is_file():
+        names = ", ".join(available(kind)) or "none found"
+        raise ConfigError(s, "", f"unknown {kind[:-1]} (built-in: {names})")
+    return p

@@ -1,0 +1,208 @@
+"""Scenarios: a map, the robot, the environment (movers, hidden obstacles) and the clock.
+
+Parsed at the boundary from TOML into frozen dataclasses (see ``docs/scenarios.md`` for the
+format and for every modelling choice the paper leaves open). The core never reads files: it
+gets :class:`jaxplan.world.WorldParams`, the padded array form built by
+:func:`jaxplan.world.make_params`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from jaxplan import configs
+from jaxplan.errors import ConfigError, Fields
+from jaxplan.maps import Map, load_map
+
+MOVER_MODELS = ("random-turns", "brownian")
+
+
+@dataclasses.dataclass(frozen=True)
+class Robot:
+    size: float = 10.0  # side of the square robot (world units)
+    speed: float = 150.0  # units per simulated second
+
+
+@dataclasses.dataclass(frozen=True)
+class Clock:
+    dt: float = 0.05  # simulated seconds per tick
+    cutoff: float = 300.0  # a trial that has not reached the goal by then fails
+
+
+@dataclasses.dataclass(frozen=True)
+class Movers:
+    count: int = 0
+    size: float = 10.0
+    speed_min: float = 0.10  # fraction of the robot's speed
+    speed_max: float = 0.55
+    model: str = "random-turns"
+    turn_interval: float = 1.0  # random-turns: mean seconds between new random headings
+    heading_noise: float = 1.0  # brownian: heading diffusion, rad / sqrt(s)
+
+
+@dataclasses.dataclass(frozen=True)
+class Sensing:
+    radius: float = 60.0  # hidden obstacles become known within this distance of the robot
+    unknown: bool = False  # every static obstacle starts hidden
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Scenario:
+    name: str
+    map: Map
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    robot: Robot
+    clock: Clock
+    movers: Movers
+    sensing: Sensing
+    hidden: np.ndarray  # (H, 4) extra obstacles, unknown until sensed
+    source: str = "<memory>"
+    description: str = ""
+
+    @property
+    def max_ticks(self) -> int:
+        return int(round(self.clock.cutoff / self.clock.dt))
+
+    def summary(self) -> str:
+        env = []
+        if self.movers.count:
+            m = self.movers
+            env.append(f"{m.count} movers of size {m.size:g} at {m.speed_min:.0%}-"
+                       f"{m.speed_max:.0%} of the robot's speed ({m.model})")
+        if len(self.hidden):
+            env.append(f"{len(self.hidden)} hidden obstacles")
+        if self.sensing.unknown:
+            env.append("every static obstacle unknown until sensed")
+        if len(self.hidden) or self.sensing.unknown:
+            env.append(f"sensing radius {self.sensing.radius:g}")
+        return "\n".join([
+            f"scenario {self.name}: {self.description}".rstrip(": "),
+            "  " + self.map.summary(),
+            f"  start {self.start}, goal {self.goal}, straight-line distance "
+            f"{float(np.hypot(*np.subtract(self.goal, self.start))):.1f}",
+            f"  robot {self.robot.size:g} units at {self.robot.speed:g} units/s; "
+            f"dt {self.clock.dt:g} s, cutoff {self.clock.cutoff:g} s ({self.max_ticks} ticks)",
+            "  environment: " + ("; ".join(env) if env else "static"),
+        ])
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """Load a built-in scenario by name or a scenario TOML file by path."""
+    path = configs.resolve(name_or_path, "scenarios")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(str(path), "", f"invalid TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError(str(path), "", f"cannot read: {e.strerror}") from None
+    return parse_scenario(data, str(path), path.parent)
+
+
+def parse_scenario(data: dict, file: str, base_dir: Path | None = None) -> Scenario:
+    top = Fields(file, "", data)
+    sc = top.table_of("scenario")
+    name = sc.string("name")
+    map_ref = sc.string("map")
+    try:
+        the_map = load_map(configs.resolve(map_ref, "maps", base_dir))
+    except ConfigError as e:
+        if e.file == map_ref:  # unknown map name: blame the scenario's field
+            raise ConfigError(file, "scenario.map", e.problem) from None
+        raise
+    description = sc.string("description", "")
+    start = sc.point("start", the_map.start)
+    goal = sc.point("goal", the_map.goal)
+    sc.done()
+
+    robot = _robot(top)
+    clock = _clock(top)
+    movers = _movers(top, robot)
+    sensing = _sensing(top)
+    hidden = _hidden(top, the_map)
+    top.done()
+
+    s = Scenario(name=name, map=the_map, start=start, goal=goal, robot=robot, clock=clock,
+                 movers=movers, sensing=sensing, hidden=hidden, source=file,
+                 description=description)
+    _check_endpoints(s, file)
+    return s
+
+
+def _robot(top: Fields) -> Robot:
+    t = top.table_of("robot", {})
+    r = Robot(size=t.number("size", Robot.size, min=0, strict_min=True),
+              speed=t.number("speed", Robot.speed, min=0, strict_min=True))
+    t.done()
+    return r
+
+
+def _clock(top: Fields) -> Clock:
+    t = top.table_of("clock", {})
+    c = Clock(dt=t.number("dt", Clock.dt, min=0, strict_min=True, max=10.0),
+              cutoff=t.number("cutoff", Clock.cutoff, min=0, strict_min=True))
+    t.done()
+    if c.cutoff / c.dt > 10_000_000:
+        raise t.error("cutoff", f"cutoff / dt = {c.cutoff / c.dt:.0f} ticks is too many")
+    return c
+
+
+def _movers(top: Fields, robot: Robot) -> Movers:
+    if not top.has("movers"):
+        return Movers()
+    t = top.table_of("movers")
+    m = Movers(count=t.integer("count", min=0, max=10_000),
+               size=t.number("size", robot.size, min=0, strict_min=True),
+               speed_min=t.number("speed_min", Movers.speed_min, min=0),
+               speed_max=t.number("speed_max", Movers.speed_max, min=0),
+               model=t.string("model", Movers.model, choices=MOVER_MODELS),
+               turn_interval=t.number("turn_interval", Movers.turn_interval, min=0,
+                                      strict_min=True),
+               heading_noise=t.number("heading_noise", Movers.heading_noise, min=0))
+    if m.speed_max < m.speed_min:
+        raise t.error("speed_max", f"must be >= speed_min ({m.speed_min:g}), got {m.speed_max:g}")
+    t.done()
+    return m
+
+
+def _sensing(top: Fields) -> Sensing:
+    t = top.table_of("sensing", {})
+    s = Sensing(radius=t.number("radius", Sensing.radius, min=0),
+                unknown=t.boolean("unknown", Sensing.unknown))
+    t.done()
+    return s
+
+
+def _hidden(top: Fields, the_map: Map) -> np.ndarray:
+    rows = []
+    for t in top.list_of_tables("hidden"):
+        lo, hi = t.point("min"), t.point("max")
+        for k, axis in enumerate("xy"):
+            if hi[k] <= lo[k]:
+                raise t.error("max", f"max {axis} ({hi[k]:g}) must exceed min {axis} ({lo[k]:g})")
+        if hi[0] < 0 or hi[1] < 0 or lo[0] > the_map.width or lo[1] > the_map.height:
+            raise t.error("min", "box lies outside the map")
+        t.done()
+        rows.append([*lo, *hi])
+    return np.asarray(rows, np.float64).reshape(-1, 4)
+
+
+def _check_endpoints(s: Scenario, file: str) -> None:
+    half = s.robot.size / 2
+    boxes = np.concatenate([s.map.boxes, s.hidden]).reshape(-1, 4)
+    for field, p in (("start", s.start), ("goal", s.goal)):
+        x, y = p
+        if not (half <= x <= s.map.width - half and half <= y <= s.map.height - half):
+            raise ConfigError(file, f"scenario.{field}",
+                              f"{p} is outside the map (the robot needs {half:g} units of "
+                              f"margin inside {s.map.width:g} x {s.map.height:g})")
+        inside = ((x >= boxes[:, 0] - half) & (x <= boxes[:, 2] + half)
+                  & (y >= boxes[:, 1] - half) & (y <= boxes[:, 3] + half))
+        if inside.any():
+            b = boxes[int(np.argmax(inside))]
+            raise ConfigError(file, f"scenario.{field}",
+                              f"{p} puts the robot inside obstacle {b.tolist()}")

@@ -1,0 +1,49 @@
+"""World state and parameters (pytrees, vmappable over trials)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import chex
+
+
+class Capacity(NamedTuple):
+    """Static array sizes shared by scenarios so one compiled program serves them all."""
+
+    boxes: int  # static + hidden obstacle rows
+    movers: int  # moving obstacle rows
+
+
+class WorldParams(NamedTuple):
+    """A scenario in array form (traced: changing it never recompiles).
+
+    Obstacles are stored raw (not inflated); :func:`jaxplan.world.known_obstacles` returns them
+    inflated by the robot's half-size so planners can treat the robot as a point.
+    """
+
+    boxes: chex.Array  # (B, 4) static obstacles [xmin, ymin, xmax, ymax], padded
+    box_mask: chex.Array  # (B,) bool, False for padding
+    box_hidden: chex.Array  # (B,) bool, True where unknown until sensed
+    bounds: chex.Array  # (2,) map width, height
+    start: chex.Array  # (2,) robot start
+    goal: chex.Array  # (2,) goal
+    robot_half: chex.Array  # () half the robot's side
+    robot_speed: chex.Array  # () units / s
+    dt: chex.Array  # () seconds per tick
+    sensing_radius: chex.Array  # ()
+    mover_mask: chex.Array  # (M,) bool, False for padding
+    mover_half: chex.Array  # () half a mover's side
+    mover_speed_range: chex.Array  # (2,) units / s
+    turn_rate: chex.Array  # () random-turns: new headings per second (0 disables)
+    heading_noise: chex.Array  # () brownian: rad / sqrt(s) (0 disables)
+
+
+class WorldState(NamedTuple):
+    """Everything that changes as the world runs."""
+
+    time: chex.Array  # () simulated seconds
+    robot: chex.Array  # (2,) robot centre
+    mover_pos: chex.Array  # (M, 2) mover centres
+    mover_heading: chex.Array  # (M,) radians
+    mover_speed: chex.Array  # (M,) units / s
+    sensed: chex.Array  # (B,) bool, hidden obstacles seen so far (stay known)
