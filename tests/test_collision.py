@@ -43,7 +43,8 @@ def test_f64_reference_matches_exact_rationals():
     boxes = _random_boxes(rng, 20, scale=64.0, step=1.0)
     p0, p1 = _grid(rng, (50, 2), 64.0, 1.0), _grid(rng, (50, 2), 64.0, 1.0)
     got = ref.seg_box_f64(p0, p1, boxes)
-    want = np.array([[ref.seg_box_exact(a, b, bx) for bx in boxes] for a, b in zip(p0, p1)])
+    want = np.array([[ref.seg_box_exact(a, b, bx) for bx in boxes]
+                     for a, b in zip(p0, p1, strict=True)])
     assert got.any() and not got.all()
     np.testing.assert_array_equal(got, want)
 
@@ -66,7 +67,7 @@ def test_matches_reference_on_100k_pairs_without_false_negatives(step, scale):
     fp = got & ~want
     if fp.any():  # false positives only within the documented band
         dist = np.array([[ref.segment_box_sdf_dense(p0[i], p1[i], boxes[j], n=101)]
-                         for i, j in zip(*np.nonzero(fp))])[:, 0]
+                         for i, j in zip(*np.nonzero(fp), strict=True)])[:, 0]
         assert np.all(dist <= _float_tolerance(p0, p1, boxes)[np.nonzero(fp)[0], 0] + 1e-3)
     assert fp.mean() < 1e-3
     np.testing.assert_array_equal(
@@ -180,8 +181,9 @@ def test_points_and_box_overlap_exact():
             & (pts[:, None, 1] >= boxes[None, :, 1]) & (pts[:, None, 1] <= boxes[None, :, 3]))
     np.testing.assert_array_equal(np.asarray(C.points_in_any(pts, boxes)), want.any(1))
     ov = np.asarray(C.boxes_overlap_matrix(boxes, boxes))
-    want_ov = ((boxes[:, None, 0] <= boxes[None, :, 2]) & (boxes[:, None, 2] >= boxes[None, :, 0])
-               & (boxes[:, None, 1] <= boxes[None, :, 3]) & (boxes[:, None, 3] >= boxes[None, :, 1]))
+    a, b = boxes[:, None, :], boxes[None, :, :]
+    want_ov = ((a[..., 0] <= b[..., 2]) & (a[..., 2] >= b[..., 0])
+               & (a[..., 1] <= b[..., 3]) & (a[..., 3] >= b[..., 1]))
     np.testing.assert_array_equal(ov, want_ov)
     assert ov.diagonal().all()
 

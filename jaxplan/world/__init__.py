@@ -3,8 +3,8 @@
 from jaxplan.world.dynamics import (
     all_obstacles,
     known_obstacles,
-    mover_boxes,
     move_robot,
+    mover_boxes,
     reset,
     sense,
     step,
