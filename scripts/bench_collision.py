@@ -51,21 +51,21 @@ def best_time(fn, repeats: int, min_time: float = 0.2) -> float:
     return best
 
 
-def numpy_slab(p0, p1, boxes, chunk: int = 4096):
-    """Classic float32 slab test, chunked over segments to bound memory."""
+def numpy_slab(p0, p1, boxes, chunk: int = 2048):
+    """Branchless float32 slab test (reciprocal direction, NaN-ignoring fmin/fmax), chunked
+    over segments to stay in cache. Misses some exact touches; it is the speed baseline."""
     out = np.empty(len(p0), bool)
-    lo, hi = boxes[None, :, :2], boxes[None, :, 2:]
-    for s in range(0, len(p0), chunk):
-        a, b = p0[s:s + chunk, None, :], p1[s:s + chunk, None, :]
-        d = b - a
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.float32(1.0) / d
-            t1, t2 = (lo - a) * inv, (hi - a) * inv
-        par = d == 0
-        inside = (a >= lo) & (a <= hi)
-        tmin = np.where(par, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2)).max(-1)
-        tmax = np.where(par, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2)).min(-1)
-        out[s:s + chunk] = ((tmin <= tmax) & (tmax >= 0) & (tmin <= 1)).any(-1)
+    lox, loy, hix, hiy = (boxes[None, :, k] for k in range(4))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = (np.float32(1.0) / (p1 - p0)).astype(np.float32)
+        for s in range(0, len(p0), chunk):
+            ax, ay = p0[s:s + chunk, 0, None], p0[s:s + chunk, 1, None]
+            rx, ry = inv[s:s + chunk, 0, None], inv[s:s + chunk, 1, None]
+            x1, x2 = (lox - ax) * rx, (hix - ax) * rx
+            y1, y2 = (loy - ay) * ry, (hiy - ay) * ry
+            tmin = np.fmax(np.fmax(np.fmin(x1, x2), np.fmin(y1, y2)), np.float32(0))
+            tmax = np.fmin(np.fmin(np.fmax(x1, x2), np.fmax(y1, y2)), np.float32(1))
+            out[s:s + chunk] = (tmin <= tmax).any(-1)
     return out
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import shutil
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -372,8 +371,11 @@ def test_make_params_pads_and_masks(name):
     np.testing.assert_array_equal(hidden[:n], np.asarray(exact.box_hidden))
     _check_same_values(p, exact, skip=("boxes", "box_mask", "box_hidden", "mover_mask"))
 
-    # Padding never shows up among the obstacles.
-    state = world.reset(jax.random.key(0), p)
+    # Padding never shows up among the obstacles, even with every sensed flag set.
+    state = world.WorldState(
+        time=jnp.zeros(()), robot=p.start, mover_pos=jnp.zeros((cap.movers, 2)),
+        mover_heading=jnp.zeros(cap.movers), mover_speed=jnp.zeros(cap.movers),
+        sensed=jnp.ones(cap.boxes, bool))
     for fn in (world.known_obstacles, world.all_obstacles):
         _, m = fn(p, state)
         m = np.asarray(m)

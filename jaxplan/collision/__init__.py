@@ -34,6 +34,7 @@ from jaxplan.collision.segment import (
     segment_first_contact,
     segment_first_contact_set,
     segment_hits_any,
+    segment_hits_any_set,
     segment_hits_boxes,
     segment_hits_set,
 )
@@ -54,6 +55,7 @@ __all__ = [
     "segment_first_contact",
     "segment_first_contact_set",
     "segment_hits_any",
+    "segment_hits_any_set",
     "segment_hits_boxes",
     "segment_hits_set",
     "segments_clearance",

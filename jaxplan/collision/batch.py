@@ -18,7 +18,7 @@ def segments_hit_any(p0: chex.Array, p1: chex.Array, boxes: chex.Array,
     """``(S,)`` bool: segment ``s`` touches any unmasked box."""
     chex.assert_equal_shape([p0, p1])
     bs = segment.prepare_boxes(boxes, mask)
-    return jax.vmap(lambda a, b: segment.segment_hits_set(a, b, bs).any())(p0, p1)
+    return jax.vmap(segment.segment_hits_any_set, in_axes=(0, 0, None))(p0, p1, bs)
 
 
 def segments_hit_matrix(p0: chex.Array, p1: chex.Array, boxes: chex.Array,

@@ -32,6 +32,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import chex
+import jax
 import jax.numpy as jnp
 
 # Bound on the rounding error of the corner cross products, in units of eps * (M_seg + M_box)
@@ -41,6 +42,8 @@ import jax.numpy as jnp
 _ERR_ULPS = 16.0
 # Coordinate given to the padding rows of a prepared box set: they can never be hit.
 _EMPTY = 1e30
+# Boxes per step of the any-hit scan (measured best on CPU for 64-1500 boxes).
+ANY_CHUNK = 32
 
 
 class BoxSet(NamedTuple):
@@ -110,10 +113,38 @@ def segment_hits_boxes(p0: chex.Array, p1: chex.Array, boxes: chex.Array,
     return segment_hits_set(p0, p1, prepare_boxes(boxes, mask))
 
 
+def segment_hits_any_set(p0: chex.Array, p1: chex.Array, bs: BoxSet,
+                         chunk: int = ANY_CHUNK) -> chex.Array:
+    """Whether one segment touches any box of a prepared set. Returns a scalar bool.
+
+    The boxes are visited in chunks of ``chunk`` by a ``lax.scan``: under ``vmap`` over
+    segments, XLA then fuses each chunk's tests with their reduction (vectorised across
+    segments) instead of materialising the ``(S, B)`` matrix; about 1.5-2x faster on CPU
+    (``scripts/bench_collision.py``). Padding to a multiple of ``chunk`` uses empty boxes.
+    """
+    n = bs.lox.shape[0]
+    if n <= chunk:
+        return jnp.any(segment_hits_set(p0, p1, bs))
+    nb = -(-n // chunk)
+    pad = nb * chunk - n
+
+    def blocks(v, fill):
+        return jnp.pad(v, (0, pad), constant_values=fill).reshape(nb, chunk)
+
+    e = jnp.asarray(_EMPTY, bs.lox.dtype)
+    blk = BoxSet(blocks(bs.lox, e), blocks(bs.loy, e), blocks(bs.hix, -e), blocks(bs.hiy, -e),
+                 jnp.broadcast_to(bs.mag, (nb,)))
+
+    def body(acc, b):
+        return acc | jnp.any(segment_hits_set(p0, p1, b)), None
+
+    return jax.lax.scan(body, jnp.zeros((), bool), blk)[0]
+
+
 def segment_hits_any(p0: chex.Array, p1: chex.Array, boxes: chex.Array,
                      mask: chex.Array | None = None) -> chex.Array:
     """Whether one segment touches any (unmasked) box. Returns a scalar bool."""
-    return jnp.any(segment_hits_boxes(p0, p1, boxes, mask))
+    return segment_hits_any_set(p0, p1, prepare_boxes(boxes, mask))
 
 
 def segment_first_contact_set(p0: chex.Array, p1: chex.Array, bs: BoxSet
