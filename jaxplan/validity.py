@@ -1,0 +1,80 @@
+"""The validity checker planners use (OMPL's role split: planners never see the geometry).
+
+A :class:`View` is what a planner may know at one tick: the known obstacles, inflated by the
+robot's half-size and prepared once per tick, and the map's bounds. Every query goes through
+the functions below, which also define the unit of work all planners are charged in:
+
+* **one collision check** = one segment (or one point) tested against the whole known
+  obstacle set, however many boxes it holds;
+* **one nearest-neighbour lookup** = one query of one tree for its nearest node.
+
+:class:`Counters` accumulates both per trial.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxplan import collision
+
+
+class View(NamedTuple):
+    """The known world at one tick."""
+
+    boxes: collision.BoxSet  # known obstacles (inflated), K rows
+    bounds: chex.Array  # (2,) map width, height
+
+
+class Counters(NamedTuple):
+    checks: chex.Array  # () int32 collision checks
+    nn: chex.Array  # () int32 nearest-neighbour lookups
+
+    @staticmethod
+    def zero() -> Counters:
+        return Counters(jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
+
+    def add(self, checks=0, nn=0) -> Counters:
+        return Counters(self.checks + jnp.asarray(checks, jnp.int32),
+                        self.nn + jnp.asarray(nn, jnp.int32))
+
+
+def make_view(boxes: chex.Array, mask: chex.Array, bounds: chex.Array) -> View:
+    """``boxes (K, 4)`` already inflated, ``mask (K,)``, ``bounds (2,)``."""
+    return View(collision.prepare_boxes(boxes, mask), bounds)
+
+
+def segment_free(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
+    """One collision check: is the segment ``a -> b`` (each ``(2,)``) free? Scalar bool."""
+    return ~collision.segment_hits_any_set(a, b, view.boxes)
+
+
+def segments_free(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
+    """``(S,)`` free flags of segments ``a[i] -> b[i]`` (``(S, 2)`` each): S checks."""
+    return ~jax.vmap(collision.segment_hits_any_set, in_axes=(0, 0, None))(a, b, view.boxes)
+
+
+def segment_contact(view: View, a: chex.Array, b: chex.Array
+                    ) -> tuple[chex.Array, chex.Array]:
+    """One collision check returning the first contact: ``(t, box index)``.
+
+    ``t`` in ``[0, 1]`` is the fraction of ``a -> b`` before the first contact (1 when free,
+    rounded down so points before it are free); the index is -1 when free.
+    """
+    return collision.segment_first_contact_set(a, b, view.boxes)
+
+
+def point_free(view: View, p: chex.Array) -> chex.Array:
+    """One collision check: is the point ``p (2,)`` free and inside the map?"""
+    bs = view.boxes
+    inside = jnp.all((p >= 0) & (p <= view.bounds))
+    hit = jnp.any((p[0] >= bs.lox) & (p[0] <= bs.hix) & (p[1] >= bs.loy) & (p[1] <= bs.hiy))
+    return inside & ~hit
+
+
+def sample_free_space(key: chex.Array, view: View) -> chex.Array:
+    """A uniform sample of the map's rectangle, ``(2,)`` (obstacles are not excluded)."""
+    return jax.random.uniform(key, (2,), dtype=view.bounds.dtype) * view.bounds
