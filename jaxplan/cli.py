@@ -34,6 +34,25 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     r.add_argument("--trial", type=int, default=0, help="trial index within the seed")
 
+    run = sub.add_parser("run", help="run N trials of a planner on a scenario, print a table")
+    _scenario_arg(run)
+    run.add_argument("--planner", default="multistage", help="planner name (default multistage)")
+    run.add_argument("--trials", type=int, default=100, help="number of trials (default 100)")
+    run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    run.add_argument("--batch", type=int, default=None,
+                     help="trials run at once (default: all); results do not depend on it")
+    run.add_argument("--checks-per-second", type=float, default=None,
+                     help="planner compute budget (default 4500 collision checks per second)")
+    run.add_argument("--out", type=Path, default=None, help="write summary and trials as JSON")
+
+    an = sub.add_parser("animate", help="draw one trial as an animated GIF")
+    _scenario_arg(an)
+    an.add_argument("--planner", default="multistage")
+    an.add_argument("--seed", type=int, default=0)
+    an.add_argument("--trial", type=int, default=0)
+    an.add_argument("-o", "--out", type=Path, default=Path("run.gif"))
+    an.add_argument("--fps", type=int, default=20)
+
     i = sub.add_parser("info", help="list the built-in maps and scenarios with box counts")
     i.add_argument("--scenario", default=None, help="only this scenario")
     return parser
@@ -46,6 +65,10 @@ def main(argv: list[str] | None = None) -> int:
             return _render(args)
         if args.command == "info":
             return _info(args)
+        if args.command == "run":
+            return _run(args)
+        if args.command == "animate":
+            return _animate(args)
     except ConfigError as e:
         print(f"jaxplan: error: {e}", file=sys.stderr)
         return 2
@@ -75,9 +98,87 @@ def _render(args) -> int:
     render.draw_scene(ax, scenario, robot=frames.robot[-1], movers=frames.mover_pos[-1],
                       sensed=frames.sensed[-1],
                       traces=frames.mover_pos if args.steps else None, title=title)
-    fig.savefig(out)
+    _save(fig, out)
     print(f"wrote {out}")
     return 0
+
+
+def _positive(name: str, value, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    if value is None or value <= 0:
+        raise ConfigError(name, "", f"must be > 0, got {value}")
+
+
+def _run(args) -> int:
+    import time
+
+    from jaxplan import report
+    from jaxplan.experiment import run_trials
+    from jaxplan.planners import get_planner
+    from jaxplan.scenario import load_scenario
+
+    _positive("--trials", args.trials)
+    _positive("--batch", args.batch, allow_none=True)
+    _positive("--checks-per-second", args.checks_per_second, allow_none=True)
+    scenario = load_scenario(args.scenario)
+    get_planner(args.planner)  # validate the name before compiling anything
+    _enable_compilation_cache()
+    t0 = time.perf_counter()
+    with report.progress_bar(args.trials, f"{args.planner} on {scenario.name}") as advance:
+        records = run_trials(scenario, args.planner, args.trials, seed=args.seed,
+                             batch=args.batch, checks_per_second=args.checks_per_second,
+                             progress=advance)
+    wall = time.perf_counter() - t0
+    summary = report.summary_row(args.planner, records)
+    report.print_table(f"{scenario.name}, {args.trials} trials, seed {args.seed}", [summary])
+    print(f"wall time {wall:.1f} s")
+    if args.out:
+        report.write_json(args.out, dict(scenario=scenario.name, planner=args.planner,
+                                         seed=args.seed, wall_s=wall, summary=summary,
+                                         trials=records))
+        print(f"wrote {args.out}")
+    return 0
+
+
+def _animate(args) -> int:
+    from jaxplan import animate
+    from jaxplan.planners import get_planner
+    from jaxplan.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    get_planner(args.planner)
+    from jaxplan import render
+
+    render.require_matplotlib()
+    _enable_compilation_cache()
+    frames = animate.record(scenario, args.planner, args.seed, args.trial)
+    n = animate.write_gif(scenario, frames, args.out, fps=args.fps,
+                          title=f"{args.planner} on {scenario.name}, trial {args.trial}")
+    t = float(frames["time"][-1])
+    ok = bool(frames["done"][-1]) and t < scenario.clock.cutoff
+    print(f"trial {args.trial}: {'reached the goal' if ok else 'did not reach the goal'} "
+          f"at t = {t:.2f} s; wrote {args.out} ({n} frames)")
+    return 0
+
+
+def _enable_compilation_cache() -> None:
+    import os
+
+    import jax
+
+    path = os.environ.get("JAXPLAN_CACHE_DIR",
+                          os.path.join(os.path.expanduser("~"), ".cache", "jaxplan", "xla"))
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def _save(fig, out: Path) -> None:
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out)
+    except OSError as e:
+        raise ConfigError(str(out), "", f"cannot write: {e.strerror or e}") from None
 
 
 def _info(args) -> int:

@@ -100,6 +100,8 @@ def load_scenario(name_or_path: str) -> Scenario:
         raise ConfigError(str(path), "", f"invalid TOML: {e}") from None
     except OSError as e:
         raise ConfigError(str(path), "", f"cannot read: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(str(path), "", "not a UTF-8 text file") from None
     return parse_scenario(data, str(path), path.parent)
 
 
@@ -109,11 +111,10 @@ def parse_scenario(data: dict, file: str, base_dir: Path | None = None) -> Scena
     name = sc.string("name")
     map_ref = sc.string("map")
     try:
-        the_map = load_map(configs.resolve(map_ref, "maps", base_dir))
-    except ConfigError as e:
-        if e.file == map_ref:  # unknown map name: blame the scenario's field
-            raise ConfigError(file, "scenario.map", e.problem) from None
-        raise
+        map_path = configs.resolve(map_ref, "maps", base_dir)
+    except ConfigError as e:  # unknown map name or missing file: blame the scenario's field
+        raise ConfigError(file, "scenario.map", e.problem) from None
+    the_map = load_map(map_path)  # errors inside the map file name that file
     description = sc.string("description", "")
     start = sc.point("start", the_map.start)
     goal = sc.point("goal", the_map.goal)

@@ -170,10 +170,6 @@ def test_error_inside_a_relative_map_file_names_the_map(base_text, tmp_path, wri
     _expect(p, "map.width", "must be > 0", file=tmp_path / "bad-map.toml")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "scenario.py parse_scenario: an error inside a map referenced by an absolute path is "
-    "re-labelled as scenario.map of the scenario file (e.file == map_ref is also true for "
-    "a found, but invalid, map file), losing the map file and its field"))
 def test_error_inside_an_absolute_map_file_names_the_map(base_text, tmp_path, write_scenario):
     bad_map = tmp_path / "bad-map.toml"
     bad_map.write_text((MAP_DIR / "office.toml").read_text()
@@ -314,9 +310,6 @@ def test_invalid_toml(base_text, write_scenario, edit):
     _expect(p, "", "invalid toml")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "scenario.py load_scenario: path.read_text() raises UnicodeDecodeError (a ValueError, "
-    "not OSError) for a non-UTF-8 file; it escapes as a traceback instead of a ConfigError"))
 def test_non_utf8_scenario_file(tmp_path):
     p = tmp_path / "latin1.toml"
     p.write_bytes(BASE_SCENARIO.read_bytes().replace(b"map office", b"map \xe9office"))

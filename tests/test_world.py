@@ -24,30 +24,57 @@ def trial_keys(n: int) -> jax.Array:
     return jax.vmap(lambda i: jax.random.fold_in(jax.random.key(0), i))(jnp.arange(n))
 
 
+@jax.jit
+def reset_batch(p: world.WorldParams, keys: jax.Array) -> world.WorldState:
+    """Initial states of independent trials, one key per trial (its first split)."""
+    return jax.vmap(lambda k: world.reset(jax.random.split(k)[0], p))(keys)
+
+
 @partial(jax.jit, static_argnames="ticks")
-def rollout(p: world.WorldParams, keys: jax.Array, ticks: int) -> world.WorldState:
-    """States ``(trials, ticks + 1, ...)`` of independent trials, one key per trial."""
+def run_batch(p: world.WorldParams, s0: world.WorldState, keys: jax.Array, ticks: int
+              ) -> world.WorldState:
+    """States after ticks ``1..ticks`` of each trial (the key's second split drives them)."""
 
-    def one(key):
-        k_reset, k_run = jax.random.split(key)
-        s0 = world.reset(k_reset, p)
-
+    def one(s, key):
         def body(s, k):
             s = world.step(p, s, k)
             return s, s
 
-        _, states = jax.lax.scan(body, s0, jax.random.split(k_run, ticks))
-        return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), s0, states)
+        return jax.lax.scan(body, s, step_keys(key, ticks))[1]
 
-    return jax.vmap(one)(keys)
+    return jax.vmap(one)(s0, keys)
 
 
+def step_keys(key: jax.Array, ticks: int) -> jax.Array:
+    return jax.random.split(jax.random.split(key)[1], ticks)
+
+
+def rollout(p: world.WorldParams, keys: jax.Array, ticks: int = 200) -> world.WorldState:
+    """States ``(trials, ticks + 1, ...)`` as NumPy (two programs, each jitted per shape)."""
+    s0 = reset_batch(p, keys)
+    states = run_batch(p, s0, keys, ticks)
+    return jax.tree.map(lambda a, b: np.concatenate([np.asarray(a)[:, None], np.asarray(b)], 1),
+                        s0, states)
+
+
+_STEP_TRACES: list[int] = []
+
+
+def _counted_step(p, s, k):
+    _STEP_TRACES.append(1)
+    return world.step(p, s, k)
+
+
+step = jax.jit(_counted_step)  # one trial, unbatched; counts its traces
 hits_any = jax.jit(collision.segments_hit_any)
-reset = jax.jit(world.reset)
-step = jax.jit(world.step)
 move_robot = jax.jit(world.move_robot)
 known_obstacles = jax.jit(world.known_obstacles)
 all_obstacles = jax.jit(world.all_obstacles)
+
+
+def reset_one(p: world.WorldParams, i: int = 0) -> world.WorldState:
+    """Trial ``i``'s initial state, from the batched program (no extra compilation)."""
+    return jax.tree.map(lambda a: a[i], reset_batch(p, trial_keys(N_TRIALS)))
 
 
 def _office_with_hidden(tmp_dir):
@@ -67,7 +94,7 @@ class Run:
     def __init__(self, scenario, cap=None):
         self.s = scenario
         self.p = world.make_params(scenario, cap)
-        self.states = jax.tree.map(np.asarray, rollout(self.p, trial_keys(N_TRIALS), TICKS))
+        self.states = rollout(self.p, trial_keys(N_TRIALS), TICKS)
         self.count = scenario.movers.count
         self.half = np.float32(scenario.movers.size / 2)
         mask = np.asarray(self.p.box_mask)
@@ -135,10 +162,36 @@ def test_reset_speeds_and_headings(runs, name):
     # Drawn across the whole range, not at one value.
     assert v.min() < lo + 0.1 * (hi - lo) and v.max() > hi - 0.1 * (hi - lo)
     # Movers keep their speed for good.
-    np.testing.assert_array_equal(r.states.mover_speed, r.states.mover_speed[:, :1])
+    speed = r.states.mover_speed
+    np.testing.assert_array_equal(speed, np.broadcast_to(speed[:, :1], speed.shape))
     h = r.states.mover_heading[:, 0, :r.count]
     assert (h >= 0).all() and (h <= 2 * np.pi).all()
     assert np.histogram(h, bins=4, range=(0, 2 * np.pi))[0].min() > 0.1 * h.size
+
+
+def test_dense_reset_keeps_clearance_and_free_space(tmp_path):
+    """Many movers, so the exclusion zones around start and goal and the inflated walls
+    are actually tested (sparse placements rarely come near them)."""
+    base = (SCENARIO_DIR / "office-dynamic.toml").read_text()
+    path = tmp_path / "dense.toml"
+    path.write_text(base.replace("count = 30", "count = 800").replace(
+        "size = 10.0\nspeed_min", "size = 6.0\nspeed_min"))
+    s = load_scenario(str(path))
+    assert s.movers.count == 800 and s.movers.size == 6.0
+    p = world.make_params(s)
+    q = np.asarray(reset_batch(p, trial_keys(N_TRIALS)).mover_pos)  # (trials, 800, 2)
+    h = np.float32(3.0)
+    assert (q >= h).all() and (q <= np.asarray(p.bounds) - h).all()
+    inflated = np.asarray(p.boxes) + np.array([-1, -1, 1, 1], np.float32) * h
+    assert not _in_boxes(q, inflated).any()
+    keep = h + 3.0 * np.float32(s.robot.size / 2)
+    for c in (np.asarray(p.start), np.asarray(p.goal)):
+        cheb = np.abs(q - c).max(-1)
+        assert (cheb > keep).all()
+        assert cheb.min() < keep + 5.0  # movers do crowd up to the exclusion zone
+    # ...and right up to the walls (within 1 unit of an inflated wall face somewhere).
+    near = _in_boxes(q, inflated + np.array([-1, -1, 1, 1], np.float32))
+    assert near.any()
 
 
 def test_padded_movers_exist_and_never_move(runs):
@@ -154,13 +207,16 @@ def test_padded_movers_exist_and_never_move(runs):
         assert (np.abs(r.pos[:, -1] - r.pos[:, 0]).max(-1) > 0).all()
 
 
-def test_reset_with_no_movers():
+def test_scenario_without_movers_has_only_padding():
     s = load_scenario("office-partial")
-    p = world.make_params(s)
-    st = reset(jax.random.key(0), p)
-    assert st.mover_pos.shape == (0, 2)
+    p = world.make_params(s, OFFICE_CAP)
+    assert not np.asarray(p.mover_mask).any()
+    st = reset_one(p)
     st2 = step(p, st, jax.random.key(1))
+    np.testing.assert_array_equal(np.asarray(st2.mover_pos), np.asarray(st.mover_pos))
     assert float(st2.time) == pytest.approx(s.clock.dt)
+    _, mask = known_obstacles(p, st2)
+    assert not np.asarray(mask)[OFFICE_CAP.boxes:].any()
 
 
 # --------------------------------------------------------------------------- step
@@ -302,11 +358,10 @@ def _known_static(p, st):
 
 def test_partial_hidden_boxes_become_known_when_approached():
     s = load_scenario("office-partial")
-    p = world.make_params(s, world.Capacity(boxes=s.map.num_boxes + len(s.hidden) + 2,
-                                            movers=3))
+    p = world.make_params(s, OFFICE_CAP)
     n_static, n = s.map.num_boxes, s.map.num_boxes + len(s.hidden)
     hidden_rows = np.arange(n_static, n)
-    st = reset(jax.random.key(0), p)
+    st = reset_one(p)
     known = _known_static(p, st)
     assert known[:n_static].all() and not known[n_static:].any()
     assert not np.asarray(st.sensed).any()
@@ -333,14 +388,17 @@ def test_partial_hidden_boxes_become_known_when_approached():
 
 def test_unknown_walls_become_known_near_the_robot():
     s = load_scenario("office-unknown")
-    p = world.make_params(s)
-    st = reset(jax.random.key(0), p)
-    assert np.asarray(p.box_hidden).all()
+    p = world.make_params(s, OFFICE_CAP)
+    n = s.map.num_boxes
+    st = reset_one(p)
+    assert np.asarray(p.box_hidden)[:n].all()
     assert not _known_static(p, st).any()  # nearest wall is 74 from the start, radius 60
 
     where = np.array([60.0, 490.0], np.float32)
     st = move_robot(p, st, jnp.asarray(where))
     known = _known_static(p, st)
+    assert not known[n:].any()
+    known = known[:n]
     b = s.map.boxes
     dx = np.maximum(np.maximum(b[:, 0] - where[0], where[0] - b[:, 2]), 0)
     dy = np.maximum(np.maximum(b[:, 1] - where[1], where[1] - b[:, 3]), 0)
@@ -348,7 +406,7 @@ def test_unknown_walls_become_known_near_the_robot():
     assert 0 < want.sum() < len(b)
     np.testing.assert_array_equal(known, want)
     st = move_robot(p, st, p.start)
-    np.testing.assert_array_equal(_known_static(p, st), want)
+    np.testing.assert_array_equal(_known_static(p, st)[:n], want)
 
 
 def test_known_and_all_obstacles_are_inflated_and_include_movers(runs):
@@ -379,44 +437,40 @@ def test_known_and_all_obstacles_are_inflated_and_include_movers(runs):
     assert bool(collision.points_in_any(probe[None], jnp.asarray(boxes), jnp.asarray(mask))[0])
 
 
-def test_sensing_does_not_move_movers():
-    s = load_scenario("office-partial")
-    p = world.make_params(s, world.Capacity(boxes=40, movers=2))
-    st = reset(jax.random.key(1), p)
-    st2 = move_robot(p, st, jnp.array([130.0, 360.0], jnp.float32))
+def test_sensing_does_not_move_movers(runs):
+    r = runs["office-dynamic-hidden"]
+    st = jax.tree.map(lambda a: jnp.asarray(a[1, 0]), r.states)
+    st2 = move_robot(r.p, st, jnp.array([130.0, 360.0], jnp.float32))
     np.testing.assert_array_equal(np.asarray(st2.mover_pos), np.asarray(st.mover_pos))
+    np.testing.assert_array_equal(np.asarray(st2.mover_heading), np.asarray(st.mover_heading))
     assert float(st2.time) == float(st.time)
+    assert np.asarray(st2.sensed).sum() == 1 and not np.asarray(st.sensed).any()
 
 
 # --------------------------------------------------------------------------- jit
 
 
-def test_step_is_jittable_and_traces_once():
-    traces = []
-
-    def counted(p, s, k):
-        traces.append(1)
-        return world.step(p, s, k)
-
-    f = jax.jit(counted)
-    office = load_scenario("office-dynamic")
-    partial_ = load_scenario("office-partial")
-    cap = world.capacity_for(office, partial_)
-    p = world.make_params(office, cap)
-    p2 = world.make_params(partial_, cap)  # other values, same shapes
-    s = reset(jax.random.key(0), p)
-    s_start = s
-    for i in range(6):
-        s = f(p, s, jax.random.fold_in(jax.random.key(1), i))
-    s2 = f(p2, reset(jax.random.key(0), p2), jax.random.key(2))
-    assert len(traces) == 1
-    assert float(s.time) == pytest.approx(6 * office.clock.dt, rel=1e-5)
-    assert not np.array_equal(np.asarray(s.mover_pos), np.asarray(s_start.mover_pos))
-    assert s2.mover_pos.shape == s.mover_pos.shape
-    # The jitted step computes what the plain function does.
-    k = jax.random.key(9)
-    eager = world.step(p, s, k)
-    jitted = f(p, s, k)
-    assert len(traces) == 1
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(np.asarray(a), np.asarray(b),
-                                                         rtol=1e-5, atol=1e-4), eager, jitted)
+def test_step_is_jittable_and_traces_once(runs):
+    r = runs["office-dynamic"]
+    p = r.p
+    p2 = world.make_params(load_scenario("office-partial"), OFFICE_CAP)  # same shapes
+    s0 = jax.tree.map(lambda a: jnp.asarray(a[0, 0]), r.states)
+    s = step(p, s0, jax.random.key(1))
+    traced = len(_STEP_TRACES)
+    assert traced >= 1
+    for i in range(5):
+        s = step(p, s, jax.random.fold_in(jax.random.key(1), i))
+    s2 = step(p2, reset_one(p2), jax.random.key(2))
+    s3 = step(p, jax.tree.map(lambda a: jnp.asarray(a[3, 17]), r.states), jax.random.key(3))
+    assert len(_STEP_TRACES) == traced  # new values, same shapes: no retrace
+    assert float(s.time) == pytest.approx(6 * r.s.clock.dt, rel=1e-5)
+    assert s2.mover_pos.shape == s3.mover_pos.shape == s.mover_pos.shape
+    # The standalone jitted step reproduces the batched scan, tick by tick.
+    keys = step_keys(trial_keys(N_TRIALS)[2], TICKS)
+    for t in (0, 57, TICKS - 1):
+        prev = jax.tree.map(lambda a, t=t: jnp.asarray(a[2, t]), r.states)
+        got = jax.tree.map(np.asarray, step(p, prev, keys[t]))
+        want = jax.tree.map(lambda a, t=t: a[2, t + 1], r.states)
+        jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-4),
+                     got, want)
+    assert len(_STEP_TRACES) == traced

@@ -1,0 +1,143 @@
+"""Batched Monte Carlo runs: N trials of a scenario x planner, vmapped, chunked, retired.
+
+Trial ``i`` draws every random number from ``jax.random.fold_in(jax.random.key(seed), i)``, so
+its record does not depend on the batch size, the chunking or which trials run beside it.
+
+A vmapped while loop runs until its slowest member ends, and a failed trial runs to the
+cutoff (6,000 ticks). Trials therefore run in chunks of ``chunk_ticks`` ticks; after each
+chunk the finished ones are retired and, once at most half the batch is still running, the
+survivors are compacted into a batch of the next power of two (a handful of compiled sizes,
+kept in JAX's persistent compilation cache).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplan import episode, world
+from jaxplan.planners import get_planner
+from jaxplan.planners.base import Planner
+from jaxplan.scenario import Scenario
+
+RECORD_FIELDS = ("trial", "seed", "success", "time_s", "collision_checks", "nn_lookups",
+                 "contacts", "path_length", "restarts", "waited_ticks", "motion_checks")
+
+
+def trial_keys(seed: int, trials) -> jax.Array:
+    """Keys of the given trial indices: ``fold_in(key(seed), i)``."""
+    base = jax.random.key(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(trials, jnp.uint32))
+
+
+@dataclasses.dataclass
+class Runner:
+    """Compiled batched episode functions for one planner and episode configuration."""
+
+    planner: Planner
+    cfg: episode.EpisodeConfig
+    chunk_ticks: int = 200
+
+    def __post_init__(self):
+        p, cfg, n = self.planner, self.cfg, self.chunk_ticks
+        self._init = jax.jit(jax.vmap(partial(episode.init, p), in_axes=(None, None, 0)))
+        self._run = jax.jit(jax.vmap(
+            lambda wp, params, s, k: episode.run(p, cfg, wp, params, s, k, n),
+            in_axes=(None, None, 0, 0)))
+
+    def run(self, wp: world.WorldParams, params, keys: jax.Array, trial_ids: np.ndarray,
+            progress: Callable[[int, float], None] | None = None, retire: bool = True
+            ) -> dict[int, dict]:
+        """Run the trials with these keys to completion; returns raw per-trial results."""
+        state = self._init(wp, params, keys)
+        ids = np.asarray(trial_ids)
+        out: dict[int, dict] = {}
+        live = np.ones(len(ids), bool)  # rows whose result is not yet collected
+        while live.any():
+            state = self._run(wp, params, state, keys)
+            done = np.asarray(state.done)
+            newly = done & live
+            if newly.any():
+                rows = np.nonzero(newly)[0]
+                got = jax.device_get(_extract(self.planner, state, rows))
+                for j, r in enumerate(rows):
+                    out[int(ids[r])] = {k: v[j] for k, v in got.items()}
+                live &= ~done
+            if progress is not None:
+                progress(len(out), float(np.max(np.asarray(state.world.time))))
+            n_live = int(live.sum())
+            if retire and 0 < n_live <= len(ids) // 2:
+                size = 1 << (n_live - 1).bit_length()
+                rows = np.nonzero(live)[0]
+                pad = np.nonzero(~live)[0][: size - n_live]  # finished rows: no-ops
+                take = np.concatenate([rows, pad])
+                state = jax.tree.map(lambda a: a[take], state)
+                keys, ids = keys[take], ids[take]
+                live = np.concatenate([np.ones(n_live, bool), np.zeros(len(pad), bool)])
+        return out
+
+
+def _extract(planner: Planner, state: episode.EpisodeState, rows: np.ndarray) -> dict:
+    m = jax.tree.map(lambda a: a[rows], state.metrics)
+    s = planner.stats(jax.tree.map(lambda a: a[rows], state.planner))
+    return dict(success=m.success, time_s=m.time_to_goal, path_length=m.path_length,
+                contacts=m.contacts, waited_ticks=m.waited, motion_checks=m.motion_checks,
+                collision_checks=s.counters.checks, nn_lookups=s.counters.nn,
+                restarts=s.restarts)
+
+
+def episode_config(scenario: Scenario, checks_per_second: float | None = None
+                   ) -> episode.EpisodeConfig:
+    kw = {} if checks_per_second is None else dict(checks_per_second=checks_per_second)
+    return episode.EpisodeConfig(max_ticks=scenario.max_ticks, dt=scenario.clock.dt, **kw)
+
+
+def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0,
+               first_trial: int = 0, batch: int | None = None, chunk_ticks: int = 200,
+               params=None, capacity: world.Capacity | None = None,
+               checks_per_second: float | None = None,
+               progress: Callable[[int, float], None] | None = None,
+               runner: Runner | None = None) -> list[dict]:
+    """Trial records (see :data:`RECORD_FIELDS`) of ``trials`` trials, in trial order.
+
+    ``batch`` caps how many trials run at once (default: all); results are identical for any
+    batch size.
+    """
+    planner = runner.planner if runner else get_planner(planner_name, scenario.clock.dt)
+    runner = runner or Runner(planner, episode_config(scenario, checks_per_second), chunk_ticks)
+    wp = world.make_params(scenario, capacity)
+    params = planner.default_params() if params is None else params
+    ids = np.arange(first_trial, first_trial + trials)
+    batch = batch or trials
+    records: dict[int, dict] = {}
+    done_before = 0
+    for lo in range(0, trials, batch):
+        chunk = ids[lo:lo + batch]
+
+        def prog(n, t, base=done_before):
+            if progress is not None:
+                progress(base + n, t)
+
+        records.update(runner.run(wp, params, trial_keys(seed, chunk), chunk, prog))
+        done_before = len(records)
+    return [_record(i, seed, records[int(i)]) for i in ids]
+
+
+def _record(trial: int, seed: int, r: dict) -> dict:
+    return dict(trial=int(trial), seed=int(seed), success=bool(r["success"]),
+                time_s=float(r["time_s"]), collision_checks=int(r["collision_checks"]),
+                nn_lookups=int(r["nn_lookups"]), contacts=int(r["contacts"]),
+                path_length=float(r["path_length"]), restarts=int(r["restarts"]),
+                waited_ticks=int(r["waited_ticks"]), motion_checks=int(r["motion_checks"]))
+
+
+def timed(fn, *args, **kw):
+    t = time.perf_counter()
+    out = fn(*args, **kw)
+    return out, time.perf_counter() - t

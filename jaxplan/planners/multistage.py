@@ -1,0 +1,186 @@
+"""The multi-stage planner (the paper's Algorithms 2-5).
+
+Stage 1, a bidirectional RRT, finds a first path. Stage 2, an informed local search, repairs
+the path's first collision (counted from the robot) with the arc operator, then the mutate
+operator, repeatedly within the tick's budget. Stage 3, the greedy postProcess, shortens it.
+When the path has been blocked by the same obstacle for ``restart_after`` seconds, the RRT
+starts over from the robot's position.
+
+One tick (``step``) is one call of the paper's ``process(time)``: the while loop "while time
+elapsed < time" becomes a loop bounded by the tick's budget of collision checks; the local
+search stops early once the path is free (a real-time loop would idle), and postProcess's cost
+is reserved from the budget so a tick never spends more than ``budget`` checks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxplan import path as P
+from jaxplan import rrt
+from jaxplan.planners.base import Planner, PlannerStats
+from jaxplan.validity import Counters, View
+
+
+@dataclasses.dataclass(frozen=True)
+class MultiStageConfig:
+    """Static configuration (hashable: part of the compiled program)."""
+
+    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024)
+    arc_fail: str = "keep-first-if-free"  # reading of Algorithm 3's "drop new point2"
+    dt: float = 0.05  # seconds per tick (for the restart timer)
+
+
+class MultiStageParams(NamedTuple):
+    """Traced parameters: changing them never recompiles; differentiable where it makes sense."""
+
+    vicinity: chex.Array  # () half-width of the arc/mutate offset range, world units
+    restart_after: chex.Array  # () seconds blocked by the same obstacle before restarting
+
+
+class MultiStageState(NamedTuple):
+    tree: rrt.BiRRT  # the current RRT (rooted at the robot's position when it was started)
+    path: P.Path  # the current path, points[0] = robot
+    has_path: chex.Array  # () bool: the RRT has delivered a path since the last (re)start
+    blocked_by: chex.Array  # () int32 known-obstacle row that blocked the path last tick, -1
+    blocked_for: chex.Array  # () float seconds the path has been blocked by that obstacle
+    counters: Counters
+    restarts: chex.Array  # () int32
+    goal: chex.Array  # (2,)
+
+
+def default_params() -> MultiStageParams:
+    return MultiStageParams(vicinity=jnp.asarray(20.0), restart_after=jnp.asarray(1.0))
+
+
+def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
+    """The multi-stage planner as a :class:`Planner` bundle."""
+
+    def init(params, key, robot, goal, view):
+        del params, key, view
+        chex.assert_shape([robot, goal], (2,))
+        return MultiStageState(
+            tree=rrt.birrt_init(robot, goal, cfg.rrt),
+            path=P.make_path(robot[None], 1, cfg.rrt.path_capacity),
+            has_path=jnp.zeros((), bool),
+            blocked_by=jnp.full((), -1, jnp.int32),
+            blocked_for=jnp.zeros((), robot.dtype),
+            counters=Counters.zero(),
+            restarts=jnp.zeros((), jnp.int32),
+            goal=goal,
+        )
+
+    def step(params, state, view, key, budget):
+        k_rrt, k_ls = jax.random.split(key)
+        state, used, first = _check_and_maybe_restart(cfg, params, state, view)
+        state, used, first = _rrt_stage(cfg, state, view, k_rrt, budget, used, first)
+        state, used = _local_search(cfg, params, state, view, k_ls, budget, used, first)
+        return _post_process(state, view)
+
+    def plan(state):
+        return state.path, state.has_path
+
+    def moved(params, state, path):
+        del params
+        # The RRT's start tree stays where it was started; only the path follows the robot.
+        return state._replace(path=path)
+
+    def stats(state):
+        return PlannerStats(state.counters, state.restarts)
+
+    def visual(state):
+        t = state.tree
+        return {"trees": [(t.start.nodes, t.start.parent, t.start.count),
+                          (t.goal.nodes, t.goal.parent, t.goal.count)]}
+
+    return Planner("multistage", init, step, plan, moved, stats, default_params, visual)
+
+
+def _check_and_maybe_restart(cfg, params, state, view):
+    """Tick start: is the path blocked, by which obstacle, for how long; restart if stuck."""
+    idx, obstacle, checks = P.first_collision(state.path, view)
+    checks = jnp.where(state.has_path, checks, 0)
+    blocked = state.has_path & (idx >= 0)
+    same = blocked & (obstacle == state.blocked_by)
+    blocked_for = jnp.where(same, state.blocked_for + cfg.dt, 0.0)
+    blocked_by = jnp.where(blocked, obstacle, -1)
+    restart = same & (blocked_for >= params.restart_after - 1e-6)
+    robot = state.path.points[0]
+    fresh = rrt.birrt_init(robot, state.goal, cfg.rrt)
+    state = MultiStageState(
+        tree=jax.tree.map(lambda a, b: jnp.where(restart, a, b), fresh, state.tree),
+        path=jax.tree.map(lambda a, b: jnp.where(restart, a, b),
+                          P.make_path(robot[None], 1, cfg.rrt.path_capacity), state.path),
+        has_path=state.has_path & ~restart,
+        blocked_by=jnp.where(restart, -1, blocked_by).astype(jnp.int32),
+        blocked_for=jnp.where(restart, 0.0, blocked_for).astype(state.blocked_for.dtype),
+        counters=state.counters.add(checks=checks),
+        restarts=state.restarts + restart.astype(jnp.int32),
+        goal=state.goal,
+    )
+    return state, checks, jnp.where(blocked & ~restart, idx, -1)
+
+
+def _rrt_stage(cfg, state, view, key, budget, used, first):
+    """Grow the RRT (if no path yet) with what is left of the budget; take its path.
+
+    A path taken from the tree this tick is checked once (its older edges may now be cut by
+    movers) so the local search knows where to start.
+    """
+    allowance = jnp.where(state.has_path, 0, budget - used)
+    tree, c = rrt.grow(state.tree, view, key, allowance.astype(jnp.int32), cfg.rrt)
+    got, ok = rrt.extract_path(tree, cfg.rrt)
+    take = ~state.has_path & tree.connected & ok
+    # A merged tree whose path does not fit the path capacity cannot be used, and a full tree
+    # cannot grow: start the RRT over (counted as a restart).
+    full = (tree.start.count >= cfg.rrt.capacity) | (tree.goal.count >= cfg.rrt.capacity)
+    over = ~state.has_path & ((tree.connected & ~ok) | (~tree.connected & full))
+    fresh = rrt.birrt_init(state.path.points[0], state.goal, cfg.rrt)
+    tree = jax.tree.map(lambda a, b: jnp.where(over, a, b), fresh, tree)
+    new_first, _, c_first = P.first_collision(got, view)
+    c_first = jnp.where(take, c_first, 0)
+    state = state._replace(
+        tree=tree,
+        path=jax.tree.map(lambda a, b: jnp.where(take, a, b), got, state.path),
+        has_path=state.has_path | take,
+        counters=state.counters.add(c.checks + c_first, c.nn),
+        restarts=state.restarts + over.astype(jnp.int32),
+    )
+    return state, used + c.checks + c_first, jnp.where(take, new_first, first)
+
+
+def _local_search(cfg, params, state, view, key, budget, used, first):
+    """Algorithm 2's navigation phase: arc then mutate on the first collision, repeatedly."""
+
+    def cost_bound(path):
+        # one arc (3) + one mutate (2) + re-check (length - 1) + postProcess reserve (length)
+        return 5 + 2 * (path.length + 2)
+
+    def cond(carry):
+        path, used, _, first, _ = carry
+        return state.has_path & (first >= 0) & (used + cost_bound(path) <= budget)
+
+    def body(carry):
+        path, used, key, first, checks = carry
+        key, k_arc, k_mut = jax.random.split(key, 3)
+        path, _, c_arc = P.arc(path, first, view, k_arc, params.vicinity, cfg.arc_fail)
+        path, _, c_mut = P.mutate(path, first, view, k_mut, params.vicinity)
+        first, _, c_chk = P.first_collision(path, view)
+        c = c_arc + c_mut + c_chk
+        return path, used + c, key, first, checks + c
+
+    path, used, _, _, checks = jax.lax.while_loop(
+        cond, body, (state.path, used, key, first, jnp.zeros((), jnp.int32)))
+    return state._replace(path=path, counters=state.counters.add(checks=checks)), used
+
+
+def _post_process(state, view):
+    path, checks = P.post_process(state.path, view)
+    checks = jnp.where(state.has_path, checks, 0)
+    path = jax.tree.map(lambda a, b: jnp.where(state.has_path, a, b), path, state.path)
+    return state._replace(path=path, counters=state.counters.add(checks=checks))
