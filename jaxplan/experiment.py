@@ -77,7 +77,7 @@ class Runner:
                 rows = np.nonzero(live)[0]
                 pad = np.nonzero(~live)[0][: size - n_live]  # finished rows: no-ops
                 take = np.concatenate([rows, pad])
-                state = jax.tree.map(lambda a: a[take], state)
+                state = jax.tree.map(lambda a, take=take: a[take], state)
                 keys, ids = keys[take], ids[take]
                 live = np.concatenate([np.ones(n_live, bool), np.zeros(len(pad), bool)])
         return out

@@ -5,6 +5,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import chex
+import jax
+import jax.numpy as jnp
+
+from jaxplan import validity
 
 
 class Path(NamedTuple):
@@ -16,3 +20,285 @@ class Path(NamedTuple):
 
     points: chex.Array  # (P, 2)
     length: chex.Array  # () int32, number of valid points (>= 1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Path operators. Everything below is a pure function of ONE path (the caller vmaps over
+# trials); nothing is jitted here. Capacity is the static leading dimension P of
+# ``points``; insertion and deletion are masked gathers, never scatters. All geometry goes
+# through :mod:`jaxplan.validity`, and every function that tests segments returns the number
+# of collision checks a sequential implementation would have made.
+# ---------------------------------------------------------------------------------------------
+
+FAIL_MODES = ("keep-first-if-free", "keep-first", "discard")
+
+
+def _check_path(path: Path) -> int:
+    chex.assert_rank(path.points, 2)
+    chex.assert_axis_dimension(path.points, 1, 2)
+    chex.assert_rank(path.length, 0)
+    if path.points.shape[0] < 2:
+        raise ValueError("a Path needs a capacity of at least 2")
+    return path.points.shape[0]
+
+
+def _i32(x) -> chex.Array:
+    return jnp.asarray(x, jnp.int32)
+
+
+def _safe_norm(d: chex.Array) -> chex.Array:
+    """Euclidean norm over the last axis with a finite gradient at zero (double ``where``)."""
+    d2 = jnp.sum(d * d, axis=-1)
+    pos = d2 > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, d2, 1.0)), 0.0)
+
+
+def _inside(view: validity.View, p: chex.Array) -> chex.Array:
+    """Whether ``p (2,)`` lies in the closed map rectangle ``[0, W] x [0, H]`` (not a check)."""
+    return jnp.all((p >= 0) & (p <= view.bounds))
+
+
+def make_path(points: chex.Array, length, capacity: int) -> Path:
+    """A :class:`Path` of static ``capacity`` from ``points (K, 2)`` of which ``length`` are valid.
+
+    ``length`` (traced or not) is clipped to ``[1, K]``; rows from ``length`` on are filled with
+    the last valid point. ``K`` must not exceed ``capacity`` (checked at trace time).
+    """
+    points = jnp.asarray(points)
+    if not jnp.issubdtype(points.dtype, jnp.floating):
+        points = points.astype(jnp.float32)
+    chex.assert_rank(points, 2)
+    chex.assert_axis_dimension(points, 1, 2)
+    k = points.shape[0]
+    if k < 1 or k > capacity:
+        raise ValueError(f"make_path: {k} input rows do not fit capacity {capacity}")
+    length = jnp.clip(_i32(length), 1, k)
+    idx = jnp.minimum(jnp.arange(capacity), length - 1)
+    return Path(jnp.take(points, idx, axis=0), length)
+
+
+def segment_ends(path: Path) -> tuple[chex.Array, chex.Array, chex.Array]:
+    """``(a, b, valid)``: segment ``i`` runs ``a[i] -> b[i]``; ``valid[i]`` iff ``i < length-1``.
+
+    Shapes ``(P-1, 2), (P-1, 2), (P-1,)``.
+    """
+    p = _check_path(path)
+    valid = jnp.arange(p - 1) < path.length - 1
+    return path.points[:-1], path.points[1:], valid
+
+
+def path_cost(path: Path) -> chex.Array:
+    """Sum of the valid segments' lengths (the paper's evaluation). Differentiable."""
+    a, b, valid = segment_ends(path)
+    return jnp.sum(jnp.where(valid, _safe_norm(b - a), 0.0))
+
+
+def first_collision(path: Path, view: validity.View
+                    ) -> tuple[chex.Array, chex.Array, chex.Array]:
+    """The first colliding segment counted from the robot.
+
+    All segments are tested at once (vectorised), but the checks are counted as a sequential
+    scan from the robot that stops at the first collision would count them.
+
+    Returns:
+      ``(index, obstacle, checks)``, int32 scalars: ``index`` of the first colliding segment
+      (``-1`` if the path is free); ``obstacle`` the known-obstacle row it touches first
+      along that segment (:func:`validity.segment_contact`; ``-1`` if free); ``checks`` is
+      ``index + 1`` if colliding, else ``length - 1``.
+    """
+    a, b, valid = segment_ends(path)
+    hit = ~validity.segments_free(view, a, b) & valid
+    any_hit = jnp.any(hit)
+    first = jnp.argmax(hit).astype(jnp.int32)
+    _, box = validity.segment_contact(view, a[first], b[first])
+    index = jnp.where(any_hit, first, -1)
+    obstacle = jnp.where(any_hit, box, -1).astype(jnp.int32)
+    checks = jnp.where(any_hit, first + 1, path.length - 1)
+    return index, obstacle, _i32(checks)
+
+
+def insert_points(path: Path, after, new: chex.Array, n) -> Path:
+    """Insert the first ``n`` (0, 1 or 2) rows of ``new (2, 2)`` after index ``after``.
+
+    The result holds ``points[:after+1] + new[:n] + points[after+1:length]``. It is a no-op
+    when ``length + n`` would exceed the capacity or when ``after`` is not in
+    ``[0, length - 1]`` (inserting after the last point appends past the goal; callers insert
+    with ``after <= length - 2``).
+    """
+    p = _check_path(path)
+    chex.assert_shape(new, (2, 2))
+    after, n = _i32(after), jnp.clip(_i32(n), 0, 2)
+    ok = (path.length + n <= p) & (after >= 0) & (after < path.length)
+    n = jnp.where(ok, n, 0)
+    length = path.length + n
+    j = jnp.minimum(jnp.arange(p), length - 1)  # padding repeats the last valid row
+    k = j - after - 1  # position inside the inserted block
+    src = jnp.where(j <= after, j, jnp.where(k < n, p + k, j - n))
+    pool = jnp.concatenate([path.points, new.astype(path.points.dtype)], axis=0)
+    return Path(jnp.take(pool, jnp.clip(src, 0, p + 1), axis=0), length)
+
+
+def delete_point(path: Path, index) -> Path:
+    """Remove ``points[index]``. No-op unless ``0 <= index < length`` and ``length >= 2``."""
+    p = _check_path(path)
+    index = _i32(index)
+    ok = (index >= 0) & (index < path.length) & (path.length >= 2)
+    length = jnp.where(ok, path.length - 1, path.length)
+    j = jnp.minimum(jnp.arange(p), length - 1)
+    src = jnp.where(ok & (j >= index), j + 1, j)
+    return Path(jnp.take(path.points, jnp.clip(src, 0, p - 1), axis=0), length)
+
+
+def arc(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity,
+        fail_mode: str = "keep-first-if-free"
+        ) -> tuple[Path, chex.Array, chex.Array]:
+    """The arc operator (the paper's Algorithm 3) on the colliding segment ``first_col``.
+
+    Draws ``u = jax.random.uniform(key, (2,), minval=-1, maxval=1)`` (one draw: cheaper to
+    compile than a split and two draws), ``dev = vicinity * u[0]`` (reparameterised:
+    ``d dev / d vicinity = u[0]``) and the axis, x iff ``u[1] < 0`` (probability 1/2); with
+    ``point1, point2`` the ends of segment ``first_col``, ``newPoint_i = point_i + dev e_axis``. The segments ``point1-newPoint1``,
+    ``newPoint1-newPoint2``, ``newPoint2-point2`` are tested in this order; the checks are
+    counted as a sequential test stopping at the first failure (1 to 3).
+
+    If all three are free, both new points are inserted between ``point1`` and ``point2`` and
+    the arc is ``accepted``. Otherwise ``fail_mode`` (static) reads the paper's "drop new
+    point2":
+
+    * ``"keep-first-if-free"`` (default): insert ``newPoint1`` alone if ``point1-newPoint1``
+      is free (it was checked first, so no extra check);
+    * ``"keep-first"``: insert ``newPoint1`` regardless;
+    * ``"discard"``: leave the path unchanged.
+
+    ``accepted`` is True only when the whole arc was inserted; with the keep-first modes the
+    path may change (length + 1) while ``accepted`` is False. Nothing changes and no check is
+    made when ``first_col`` is not a segment (e.g. -1), a new point lies outside the map
+    ``[0, W] x [0, H]``, or the capacity cannot take two more points.
+    """
+    if fail_mode not in FAIL_MODES:
+        raise ValueError(f"arc: fail_mode must be one of {FAIL_MODES}, got {fail_mode!r}")
+    p = _check_path(path)
+    dtype = path.points.dtype
+    first_col = _i32(first_col)
+    u = jax.random.uniform(key, (2,), dtype, -1.0, 1.0)
+    dev = jnp.asarray(vicinity, dtype) * u[0]
+    along_x = u[1] < 0
+    offset = dev * jnp.where(along_x, jnp.array([1.0, 0.0], dtype), jnp.array([0.0, 1.0], dtype))
+    i = jnp.clip(first_col, 0, p - 2)
+    point1, point2 = path.points[i], path.points[i + 1]
+    new1, new2 = point1 + offset, point2 + offset
+    possible = ((first_col >= 0) & (first_col <= path.length - 2) & (path.length + 2 <= p)
+                & _inside(view, new1) & _inside(view, new2))
+    free = validity.segments_free(view, jnp.stack([point1, new1, new2]),
+                                  jnp.stack([new1, new2, point2]))
+    s1, s12 = free[0], free[0] & free[1]
+    full = possible & s12 & free[2]
+    checks = jnp.where(possible, 1 + s1.astype(jnp.int32) + s12.astype(jnp.int32), 0)
+    if fail_mode == "keep-first-if-free":
+        one = possible & ~full & s1
+    elif fail_mode == "keep-first":
+        one = possible & ~full
+    else:
+        one = jnp.zeros((), bool)
+    n = jnp.where(full, 2, jnp.where(one, 1, 0))
+    out = insert_points(path, i, jnp.stack([new1, new2]), n)
+    return out, full, _i32(checks)
+
+
+def mutate(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity
+           ) -> tuple[Path, chex.Array, chex.Array]:
+    """The mutation operator (the paper's Algorithm 4) around the colliding segment.
+
+    Moves one point by ``vicinity * U(-1, 1)`` independently in x and y (one ``uniform`` of
+    shape ``(2,)`` from ``key``). The point is ``path[first_col]`` (the start of the colliding
+    segment, as in the paper) except when ``first_col == 0``: ``path[0]`` is the robot and
+    cannot move, so ``path[1]`` is mutated instead, unless it is the goal (then nothing
+    happens). The move is accepted only if the moved point is in the map and the segments
+    before and after it are both free (tested in this order: 1 or 2 checks). Otherwise the
+    path is unchanged. No check is made when there is nothing to mutate (``first_col`` not a
+    segment, the candidate is the goal) or the moved point leaves the map.
+    """
+    p = _check_path(path)
+    dtype = path.points.dtype
+    first_col = _i32(first_col)
+    idx = jnp.where(first_col == 0, 1, first_col)
+    possible = (first_col >= 0) & (first_col <= path.length - 2) & (idx <= path.length - 2)
+    j = jnp.clip(idx, 1, p - 2)
+    delta = jnp.asarray(vicinity, dtype) * jax.random.uniform(key, (2,), dtype, -1.0, 1.0)
+    moved = path.points[j] + delta
+    possible &= _inside(view, moved)
+    free = validity.segments_free(view, jnp.stack([path.points[j - 1], moved]),
+                                  jnp.stack([moved, path.points[j + 1]]))
+    accepted = possible & free[0] & free[1]
+    checks = jnp.where(possible, 1 + free[0].astype(jnp.int32), 0)
+    rows = (jnp.arange(p) == j)[:, None] & accepted
+    return Path(jnp.where(rows, moved, path.points), path.length), accepted, _i32(checks)
+
+
+def post_process(path: Path, view: validity.View) -> tuple[Path, chex.Array]:
+    """The greedy shortcut heuristic (the paper's Algorithm 5), exactly::
+
+        i = 0
+        while i < length - 2:
+            if segment path[i] -> path[i+2] is free: delete path[i+1]   # and re-test i
+            else: i += 1
+
+    Each test is one check. Every iteration lowers ``length - 2 - i`` by one, so the loop is a
+    ``fori_loop`` of static ``P - 2`` steps with inactive steps masked (reverse-mode
+    differentiable, unlike a ``while_loop``). The path never gets longer (triangle inequality)
+    and every segment it creates was tested free.
+    """
+    p = _check_path(path)
+    if p < 3:
+        return path, _i32(0)
+
+    def body(_, state):
+        pth, i, checks = state
+        active = i < pth.length - 2
+        k = jnp.clip(i, 0, p - 3)
+        free = validity.segment_free(view, pth.points[k], pth.points[k + 2])
+        shortcut = active & free
+        pth = delete_point(pth, jnp.where(shortcut, k + 1, -1))
+        return pth, i + (active & ~free), checks + active
+
+    out, _, checks = jax.lax.fori_loop(0, p - 2, body, (path, _i32(0), _i32(0)))
+    return out, checks
+
+
+def advance(path: Path, view: validity.View, distance, max_segments: int = 4
+            ) -> tuple[Path, chex.Array, chex.Array]:
+    """Move the robot (``path[0]``) up to ``distance`` along the path.
+
+    At most ``max_segments`` (static) segments are visited. Before traversing a segment the
+    robot checks it (1 check) and stops at its start if it is not free, so it never moves into
+    a segment known to collide. Reached points are removed, so ``path[0]`` is always the
+    robot's position; a partly traversed segment leaves the robot on it. Reaching the goal
+    leaves ``length == 1`` with ``points[0]`` the goal.
+
+    Returns ``(path, moved, checks)``: the distance actually moved and the checks made (the
+    caller reports them separately from the planner's).
+    """
+    p = _check_path(path)
+    dtype = path.points.dtype
+
+    def body(_, state):
+        pth, left, moved, checks, stopped = state
+        active = ~stopped & (pth.length >= 2) & (left > 0)
+        a, b = pth.points[0], pth.points[1]
+        free = validity.segment_free(view, a, b)
+        go = active & free
+        seg = _safe_norm(b - a)
+        whole = go & (left >= seg)
+        part = go & ~whole
+        t = jnp.where(part, left / jnp.where(seg > 0, seg, 1.0), 0.0)
+        head = jnp.where(part, a + t * (b - a), a)
+        pts = jnp.where((jnp.arange(p) == 0)[:, None], head, pth.points)
+        pth = delete_point(Path(pts, pth.length), jnp.where(whole, 0, -1))
+        step = jnp.where(whole, seg, jnp.where(part, left, 0.0))
+        return (pth, left - step, moved + step, checks + active,
+                stopped | (active & ~free) | part)
+
+    left = jnp.maximum(jnp.asarray(distance, dtype), 0.0)
+    state = (path, left, jnp.zeros((), dtype), _i32(0), jnp.zeros((), bool))
+    out, _, moved, checks, _ = jax.lax.fori_loop(0, max_segments, body, state)
+    return out, moved, checks

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from jaxplan import path as P
 from jaxplan import rrt
 from jaxplan.planners.base import Planner, PlannerStats
-from jaxplan.validity import Counters, View
+from jaxplan.validity import Counters
 
 
 @dataclasses.dataclass(frozen=True)
