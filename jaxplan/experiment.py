@@ -4,10 +4,11 @@ Trial ``i`` draws every random number from ``jax.random.fold_in(jax.random.key(s
 its record does not depend on the batch size, the chunking or which trials run beside it.
 
 A vmapped while loop runs until its slowest member ends, and a failed trial runs to the
-cutoff (6,000 ticks). Trials therefore run in chunks of ``chunk_ticks`` ticks; after each
-chunk the finished ones are retired and, once at most half the batch is still running, the
-survivors are compacted into a batch of the next power of two (a handful of compiled sizes,
-kept in JAX's persistent compilation cache).
+cutoff (6,000 ticks). Trials therefore run in chunks of ``chunk_ticks`` ticks in a fixed number
+of slots; after each chunk the finished trials are retired and their slots refilled with
+pending trials (same compiled program). When nothing is pending and at most half the slots
+are live, the survivors are compacted into a batch of the next power of two (a handful of
+compiled sizes, kept in JAX's persistent compilation cache).
 """
 
 from __future__ import annotations
@@ -52,35 +53,62 @@ class Runner:
             in_axes=(None, None, 0, 0)))
 
     def run(self, wp: world.WorldParams, params, keys: jax.Array, trial_ids: np.ndarray,
-            progress: Callable[[int, float], None] | None = None, retire: bool = True
-            ) -> dict[int, dict]:
-        """Run the trials with these keys to completion; returns raw per-trial results."""
-        state = self._init(wp, params, keys)
-        ids = np.asarray(trial_ids)
+            progress: Callable[[int, float], None] | None = None, batch: int | None = None,
+            compact: bool = True) -> dict[int, dict]:
+        """Run the trials with these keys to completion; returns raw per-trial results.
+
+        At most ``batch`` trials run at once, in slots: a slot whose trial finished takes the
+        next pending trial (same compiled program). Once nothing is pending and at most half
+        the slots are live, ``compact`` moves the survivors into a smaller power-of-two batch.
+        """
+        ids_all = np.asarray(trial_ids)
+        n = len(ids_all)
+        size = min(batch or n, n)
+        slot_ids = ids_all[:size].copy()
+        slot_keys = keys[:size]
+        pending = list(range(size, n))
+        state = self._init(wp, params, slot_keys)
         out: dict[int, dict] = {}
-        live = np.ones(len(ids), bool)  # rows whose result is not yet collected
+        live = np.ones(size, bool)
         while live.any():
-            state = self._run(wp, params, state, keys)
+            state = self._run(wp, params, state, slot_keys)
             done = np.asarray(state.done)
             newly = done & live
             if newly.any():
                 rows = np.nonzero(newly)[0]
                 got = jax.device_get(_extract(self.planner, state, rows))
                 for j, r in enumerate(rows):
-                    out[int(ids[r])] = {k: v[j] for k, v in got.items()}
+                    out[int(slot_ids[r])] = {k: v[j] for k, v in got.items()}
                 live &= ~done
             if progress is not None:
                 progress(len(out), float(np.max(np.asarray(state.world.time))))
+            free = np.nonzero(~live)[0][: len(pending)]
+            if len(free):
+                take, pending = pending[: len(free)], pending[len(free):]
+                slot_ids[free] = ids_all[take]
+                slot_keys = slot_keys.at[free].set(keys[np.asarray(take)])
+                fresh = self._init(wp, params, slot_keys)
+                refill = np.zeros(size, bool)
+                refill[free] = True
+                state = _where_rows(jnp.asarray(refill), fresh, state)
+                live |= refill
             n_live = int(live.sum())
-            if retire and 0 < n_live <= len(ids) // 2:
-                size = 1 << (n_live - 1).bit_length()
+            if compact and not pending and 0 < n_live <= len(live) // 2:
+                new_size = 1 << (n_live - 1).bit_length()
                 rows = np.nonzero(live)[0]
-                pad = np.nonzero(~live)[0][: size - n_live]  # finished rows: no-ops
+                pad = np.nonzero(~live)[0][: new_size - n_live]  # finished rows: no-ops
                 take = np.concatenate([rows, pad])
                 state = jax.tree.map(lambda a, take=take: a[take], state)
-                keys, ids = keys[take], ids[take]
+                slot_keys, slot_ids = slot_keys[take], slot_ids[take]
                 live = np.concatenate([np.ones(n_live, bool), np.zeros(len(pad), bool)])
         return out
+
+
+def _where_rows(rows: jax.Array, a, b):
+    """Per-row select between two batched pytrees."""
+    def sel(x, y):
+        return jnp.where(rows.reshape(rows.shape + (1,) * (x.ndim - 1)), x, y)
+    return jax.tree.map(sel, a, b)
 
 
 def _extract(planner: Planner, state: episode.EpisodeState, rows: np.ndarray) -> dict:
@@ -103,29 +131,19 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
                params=None, capacity: world.Capacity | None = None,
                checks_per_second: float | None = None,
                progress: Callable[[int, float], None] | None = None,
-               runner: Runner | None = None) -> list[dict]:
+               runner: Runner | None = None, compact: bool = True) -> list[dict]:
     """Trial records (see :data:`RECORD_FIELDS`) of ``trials`` trials, in trial order.
 
     ``batch`` caps how many trials run at once (default: all); results are identical for any
-    batch size.
+    batch size, chunking or compaction.
     """
     planner = runner.planner if runner else get_planner(planner_name, scenario.clock.dt)
     runner = runner or Runner(planner, episode_config(scenario, checks_per_second), chunk_ticks)
     wp = world.make_params(scenario, capacity)
     params = planner.default_params() if params is None else params
     ids = np.arange(first_trial, first_trial + trials)
-    batch = batch or trials
-    records: dict[int, dict] = {}
-    done_before = 0
-    for lo in range(0, trials, batch):
-        chunk = ids[lo:lo + batch]
-
-        def prog(n, t, base=done_before):
-            if progress is not None:
-                progress(base + n, t)
-
-        records.update(runner.run(wp, params, trial_keys(seed, chunk), chunk, prog))
-        done_before = len(records)
+    records = runner.run(wp, params, trial_keys(seed, ids), ids, progress, batch=batch,
+                         compact=compact)
     return [_record(i, seed, records[int(i)]) for i in ids]
 
 

@@ -157,9 +157,10 @@ def arc(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity,
     Draws ``u = jax.random.uniform(key, (2,), minval=-1, maxval=1)`` (one draw: cheaper to
     compile than a split and two draws), ``dev = vicinity * u[0]`` (reparameterised:
     ``d dev / d vicinity = u[0]``) and the axis, x iff ``u[1] < 0`` (probability 1/2); with
-    ``point1, point2`` the ends of segment ``first_col``, ``newPoint_i = point_i + dev e_axis``. The segments ``point1-newPoint1``,
-    ``newPoint1-newPoint2``, ``newPoint2-point2`` are tested in this order; the checks are
-    counted as a sequential test stopping at the first failure (1 to 3).
+    ``point1, point2`` the ends of segment ``first_col``, ``newPoint_i = point_i + dev e_axis``.
+    The segments ``point1-newPoint1``, ``newPoint1-newPoint2``, ``newPoint2-point2`` are
+    tested in this order; the checks are counted as a sequential test stopping at the first
+    failure (1 to 3).
 
     If all three are free, both new points are inserted between ``point1`` and ``point2`` and
     the arc is ``accepted``. Otherwise ``fail_mode`` (static) reads the paper's "drop new

@@ -1,0 +1,300 @@
+"""The bidirectional RRT of Barriga, Solar & Araya-Lopez (the multi-stage planner's first stage).
+
+Two trees, rooted at the robot and at the goal, are grown toward the same random sample in
+every iteration; when both EXTENDs reach the sample the trees are merged through it
+(Kuffner & LaValle's RRT-Connect bookkeeping with the paper's departures, see
+``docs/planners.md``, section "RRT"). A blocked EXTEND adds the midpoint between the nearest
+node and the first contact with the obstacles.
+
+Everything here is written for one trial; vmap over trials at the caller. Nothing is jitted.
+All geometry goes through :mod:`jaxplan.validity`, which defines the unit costs: one EXTEND
+is one nearest-neighbour lookup plus at most one collision check.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxplan import validity
+from jaxplan.path import Path
+from jaxplan.validity import Counters, View
+
+# EXTEND statuses.
+TRAPPED = 0
+ADVANCED = 1
+REACHED = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class RRTConfig:
+    """Static configuration (hashable: pass it as a static argument)."""
+
+    capacity: int = 512  # nodes per tree
+    goal_bias: float = 0.05  # probability the sample is the goal (tried on both trees)
+    max_step: float = float("inf")  # EXTEND advances at most this far toward the sample
+    min_advance: float = 1.0  # a blocked EXTEND adds the midpoint only if it advances this far
+    path_capacity: int = 64  # capacity of extracted paths
+
+
+class Tree(NamedTuple):
+    """A fixed-capacity tree; rows at and after ``count`` are unused."""
+
+    nodes: chex.Array  # (N, 2) positions; unused rows hold the root
+    parent: chex.Array  # (N,) int32 parent index, -1 for the root and unused rows
+    count: chex.Array  # () int32 number of nodes in use (>= 1)
+
+
+class BiRRT(NamedTuple):
+    """The two trees of the bidirectional RRT."""
+
+    start: Tree  # rooted at the robot (node 0)
+    goal: Tree  # rooted at the goal (node 0)
+    connected: chex.Array  # () bool: the trees have merged
+    bridge: chex.Array  # (2,) int32 shared node's index in start and goal tree (-1 until then)
+
+
+# --------------------------------------------------------------------------------------------
+# Trees
+
+
+def _assert_tree(tree: Tree) -> None:
+    n = tree.nodes.shape[0]
+    chex.assert_shape(tree.nodes, (n, 2))
+    chex.assert_shape(tree.parent, (n,))
+    chex.assert_shape(tree.count, ())
+
+
+def tree_init(root: chex.Array, capacity: int) -> Tree:
+    """A tree holding only ``root (2,)``, with room for ``capacity`` nodes."""
+    chex.assert_shape(root, (2,))
+    if capacity < 1:
+        raise ValueError(f"capacity must be >= 1, got {capacity}")
+    root = jnp.asarray(root)
+    return Tree(nodes=jnp.broadcast_to(root, (capacity, 2)),
+                parent=jnp.full((capacity,), -1, jnp.int32),
+                count=jnp.ones((), jnp.int32))
+
+
+def nearest(tree: Tree, q: chex.Array) -> chex.Array:
+    """Index ``() int32`` of the node nearest to ``q (2,)`` (Euclidean; ties: lowest index).
+
+    One nearest-neighbour lookup; the caller counts it.
+    """
+    chex.assert_shape(q, (2,))
+    _assert_tree(tree)
+    n = tree.nodes.shape[0]
+    # Per-axis arithmetic and two masked reductions: a sum over the size-2 axis and argmin
+    # are each several times slower inside vmapped loops on CPU (measured: 31 -> 6 us per
+    # lookup over 1024 nodes at batch 16).
+    d2 = jnp.square(tree.nodes[:, 0] - q[0]) + jnp.square(tree.nodes[:, 1] - q[1])
+    d2 = jnp.where(jnp.arange(n) < tree.count, d2, jnp.finfo(d2.dtype).max)
+    best = jnp.min(d2)
+    return jnp.min(jnp.where(d2 == best, jnp.arange(n, dtype=jnp.int32), n)).astype(jnp.int32)
+
+
+def add_node(tree: Tree, q: chex.Array, parent: chex.Array) -> tuple[Tree, chex.Array]:
+    """Append ``q (2,)`` with parent index ``parent``. Returns ``(tree, index)``.
+
+    When the tree is full the index is -1 and the tree is unchanged.
+    """
+    chex.assert_shape(q, (2,))
+    _assert_tree(tree)
+    n = tree.nodes.shape[0]
+    ok = tree.count < n
+    at = (jnp.arange(n) == tree.count) & ok
+    nodes = jnp.where(at[:, None], q.astype(tree.nodes.dtype), tree.nodes)
+    par = jnp.where(at, jnp.asarray(parent, jnp.int32), tree.parent)
+    index = jnp.where(ok, tree.count, -1).astype(jnp.int32)
+    return Tree(nodes, par, tree.count + ok.astype(jnp.int32)), index
+
+
+def _maybe_add(tree: Tree, q: chex.Array, parent: chex.Array, do: chex.Array
+               ) -> tuple[Tree, chex.Array]:
+    """:func:`add_node` when ``do`` (traced bool), else the tree unchanged and index -1."""
+    new, index = add_node(tree, q, parent)
+    tree = jax.tree_util.tree_map(lambda a, b: jnp.where(do, a, b), new, tree)
+    return tree, jnp.where(do, index, -1)
+
+
+def extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig
+           ) -> tuple[Tree, chex.Array, chex.Array, Counters]:
+    """EXTEND(T, q) with the paper's blocked-midpoint rule.
+
+    Returns ``(tree, status, new_index, counters)``: ``status`` one of TRAPPED / ADVANCED /
+    REACHED (``() int32``); ``new_index`` the index of the node added (or of the existing node
+    equal to ``q`` on a degenerate REACHED), -1 when TRAPPED; ``counters`` the work done
+    (1 nearest-neighbour lookup, 1 collision check unless ``q`` coincides with its nearest node).
+    """
+    chex.assert_shape(q, (2,))
+    q = jnp.asarray(q, tree.nodes.dtype)
+    near = nearest(tree, q)
+    q_near = tree.nodes[near]
+    diff = q - q_near
+    dist = jnp.sqrt(jnp.sum(jnp.square(diff)))
+    degenerate = dist == 0
+    whole = dist <= cfg.max_step  # the step reaches q
+    scale = jnp.minimum(1.0, cfg.max_step / jnp.where(degenerate, 1.0, dist))
+    target = jnp.where(whole, q, q_near + scale * diff)
+    target = jnp.clip(target, 0.0, view.bounds)  # rounding of the convex combination
+
+    t, box = validity.segment_contact(view, q_near, target)
+    free = box < 0
+    half = 0.5 * t
+    mid = jnp.clip(q_near + half * (target - q_near), 0.0, view.bounds)
+    advance = jnp.sqrt(jnp.sum(jnp.square(mid - q_near)))
+    mid_ok = (advance >= cfg.min_advance) & (advance > 0)
+
+    point = jnp.where(free, target, mid)
+    do_add = ~degenerate & (free | mid_ok)
+    tree, index = _maybe_add(tree, point, near, do_add)
+    added = index >= 0
+
+    reached = free & jnp.all(point == q)  # exactly the sample (not only its direction)
+    status = jnp.where(added, jnp.where(reached, REACHED, ADVANCED), TRAPPED)
+    status = jnp.where(degenerate, REACHED, status).astype(jnp.int32)
+    new_index = jnp.where(degenerate, near, index).astype(jnp.int32)
+    counters = Counters.zero().add(checks=(~degenerate).astype(jnp.int32), nn=1)
+    return tree, status, new_index, counters
+
+
+def branch_to_root(tree: Tree, index: chex.Array, max_len: int
+                   ) -> tuple[chex.Array, chex.Array]:
+    """The branch from node ``index`` up to the root.
+
+    Returns ``(points, length)``: ``points (max_len, 2)`` holds the first
+    ``min(length, max_len)`` nodes of the branch, ``points[0] = nodes[index]`` and, when it fits,
+    ``points[length - 1]`` the root; later rows repeat the last stored point. ``length () int32``
+    is the number of nodes on the whole branch (index and root included), which exceeds
+    ``max_len`` when it does not fit; 0 when ``index`` is -1 (then ``points`` holds the root).
+    """
+    _assert_tree(tree)
+    index = jnp.asarray(index, jnp.int32)
+    chex.assert_shape(index, ())
+    n = tree.nodes.shape[0]
+
+    def step(carry, _):
+        cur, last, k = carry
+        valid = cur >= 0
+        safe = jnp.maximum(cur, 0)
+        p = jnp.where(valid, tree.nodes[safe], last)
+        nxt = jnp.where(valid, tree.parent[safe], -1)
+        return (nxt, p, k + valid.astype(jnp.int32)), p
+
+    init = (index, tree.nodes[0], jnp.zeros((), jnp.int32))
+    (cur, _, stored), points = jax.lax.scan(step, init, None, length=max_len)
+
+    # The rest of the branch, if any: counted only (a tree is acyclic, so at most n steps).
+    def cond(c):
+        cur, k = c
+        return (cur >= 0) & (k < n)
+
+    def body(c):
+        cur, k = c
+        return tree.parent[cur], k + 1
+
+    _, length = jax.lax.while_loop(cond, body, (cur, stored))
+    return points, length
+
+
+# --------------------------------------------------------------------------------------------
+# Bidirectional RRT
+
+
+def birrt_init(start: chex.Array, goal: chex.Array, cfg: RRTConfig) -> BiRRT:
+    """Two one-node trees at ``start (2,)`` and ``goal (2,)``.
+
+    Already connected (bridge (0, 0)) when start and goal coincide.
+    """
+    chex.assert_shape([start, goal], (2,))
+    start = jnp.asarray(start)
+    goal = jnp.asarray(goal, start.dtype)
+    same = jnp.all(start == goal)
+    return BiRRT(start=tree_init(start, cfg.capacity), goal=tree_init(goal, cfg.capacity),
+                 connected=same,
+                 bridge=jnp.where(same, jnp.zeros((2,), jnp.int32), jnp.full((2,), -1, jnp.int32)))
+
+
+def _sample(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig) -> chex.Array:
+    k_bias, k_uniform = jax.random.split(key)
+    to_goal = jax.random.uniform(k_bias, ()) < cfg.goal_bias
+    q = validity.sample_free_space(k_uniform, view).astype(state.goal.nodes.dtype)
+    return jnp.where(to_goal, state.goal.nodes[0], q)
+
+
+def birrt_iteration(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig
+                    ) -> tuple[BiRRT, Counters]:
+    """One iteration: sample, EXTEND both trees toward the sample, merge if both reached it.
+
+    A no-op (zero counters) once the trees are connected.
+    """
+    q = _sample(state, view, key, cfg)
+    start, s_status, s_index, c_s = extend(state.start, view, q, cfg)
+    goal, g_status, g_index, c_g = extend(state.goal, view, q, cfg)
+    met = (s_status == REACHED) & (g_status == REACHED)
+    new = BiRRT(start, goal, met, jnp.where(met, jnp.stack([s_index, g_index]), state.bridge))
+    done = state.connected
+    out = jax.tree_util.tree_map(lambda old, nw: jnp.where(done, old, nw), state, new)
+    live = (~done).astype(jnp.int32)
+    counters = Counters((c_s.checks + c_g.checks) * live, (c_s.nn + c_g.nn) * live)
+    return out, counters
+
+
+def _exhausted(state: BiRRT) -> chex.Array:
+    """A full tree can no longer reach a fresh sample, so the trees can no longer merge."""
+    cap = state.start.nodes.shape[0]
+    return (state.start.count >= cap) | (state.goal.count >= cap)
+
+
+def grow(state: BiRRT, view: View, key: chex.Array, max_checks: chex.Array, cfg: RRTConfig
+         ) -> tuple[BiRRT, Counters]:
+    """Iterate :func:`birrt_iteration` within a budget of collision checks.
+
+    Stops when the trees are connected, when the next iteration could exceed ``max_checks``
+    (traced int32; an iteration makes at most 2 checks), when a tree is full, or after
+    ``max_checks`` iterations (guard against iterations that make no check). Iteration ``i``
+    uses ``jax.random.fold_in(key, i)``. Returns the state and the work done in this call.
+    """
+    max_checks = jnp.asarray(max_checks, jnp.int32)
+    chex.assert_shape(max_checks, ())
+
+    def cond(c):
+        st, cnt, i = c
+        return ~st.connected & ~_exhausted(st) & (cnt.checks + 2 <= max_checks) & (i < max_checks)
+
+    def body(c):
+        st, cnt, i = c
+        st, d = birrt_iteration(st, view, jax.random.fold_in(key, i), cfg)
+        return st, cnt.add(d.checks, d.nn), i + 1
+
+    state, counters, _ = jax.lax.while_loop(
+        cond, body, (state, Counters.zero(), jnp.zeros((), jnp.int32)))
+    return state, counters
+
+
+def extract_path(state: BiRRT, cfg: RRTConfig) -> tuple[Path, chex.Array]:
+    """The path robot -> ... -> bridge -> ... -> goal through the merged trees.
+
+    Returns ``(path, ok)``: ``ok`` () bool is True when the trees are connected and the path
+    fits in ``cfg.path_capacity`` points; otherwise the path is the robot alone (length 1).
+    Rows after the path repeat its last point.
+    """
+    cap = cfg.path_capacity
+    s_pts, s_len = branch_to_root(state.start, state.bridge[0], cap)  # bridge -> robot
+    g_pts, g_len = branch_to_root(state.goal, state.bridge[1], cap)  # bridge -> goal
+    length = s_len + g_len - 1
+    ok = state.connected & (s_len >= 1) & (g_len >= 1) & (length <= cap)
+
+    i = jnp.arange(cap)
+    from_start = s_pts[jnp.clip(s_len - 1 - i, 0, cap - 1)]  # reversed: robot first
+    from_goal = g_pts[jnp.clip(i - s_len + 1, 0, cap - 1)]  # bridge itself skipped
+    goal_pt = state.goal.nodes[0]
+    pts = jnp.where((i < s_len)[:, None], from_start,
+                    jnp.where((i < length)[:, None], from_goal, goal_pt))
+    robot = state.start.nodes[0]
+    pts = jnp.where(ok, pts, jnp.broadcast_to(robot, pts.shape))
+    return Path(pts, jnp.where(ok, length, 1).astype(jnp.int32)), ok
