@@ -131,7 +131,7 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
                params=None, capacity: world.Capacity | None = None,
                checks_per_second: float | None = None,
                progress: Callable[[int, float], None] | None = None,
-               runner: Runner | None = None, compact: bool = True) -> list[dict]:
+               runner: Runner | None = None, compact: bool = False) -> list[dict]:
     """Trial records (see :data:`RECORD_FIELDS`) of ``trials`` trials, in trial order.
 
     ``batch`` caps how many trials run at once (default: all); results are identical for any

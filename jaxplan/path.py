@@ -236,7 +236,8 @@ def mutate(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicini
     return Path(jnp.where(rows, moved, path.points), path.length), accepted, _i32(checks)
 
 
-def post_process(path: Path, view: validity.View) -> tuple[Path, chex.Array]:
+def post_process(path: Path, view: validity.View, differentiable: bool = False
+                 ) -> tuple[Path, chex.Array]:
     """The greedy shortcut heuristic (the paper's Algorithm 5), exactly::
 
         i = 0
@@ -244,16 +245,18 @@ def post_process(path: Path, view: validity.View) -> tuple[Path, chex.Array]:
             if segment path[i] -> path[i+2] is free: delete path[i+1]   # and re-test i
             else: i += 1
 
-    Each test is one check. Every iteration lowers ``length - 2 - i`` by one, so the loop is a
-    ``fori_loop`` of static ``P - 2`` steps with inactive steps masked (reverse-mode
-    differentiable, unlike a ``while_loop``). The path never gets longer (triangle inequality)
+    Each test is one check. Every iteration lowers ``length - 2 - i`` by one, so the loop runs
+    exactly ``max(length - 2, 0)`` times: a ``while_loop`` with that per-trial trip count (under
+    ``vmap`` a batch pays for its longest path, not for the capacity). With
+    ``differentiable=True`` it is a ``fori_loop`` of static ``P - 2`` masked steps instead,
+    which reverse-mode differentiation needs. The path never gets longer (triangle inequality)
     and every segment it creates was tested free.
     """
     p = _check_path(path)
     if p < 3:
         return path, _i32(0)
 
-    def body(_, state):
+    def body(state):
         pth, i, checks = state
         active = i < pth.length - 2
         k = jnp.clip(i, 0, p - 3)
@@ -262,7 +265,11 @@ def post_process(path: Path, view: validity.View) -> tuple[Path, chex.Array]:
         pth = delete_point(pth, jnp.where(shortcut, k + 1, -1))
         return pth, i + (active & ~free), checks + active
 
-    out, _, checks = jax.lax.fori_loop(0, p - 2, body, (path, _i32(0), _i32(0)))
+    init = (path, _i32(0), _i32(0))
+    if differentiable:
+        out, _, checks = jax.lax.fori_loop(0, p - 2, lambda _, st: body(st), init)
+    else:
+        out, _, checks = jax.lax.while_loop(lambda st: st[1] < st[0].length - 2, body, init)
     return out, checks
 
 

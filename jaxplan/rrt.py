@@ -176,28 +176,23 @@ def branch_to_root(tree: Tree, index: chex.Array, max_len: int
     index = jnp.asarray(index, jnp.int32)
     chex.assert_shape(index, ())
     n = tree.nodes.shape[0]
-
-    def step(carry, _):
-        cur, last, k = carry
-        valid = cur >= 0
-        safe = jnp.maximum(cur, 0)
-        p = jnp.where(valid, tree.nodes[safe], last)
-        nxt = jnp.where(valid, tree.parent[safe], -1)
-        return (nxt, p, k + valid.astype(jnp.int32)), p
-
-    init = (index, tree.nodes[0], jnp.zeros((), jnp.int32))
-    (cur, _, stored), points = jax.lax.scan(step, init, None, length=max_len)
-
-    # The rest of the branch, if any: counted only (a tree is acyclic, so at most n steps).
+    # A while loop with a per-trial trip count (the branch length): under vmap a batch pays
+    # for its longest branch, and nothing at all when no trial asks (index -1).
     def cond(c):
-        cur, k = c
+        cur, k, _ = c
         return (cur >= 0) & (k < n)
 
     def body(c):
-        cur, k = c
-        return tree.parent[cur], k + 1
+        cur, k, pts = c
+        pts = jnp.where((jnp.arange(max_len) == k)[:, None], tree.nodes[cur], pts)
+        return tree.parent[cur], k + 1, pts
 
-    _, length = jax.lax.while_loop(cond, body, (cur, stored))
+    init = (jnp.asarray(index, jnp.int32), jnp.zeros((), jnp.int32),
+            jnp.broadcast_to(tree.nodes[0], (max_len, 2)))
+    _, length, points = jax.lax.while_loop(cond, body, init)
+    # Rows after the stored part repeat the last stored point.
+    last = points[jnp.clip(jnp.minimum(length, max_len) - 1, 0, max_len - 1)]
+    points = jnp.where((jnp.arange(max_len) < length)[:, None], points, last)
     return points, length
 
 

@@ -562,7 +562,7 @@ def test_reverse_mode_through_post_process_and_advance():
     def f(v):
         path = P.make_path(jnp.stack([jnp.zeros(2), jnp.stack([10.0, v]),
                                       jnp.array([20.0, 0.0])]), 3, 4)
-        path, _ = P.post_process(path, view)
+        path, _ = P.post_process(path, view, differentiable=True)
         moved_path, moved, _ = P.advance(path, view, 15.0)
         return jnp.stack([P.path_cost(path), *moved_path.points[0], P.path_cost(moved_path),
                           moved])

@@ -31,8 +31,15 @@ from jaxplan.validity import Counters
 class MultiStageConfig:
     """Static configuration (hashable: part of the compiled program)."""
 
-    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024)
-    arc_fail: str = "keep-first-if-free"  # reading of Algorithm 3's "drop new point2"
+    # Raw RRT paths are long (the blocked-midpoint rule makes short edges: median 36 points on
+    # office, 60 on 800), so they are extracted into a 128-point buffer and shortened by
+    # postProcess before they enter the working path of ``path_capacity`` points.
+    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)
+    path_capacity: int = 32
+    # Reading of Algorithm 3's "drop new point2" (see docs/planners.md): "discard" keeps the
+    # path unchanged when the arc is not free. Measured on office-dynamic, 64 trials, seed 0:
+    # discard 9.19 +- 1.53 s, 13,949 checks; keep-first-if-free 15.54 +- 11.86 s, 37,733 checks.
+    arc_fail: str = "discard"
     dt: float = 0.05  # seconds per tick (for the restart timer)
 
 
@@ -55,7 +62,9 @@ class MultiStageState(NamedTuple):
 
 
 def default_params() -> MultiStageParams:
-    return MultiStageParams(vicinity=jnp.asarray(20.0), restart_after=jnp.asarray(1.0))
+    # Vicinity 50 (five robot sizes): on office-dynamic (64 trials, seed 0, discard) 20 -> 9.19 s,
+    # 35 -> 8.75 s, 50 -> 8.78 s, 80 -> 8.81 s mean time to goal; the paper does not state it.
+    return MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1.0))
 
 
 def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
@@ -66,7 +75,7 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
         chex.assert_shape([robot, goal], (2,))
         return MultiStageState(
             tree=rrt.birrt_init(robot, goal, cfg.rrt),
-            path=P.make_path(robot[None], 1, cfg.rrt.path_capacity),
+            path=P.make_path(robot[None], 1, cfg.path_capacity),
             has_path=jnp.zeros((), bool),
             blocked_by=jnp.full((), -1, jnp.int32),
             blocked_for=jnp.zeros((), robot.dtype),
@@ -115,7 +124,7 @@ def _check_and_maybe_restart(cfg, params, state, view):
     state = MultiStageState(
         tree=jax.tree.map(lambda a, b: jnp.where(restart, a, b), fresh, state.tree),
         path=jax.tree.map(lambda a, b: jnp.where(restart, a, b),
-                          P.make_path(robot[None], 1, cfg.rrt.path_capacity), state.path),
+                          P.make_path(robot[None], 1, cfg.path_capacity), state.path),
         has_path=state.has_path & ~restart,
         blocked_by=jnp.where(restart, -1, blocked_by).astype(jnp.int32),
         blocked_for=jnp.where(restart, 0.0, blocked_for).astype(state.blocked_for.dtype),
@@ -129,29 +138,37 @@ def _check_and_maybe_restart(cfg, params, state, view):
 def _rrt_stage(cfg, state, view, key, budget, used, first):
     """Grow the RRT (if no path yet) with what is left of the budget; take its path.
 
-    A path taken from the tree this tick is checked once (its older edges may now be cut by
-    movers) so the local search knows where to start.
+    A path taken from the tree this tick is shortened by postProcess and checked once (its
+    older edges may now be cut by movers) so the local search knows where to start; both are
+    charged to the planner (this tick's budget may overrun by those checks, once per RRT).
     """
     allowance = jnp.where(state.has_path, 0, budget - used)
     tree, c = rrt.grow(state.tree, view, key, allowance.astype(jnp.int32), cfg.rrt)
-    got, ok = rrt.extract_path(tree, cfg.rrt)
-    take = ~state.has_path & tree.connected & ok
-    # A merged tree whose path does not fit the path capacity cannot be used, and a full tree
-    # cannot grow: start the RRT over (counted as a restart).
+    need = ~state.has_path & tree.connected
+    # Only trials that just connected walk their branches (others ask for none: bridge -1).
+    asked = tree._replace(connected=need, bridge=jnp.where(need, tree.bridge, -1))
+    raw, ok = rrt.extract_path(asked, cfg.rrt)
+    short, c_post = P.post_process(raw, view)
+    fits = short.length <= cfg.path_capacity
+    got = P.Path(short.points[: cfg.path_capacity], jnp.minimum(short.length,
+                                                                cfg.path_capacity))
+    take = need & ok & fits
+    # A merged tree whose path cannot be used, or a full tree that cannot grow: start the RRT
+    # over (counted as a restart).
     full = (tree.start.count >= cfg.rrt.capacity) | (tree.goal.count >= cfg.rrt.capacity)
-    over = ~state.has_path & ((tree.connected & ~ok) | (~tree.connected & full))
+    over = ~state.has_path & ((need & ~take) | (~tree.connected & full))
     fresh = rrt.birrt_init(state.path.points[0], state.goal, cfg.rrt)
     tree = jax.tree.map(lambda a, b: jnp.where(over, a, b), fresh, tree)
     new_first, _, c_first = P.first_collision(got, view)
-    c_first = jnp.where(take, c_first, 0)
+    c_extra = jnp.where(take, c_first, 0) + jnp.where(need & ok, c_post, 0)
     state = state._replace(
         tree=tree,
         path=jax.tree.map(lambda a, b: jnp.where(take, a, b), got, state.path),
         has_path=state.has_path | take,
-        counters=state.counters.add(c.checks + c_first, c.nn),
+        counters=state.counters.add(c.checks + c_extra, c.nn),
         restarts=state.restarts + over.astype(jnp.int32),
     )
-    return state, used + c.checks + c_first, jnp.where(take, new_first, first)
+    return state, used + c.checks + c_extra, jnp.where(take, new_first, first)
 
 
 def _local_search(cfg, params, state, view, key, budget, used, first):
