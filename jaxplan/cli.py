@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--trials", type=int, default=100, help="number of trials (default 100)")
     run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     run.add_argument("--batch", type=int, default=None,
-                     help="trials run at once (default: all); results do not depend on it")
+                     help="trials run at once (default 32); results do not depend on it")
     run.add_argument("--checks-per-second", type=float, default=None,
                      help="planner compute budget (default 4500 collision checks per second)")
     run.add_argument("--out", type=Path, default=None, help="write summary and trials as JSON")

@@ -27,6 +27,7 @@ from jaxplan.planners import get_planner
 from jaxplan.planners.base import Planner
 from jaxplan.scenario import Scenario
 
+DEFAULT_BATCH = 32  # trial slots run at once (measured faster than one batch of 100)
 RECORD_FIELDS = ("trial", "seed", "success", "time_s", "collision_checks", "nn_lookups",
                  "contacts", "path_length", "restarts", "waited_ticks", "motion_checks")
 
@@ -134,16 +135,16 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
                runner: Runner | None = None, compact: bool = False) -> list[dict]:
     """Trial records (see :data:`RECORD_FIELDS`) of ``trials`` trials, in trial order.
 
-    ``batch`` caps how many trials run at once (default: all); results are identical for any
-    batch size, chunking or compaction.
+    ``batch`` caps how many trials run at once (default :data:`DEFAULT_BATCH`); results are
+    identical for any batch size, chunking or compaction.
     """
     planner = runner.planner if runner else get_planner(planner_name, scenario.clock.dt)
     runner = runner or Runner(planner, episode_config(scenario, checks_per_second), chunk_ticks)
     wp = world.make_params(scenario, capacity)
     params = planner.default_params() if params is None else params
     ids = np.arange(first_trial, first_trial + trials)
-    records = runner.run(wp, params, trial_keys(seed, ids), ids, progress, batch=batch,
-                         compact=compact)
+    records = runner.run(wp, params, trial_keys(seed, ids), ids, progress,
+                         batch=batch or DEFAULT_BATCH, compact=compact)
     return [_record(i, seed, records[int(i)]) for i in ids]
 
 

@@ -55,7 +55,10 @@ def print_table(title: str, rows: list[dict]) -> None:
                   _fmt_mean(r["collision_checks"]), _fmt_mean(r["nn_lookups"]), time_s,
                   _fmt_mean(r["contacts"], 1), _fmt_mean(r["path_length"], 0),
                   _fmt_mean(r["restarts"], 2))
-    Console().print(t)
+    console = Console()
+    if not console.is_terminal:  # files and pipes: do not squeeze the table into 80 columns
+        console = Console(width=140)
+    console.print(t)
 
 
 def write_json(path: Path, data: dict) -> None:
