@@ -40,7 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--trials", type=int, default=100, help="number of trials (default 100)")
     run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     run.add_argument("--batch", type=int, default=None,
-                     help="trials run at once (default 32); results do not depend on it")
+                     help="trials per vmapped program (default 1: one trial per program, "
+                          "fastest on CPU); results do not depend on it")
+    run.add_argument("--workers", type=int, default=None,
+                     help="threads running trials when --batch is 1 (default: one per core)")
     run.add_argument("--checks-per-second", type=float, default=None,
                      help="planner compute budget (default 4500 collision checks per second)")
     run.add_argument("--out", type=Path, default=None, help="write summary and trials as JSON")
@@ -114,28 +117,36 @@ def _run(args) -> int:
     import time
 
     from jaxplan import report
-    from jaxplan.experiment import run_trials
+    from jaxplan.experiment import Interrupted, run_trials
     from jaxplan.planners import get_planner
     from jaxplan.scenario import load_scenario
 
     _positive("--trials", args.trials)
     _positive("--batch", args.batch, allow_none=True)
+    _positive("--workers", args.workers, allow_none=True)
     _positive("--checks-per-second", args.checks_per_second, allow_none=True)
     scenario = load_scenario(args.scenario)
     get_planner(args.planner)  # validate the name before compiling anything
     _enable_compilation_cache()
     t0 = time.perf_counter()
-    with report.progress_bar(args.trials, f"{args.planner} on {scenario.name}") as advance:
-        records = run_trials(scenario, args.planner, args.trials, seed=args.seed,
-                             batch=args.batch, checks_per_second=args.checks_per_second,
-                             progress=advance)
+    meta = dict(scenario=scenario.name, planner=args.planner, seed=args.seed)
+    try:
+        with report.progress_bar(args.trials, f"{args.planner} on {scenario.name}") as advance:
+            records = run_trials(scenario, args.planner, args.trials, seed=args.seed,
+                                 batch=args.batch, workers=args.workers,
+                                 checks_per_second=args.checks_per_second, progress=advance)
+    except Interrupted as e:  # keep what finished
+        if args.out:
+            report.write_json(args.out, dict(meta, complete=False, trials=e.records))
+            print(f"interrupted: wrote the {len(e.records)} finished trials to {args.out}",
+                  file=sys.stderr)
+        raise KeyboardInterrupt from None
     wall = time.perf_counter() - t0
     summary = report.summary_row(args.planner, records)
     report.print_table(f"{scenario.name}, {args.trials} trials, seed {args.seed}", [summary])
     print(f"wall time {wall:.1f} s")
     if args.out:
-        report.write_json(args.out, dict(scenario=scenario.name, planner=args.planner,
-                                         seed=args.seed, wall_s=wall, summary=summary,
+        report.write_json(args.out, dict(meta, complete=True, wall_s=wall, summary=summary,
                                          trials=records))
         print(f"wrote {args.out}")
     return 0

@@ -14,8 +14,11 @@ compiled sizes, kept in JAX's persistent compilation cache).
 from __future__ import annotations
 
 import dataclasses
+import os
+import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import jax
@@ -27,7 +30,11 @@ from jaxplan.planners import get_planner
 from jaxplan.planners.base import Planner
 from jaxplan.scenario import Scenario
 
-DEFAULT_BATCH = 32  # trial slots run at once (measured faster than one batch of 100)
+# Trials run at once per program. On CPU one trial per program, with one worker thread per
+# core, beats vmapped batches: a vmapped while loop runs until its slowest lane is done and
+# the planner's loops are data-dependent (scripts/bench_episodes.py: 0.11 s per episode one
+# at a time against 0.51 s at batch 16 and 0.22 s at batch 128 on office-dynamic).
+DEFAULT_BATCH = 1
 RECORD_FIELDS = ("trial", "seed", "success", "time_s", "collision_checks", "nn_lookups",
                  "contacts", "path_length", "restarts", "waited_ticks", "motion_checks")
 
@@ -53,14 +60,25 @@ class Runner:
             lambda wp, params, s, k: episode.run(p, cfg, wp, params, s, k, n),
             in_axes=(None, None, 0, 0)))
 
+    def warm(self, wp: world.WorldParams, params, batch: int) -> float:
+        """Compile the programs for ``batch`` slots (no ticks are run); returns seconds."""
+        t = time.perf_counter()
+        keys = trial_keys(0, np.arange(batch))
+        state = self._init(wp, params, keys)
+        state = state._replace(done=jnp.ones_like(state.done))  # every slot finished: no work
+        jax.block_until_ready(self._run(wp, params, state, keys))
+        return time.perf_counter() - t
+
     def run(self, wp: world.WorldParams, params, keys: jax.Array, trial_ids: np.ndarray,
             progress: Callable[[int, float], None] | None = None, batch: int | None = None,
-            compact: bool = True) -> dict[int, dict]:
+            compact: bool = True, out: dict[int, dict] | None = None) -> dict[int, dict]:
         """Run the trials with these keys to completion; returns raw per-trial results.
 
         At most ``batch`` trials run at once, in slots: a slot whose trial finished takes the
         next pending trial (same compiled program). Once nothing is pending and at most half
         the slots are live, ``compact`` moves the survivors into a smaller power-of-two batch.
+        Results are added to ``out`` (if given) as trials finish, so an interrupted run keeps
+        what it finished.
         """
         ids_all = np.asarray(trial_ids)
         n = len(ids_all)
@@ -69,7 +87,7 @@ class Runner:
         slot_keys = keys[:size]
         pending = list(range(size, n))
         state = self._init(wp, params, slot_keys)
-        out: dict[int, dict] = {}
+        out = {} if out is None else out
         live = np.ones(size, bool)
         while live.any():
             state = self._run(wp, params, state, slot_keys)
@@ -132,20 +150,59 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
                params=None, capacity: world.Capacity | None = None,
                checks_per_second: float | None = None,
                progress: Callable[[int, float], None] | None = None,
-               runner: Runner | None = None, compact: bool = False) -> list[dict]:
+               runner: Runner | None = None, compact: bool = False,
+               workers: int | None = None) -> list[dict]:
     """Trial records (see :data:`RECORD_FIELDS`) of ``trials`` trials, in trial order.
 
-    ``batch`` caps how many trials run at once (default :data:`DEFAULT_BATCH`); results are
-    identical for any batch size, chunking or compaction.
+    ``batch`` is how many trials one program runs at once (default :data:`DEFAULT_BATCH`);
+    with ``batch == 1`` the trials are spread over ``workers`` threads (default: one per core).
+    Results are identical for any batch size, worker count, chunking or compaction.
     """
     planner = runner.planner if runner else get_planner(planner_name, scenario.clock.dt)
     runner = runner or Runner(planner, episode_config(scenario, checks_per_second), chunk_ticks)
     wp = world.make_params(scenario, capacity)
     params = planner.default_params() if params is None else params
     ids = np.arange(first_trial, first_trial + trials)
-    records = runner.run(wp, params, trial_keys(seed, ids), ids, progress,
-                         batch=batch or DEFAULT_BATCH, compact=compact)
+    keys = trial_keys(seed, ids)
+    batch = batch or DEFAULT_BATCH
+    workers = max(1, workers or os.cpu_count() or 1)
+    records: dict[int, dict] = {}
+    lock = threading.Lock()
+
+    def report(n, t):
+        if progress is not None:
+            with lock:
+                progress(len(records), t)
+
+    def one_group(rows):
+        runner.run(wp, params, keys[rows], ids[rows], report, batch=batch, compact=compact,
+                   out=records)
+
+    groups = [np.arange(lo, min(lo + batch, trials)) for lo in range(0, trials, batch)]
+    if batch > 1 or workers == 1:
+        groups = [np.arange(trials)]  # one streaming batch of `batch` slots
+        workers = 1
+    runner.warm(wp, params, min(batch, trials))  # compile once, before any thread starts
+    try:
+        if workers == 1:
+            for g in groups:
+                one_group(g)
+        else:
+            with ThreadPoolExecutor(workers) as ex:  # XLA releases the GIL while it runs
+                for f in [ex.submit(one_group, g) for g in groups]:
+                    f.result()
+    except KeyboardInterrupt:
+        raise Interrupted([_record(i, seed, records[int(i)]) for i in ids
+                           if int(i) in records]) from None
     return [_record(i, seed, records[int(i)]) for i in ids]
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by the user; ``records`` holds the trials that had finished."""
+
+    def __init__(self, records: list[dict]):
+        super().__init__(f"interrupted after {len(records)} trials")
+        self.records = records
 
 
 def _record(trial: int, seed: int, r: dict) -> dict:

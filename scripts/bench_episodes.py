@@ -8,6 +8,7 @@ chunked, finished trials retired) and reports episodes per second, after a separ
 that compiles the program (compile time is reported on its own). The baseline runs trials
 0..S-1 one at a time with the batch-1 program; its mean seconds per episode gives the ratio.
 Records of the trials both runs share are compared (they must be identical).
+Run it with the persistent compilation cache off (the default here) for honest compile times.
 Targets on the project's 2-core machine (issue 3): 100 multi-stage trials on office-dynamic in
 <= 20 s wall including compilation, and batched >= 20x faster per episode than one at a time.
 """
@@ -15,23 +16,15 @@ Targets on the project's 2-core machine (issue 3): 100 multi-stage trials on off
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
 
 from jaxplan import world
-from jaxplan.experiment import Runner, episode_config, run_trials, trial_keys
+from jaxplan.experiment import Runner, episode_config, run_trials
 from jaxplan.planners import get_planner
 from jaxplan.scenario import load_scenario
-
-
-def compile_time(runner: Runner, wp, params, batch: int) -> float:
-    """Seconds to trace and compile the init and chunk programs for this batch size."""
-    keys = trial_keys(0, np.arange(batch))
-    t = time.perf_counter()
-    state = runner._init.lower(wp, params, keys).compile()(wp, params, keys)
-    runner._run.lower(wp, params, state, keys).compile()
-    return time.perf_counter() - t
 
 
 def main() -> None:
@@ -51,21 +44,32 @@ def main() -> None:
     runner = Runner(planner, cfg)
 
     # Baseline: one at a time (the batch-1 program, compiled once).
-    t_c1 = compile_time(runner, wp, params, 1)
+    t_c1 = runner.warm(wp, params, 1)
     single, t0 = [], time.perf_counter()
     for i in range(args.single):
         single += run_trials(scenario, args.planner, 1, seed=args.seed, first_trial=i,
-                             runner=runner)
+                             batch=1, runner=runner, workers=1)
     per_single = (time.perf_counter() - t0) / args.single
     print(f"{scenario.name}, {args.planner}; one at a time: {per_single:.3f} s per episode "
           f"(mean of trials 0..{args.single - 1}; compile {t_c1:.1f} s)")
     print("| batch | compile s | wall s | episodes/s | s per episode | vs one at a time "
           "| success | sim s (mean) |")
     print("|---|---|---|---|---|---|---|---|")
+    t = time.perf_counter()
+    recs = run_trials(scenario, args.planner, args.single, seed=args.seed, batch=1,
+                      runner=runner, workers=os.cpu_count())
+    wall = time.perf_counter() - t
+    print(f"| 1 x {os.cpu_count()} threads (default) | {t_c1:.1f} | {wall:.1f} | "
+          f"{args.single / wall:.2f} | {wall / args.single:.4f} | "
+          f"{per_single / (wall / args.single):.1f}x | "
+          f"{np.mean([r['success'] for r in recs]):.2f} | "
+          f"{np.mean([r['time_s'] for r in recs]):.1f} |"
+          + ("" if recs == single else " RECORDS DIFFER FROM ONE-AT-A-TIME"))
     for b in args.batches:
-        t_c = compile_time(runner, wp, params, b) if b != 1 else t_c1
+        t_c = runner.warm(wp, params, b) if b != 1 else t_c1
         t = time.perf_counter()
-        recs = run_trials(scenario, args.planner, b, seed=args.seed, runner=runner)
+        recs = run_trials(scenario, args.planner, b, seed=args.seed, batch=b, runner=runner,
+                          workers=1)
         wall = time.perf_counter() - t
         shared = min(b, args.single)
         same = recs[:shared] == single[:shared]
