@@ -150,7 +150,7 @@ def delete_point(path: Path, index) -> Path:
 
 
 def arc(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity,
-        fail_mode: str = "keep-first-if-free"
+        fail_mode: str = "discard"
         ) -> tuple[Path, chex.Array, chex.Array]:
     """The arc operator (the paper's Algorithm 3) on the colliding segment ``first_col``.
 
@@ -166,10 +166,11 @@ def arc(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity,
     the arc is ``accepted``. Otherwise ``fail_mode`` (static) reads the paper's "drop new
     point2":
 
-    * ``"keep-first-if-free"`` (default): insert ``newPoint1`` alone if ``point1-newPoint1``
+    * ``"keep-first-if-free"``: insert ``newPoint1`` alone if ``point1-newPoint1``
       is free (it was checked first, so no extra check);
     * ``"keep-first"``: insert ``newPoint1`` regardless;
-    * ``"discard"``: leave the path unchanged.
+    * ``"discard"`` (default; chosen by measurement, see docs/planners.md): leave the path
+      unchanged.
 
     ``accepted`` is True only when the whole arc was inserted; with the keep-first modes the
     path may change (length + 1) while ``accepted`` is False. Nothing changes and no check is

@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import collections
+import contextlib
+import functools
 import re
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,3 +73,327 @@ def write_scenario(tmp_path):
         return p
 
     return write
+
+
+# ---------------------------------------------------------------------------------------------
+# Small closed-loop scenarios and the compiled programs test_planner, test_episode and
+# test_experiment share. Compilation dominates those tests (a vmapped episode chunk takes
+# 10-20 s to compile), so each program is built once per session: one Runner (chunk 200,
+# used at batch sizes 8, 7 and 1 by every file) and one unbatched tick recorder.
+
+SMALL_MAP = """\
+[map]
+name = "small"
+width = 200.0
+height = 200.0
+start = [20.0, 20.0]
+goal = [180.0, 180.0]
+
+[[box]]
+min = [60.0, 0.0]
+max = [70.0, 140.0]
+
+[[box]]
+min = [130.0, 60.0]
+max = [140.0, 200.0]
+"""
+SMALL_CUTOFF = 20.0  # seconds: 400 ticks of 0.05 s, two Runner chunks of 200
+# A hidden wall across the whole map: once sensed, start and goal are disconnected and every
+# path's first collision is this one obstacle (row 2 of the known obstacles).
+SMALL_WALL = ((0.0, 95.0), (200.0, 105.0))
+SMALL_SCENARIOS = {
+    "static": dict(),
+    # The hidden box in the far corner makes the padded shapes (3 boxes, 3 movers) the
+    # scenario's own, so the CLI (which does not pad) shares the session's programs.
+    "dynamic": dict(movers=3, hidden=[((186.0, 4.0), (196.0, 14.0))]),
+    "wall": dict(hidden=[SMALL_WALL]),
+    "contact": dict(hidden=[SMALL_WALL], radius=0.0),  # driven into: sensed only when inside
+}
+
+
+def small_scenario_text(name: str, movers: int = 0, hidden=(), radius: float = 60.0) -> str:
+    text = (f'[scenario]\nname = "{name}"\nmap = "small.toml"\n\n'
+            f"[clock]\ndt = 0.05\ncutoff = {SMALL_CUTOFF!r}\n\n[sensing]\nradius = {radius!r}\n")
+    if movers:
+        text += f"\n[movers]\ncount = {movers}\n"
+    for lo, hi in hidden:
+        text += hidden_box(lo, hi)
+    return text
+
+
+class Small:
+    """The small scenarios on disk, loaded and padded to one shared capacity."""
+
+    def __init__(self, folder: Path):
+        from jaxplan import world
+
+        self.folder = folder
+        (folder / "small.toml").write_text(SMALL_MAP)
+        self.paths = {}
+        for name, kw in SMALL_SCENARIOS.items():
+            self.paths[name] = folder / f"{name}.toml"
+            self.paths[name].write_text(small_scenario_text(name, **kw))
+        self.capacity = world.Capacity(boxes=3, movers=3)
+        self._scenarios: dict = {}
+        self._records: dict = {}
+
+    def scenario(self, name: str):
+        from jaxplan.scenario import load_scenario
+
+        if name not in self._scenarios:
+            self._scenarios[name] = load_scenario(str(self.paths[name]))
+        return self._scenarios[name]
+
+    def params(self, name: str):
+        """The scenario's WorldParams padded to the shared capacity (one object per name)."""
+        from jaxplan import world
+
+        if ("params", name) not in self._scenarios:
+            self._scenarios[("params", name)] = world.make_params(self.scenario(name),
+                                                                  self.capacity)
+        return self._scenarios[("params", name)]
+
+    def records(self, runner, name: str, trials: int = 8, seed: int = 0, batch: int = 8,
+                params=None, first_trial: int = 0, compact: bool = False) -> list[dict]:
+        """``run_trials`` records through the shared runner (cached per argument set)."""
+        from jaxplan import experiment
+
+        key = (name, trials, seed, batch, None if params is None else
+               tuple(float(v) for v in params), first_trial, compact)
+        if key not in self._records:
+            self._records[key] = experiment.run_trials(
+                self.scenario(name), "multistage", trials, seed=seed, first_trial=first_trial,
+                batch=batch, params=params, capacity=self.capacity, runner=runner,
+                compact=compact)
+        return self._records[key]
+
+
+@pytest.fixture(scope="session")
+def small(tmp_path_factory) -> Small:
+    return Small(tmp_path_factory.mktemp("small"))
+
+
+@pytest.fixture(scope="session")
+def runner(small):
+    """The multistage Runner every closed-loop test shares (chunk 200, as run_trials uses)."""
+    from jaxplan import experiment
+    from jaxplan.planners import get_planner
+
+    sc = small.scenario("dynamic")
+    return experiment.Runner(get_planner("multistage", sc.clock.dt),
+                             experiment.episode_config(sc), chunk_ticks=200)
+
+
+@pytest.fixture(scope="session")
+def recorder(runner):
+    """An unbatched tick-by-tick recorder of the runner's planner and episode configuration."""
+    return Recorder(runner.planner, runner.cfg)
+
+
+# ---------------------------------------------------------------------------------------------
+# The recorder: one trial at a time, tick by tick, through one jitted (unbatched) tick that
+# also returns what the tick used (the planner's view, the path the robot followed) and, when
+# switched on, counts the planner's geometry calls with host callbacks (unbatched, so loops
+# run exactly their trip counts and every callback is a real call).
+
+
+class _Instr:
+    flag = None  # the traced on/off switch of the tick being traced
+    stage: str | None = "outside"  # trace-time context; None mutes (inside a counted operator)
+    counts: collections.Counter = collections.Counter()
+
+
+def _report(tag, value):
+    _Instr.counts[tag] += int(value)
+
+
+def _emit(tag: str, value) -> None:
+    if _Instr.stage is None:
+        return
+    name = f"{_Instr.stage}.{tag}"
+    jax.lax.cond(_Instr.flag, lambda v: jax.debug.callback(functools.partial(_report, name), v),
+                 lambda v: None, jnp.asarray(value, jnp.int32))
+
+
+@contextlib.contextmanager
+def _stage(name):
+    old, _Instr.stage = _Instr.stage, name
+    try:
+        yield
+    finally:
+        _Instr.stage = old
+
+
+def _staged(real, name):
+    def f(*a, **k):
+        with _stage(name):
+            return real(*a, **k)
+    return f
+
+
+def _reported(real, tag):
+    """A vectorised path operator: count the checks it reports, mute its inner calls."""
+    def f(*a, **k):
+        with _stage(None):
+            out = real(*a, **k)
+        _emit(tag, out[-1])
+        return out
+    return f
+
+
+def _counted(real, tag, amount):
+    def f(*a, **k):
+        _emit(tag, amount(*a, **k))
+        return real(*a, **k)
+    return f
+
+
+class Recorder:
+    """Runs single trials tick by tick; see :meth:`trial`.
+
+    Per tick ``t`` (the ``t``-th call of ``episode.tick``) the arrays hold the state after the
+    tick (``robot``, ``movers``, ``sensed``, the planner's ``path`` / ``path_len`` /
+    ``has_path`` / ``checks`` / ``nn`` / ``restarts`` / ``blocked_by`` / ``blocked_for``, the
+    metrics) and what the tick used: ``robot_prev``, the known obstacles ``boxes`` / ``mask``
+    (inflated, the planner's view), the path handed to the motion rule ``plan`` /
+    ``plan_len`` with the ``distance`` allowed and the ``moved`` distance and ``after_len``.
+    ``counts`` (when instrumented) holds one Counter per tick of ``stage.call`` tags: stages
+    ``start``, ``rrt``, ``ls``, ``pp`` (multistage's four stages), calls ``nn`` (rrt.nearest),
+    ``segment_contact`` (non-degenerate), ``segment_free``, ``segments_free`` (rows) and the
+    checks reported by ``first_collision``, ``arc`` and ``mutate`` (whose own calls are muted).
+    """
+
+    def __init__(self, planner, cfg):
+        from jaxplan import episode
+
+        self.planner, self.cfg = planner, cfg
+        self.traces = 0
+        self._init = jax.jit(lambda wp, params, key: episode.init(planner, wp, params, key))
+        self._tick = jax.jit(self._tick_aux)
+        self._cache: dict = {}
+
+    def _tick_aux(self, wp, params, state, key, instrument):
+        from unittest import mock
+
+        from jaxplan import episode, rrt, validity, world
+        from jaxplan import path as P
+        from jaxplan.planners import multistage as M
+
+        self.traces += 1
+        aux = {}
+        real_view, real_advance = episode._view, P.advance
+
+        def view(wp_, ws):
+            aux["boxes"], aux["mask"] = world.known_obstacles(wp_, ws)
+            return real_view(wp_, ws)
+
+        def advance(path, view_, distance, max_segments=4):
+            aux["plan"], aux["plan_len"], aux["distance"] = path.points, path.length, distance
+            with _stage(None):
+                out = real_advance(path, view_, distance, max_segments)
+            aux["moved"], aux["after_len"] = out[1], out[0].length
+            return out
+
+        nondegenerate = lambda view_, a, b: jnp.any(a != b)  # noqa: E731
+        patches = [
+            (episode, "_view", view), (P, "advance", advance),
+            (M, "_check_and_maybe_restart", _staged(M._check_and_maybe_restart, "start")),
+            (M, "_rrt_stage", _staged(M._rrt_stage, "rrt")),
+            (M, "_local_search", _staged(M._local_search, "ls")),
+            (M, "_post_process", _staged(M._post_process, "pp")),
+            (P, "first_collision", _reported(P.first_collision, "first_collision")),
+            (P, "arc", _reported(P.arc, "arc")),
+            (P, "mutate", _reported(P.mutate, "mutate")),
+            (rrt, "nearest", _counted(rrt.nearest, "nn", lambda *a: 1)),
+            (validity, "segment_contact",
+             _counted(validity.segment_contact, "segment_contact", nondegenerate)),
+            (validity, "segment_free", _counted(validity.segment_free, "segment_free",
+                                                lambda *a: 1)),
+            (validity, "segments_free", _counted(validity.segments_free, "segments_free",
+                                                 lambda view_, a, b: a.shape[0])),
+        ]
+        _Instr.flag = instrument
+        with contextlib.ExitStack() as stack:
+            for mod, name, new in patches:
+                stack.enter_context(mock.patch.object(mod, name, new))
+            new = episode.tick(self.planner, self.cfg, wp, params, state, key)
+        _Instr.flag = None
+        ps, m, w = new.planner, new.metrics, new.world
+        out = dict(robot_prev=state.world.robot, robot=w.robot, movers=w.mover_pos,
+                   sensed=w.sensed, time=w.time, tick=new.tick, done=new.done,
+                   path=ps.path.points, path_len=ps.path.length, has_path=ps.has_path,
+                   checks=ps.counters.checks, nn=ps.counters.nn, restarts=ps.restarts,
+                   blocked_by=ps.blocked_by, blocked_for=ps.blocked_for,
+                   success=m.success, time_to_goal=m.time_to_goal, path_length=m.path_length,
+                   contacts=m.contacts, waited=m.waited, motion_checks=m.motion_checks, **aux)
+        return new, out
+
+    def trial(self, wp, trial: int, seed: int = 0, params=None, instrument: bool = False,
+              max_ticks: int | None = None) -> dict:
+        """Record one trial (cached): ``dict`` of per-tick arrays plus ``record`` (its
+        ``run_trials``-style record, built here from the final state), ``finished`` (done
+        within ``max_ticks``), ``initial`` (checks, nn and restarts before the first tick)
+        and ``counts`` (instrumented only)."""
+        from jaxplan import experiment
+
+        params = self.planner.default_params() if params is None else params
+        key = (id(wp), trial, seed, tuple(float(v) for v in params), instrument, max_ticks)
+        if key in self._cache:
+            return self._cache[key][1]
+        k = experiment.trial_keys(seed, [trial])[0]
+        state = self._init(wp, params, k)
+        ticks, counts = [], []
+        flag = jnp.asarray(instrument)
+        initial = jax.device_get((state.planner.counters, state.planner.restarts))
+        for _ in range(max_ticks or self.cfg.max_ticks):
+            if bool(state.done):
+                break
+            if instrument:
+                jax.effects_barrier()
+                _Instr.counts = collections.Counter()
+            state, out = self._tick(wp, params, state, k, flag)
+            out = jax.device_get(out)
+            if instrument:
+                jax.effects_barrier()
+                counts.append(_Instr.counts)
+            ticks.append(out)
+        rec = {name: np.stack([t[name] for t in ticks]) for name in ticks[0]}
+        final = jax.device_get(state)
+        s, m = self.planner.stats(final.planner), final.metrics
+        rec["record"] = dict(
+            trial=trial, seed=seed, success=bool(m.success), time_s=float(m.time_to_goal),
+            collision_checks=int(s.counters.checks), nn_lookups=int(s.counters.nn),
+            contacts=int(m.contacts), path_length=float(m.path_length),
+            restarts=int(s.restarts), waited_ticks=int(m.waited),
+            motion_checks=int(m.motion_checks))
+        rec["finished"] = bool(final.done)
+        rec["initial"] = dict(checks=int(initial[0].checks), nn=int(initial[0].nn),
+                              restarts=int(initial[1]))
+        rec["counts"] = counts
+        self._cache[key] = (wp, rec)  # keep wp alive so its id stays unique
+        return rec
+
+
+@jax.jit
+def _segments_hit_rows(a, b, boxes, mask):
+    from jaxplan import collision
+
+    return jax.vmap(lambda p, q, bx, m: collision.segments_hit_any(p[None], q[None], bx, m)[0])(
+        a, b, boxes, mask)
+
+
+def segments_hit(a, b, boxes, mask, rows: int = 4096) -> np.ndarray:
+    """Row ``i``: does segment ``a[i] -> b[i]`` touch any unmasked box of ``boxes[i]``?
+
+    ``a, b (N, 2)``, ``boxes (N, K, 4)``, ``mask (N, K)``; evaluated with
+    :func:`jaxplan.collision.segments_hit_any` in padded blocks of ``rows`` (one compile per K).
+    """
+    a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
+    boxes, mask = np.asarray(boxes, np.float32), np.asarray(mask, bool)
+    out = []
+    for i in range(0, len(a), rows):
+        n = min(rows, len(a) - i)
+        block = [np.concatenate([x[i:i + n], np.repeat(x[:1], rows - n, 0)])
+                 for x in (a, b, boxes, mask)]
+        out.append(np.asarray(_segments_hit_rows(*block))[:n])
+    return np.concatenate(out) if out else np.zeros(0, bool)
