@@ -7,8 +7,14 @@ A vmapped while loop runs until its slowest member ends, and a failed trial runs
 cutoff (6,000 ticks). Trials therefore run in chunks of ``chunk_ticks`` ticks in a fixed number
 of slots; after each chunk the finished trials are retired and their slots refilled with
 pending trials (same compiled program). When nothing is pending and at most half the slots
-are live, the survivors are compacted into a batch of the next power of two (a handful of
-compiled sizes, kept in JAX's persistent compilation cache).
+are live, the survivors may be compacted into a batch of the next power of two (off by
+default: each new size costs a compilation of ~15 s).
+
+Measured on this project's 2-core CPU (``scripts/bench_episodes.py``), vmapped batches are
+*slower* per episode than one trial per program: the planner's loops are data-dependent and a
+vmapped loop runs every lane until its slowest one is done. The default is therefore one trial
+per program with one worker thread per core (XLA releases the GIL while a program runs); the
+vmapped path (``batch > 1``) stays for accelerators and for studies that need whole batches.
 """
 
 from __future__ import annotations
@@ -212,8 +218,3 @@ def _record(trial: int, seed: int, r: dict) -> dict:
                 path_length=float(r["path_length"]), restarts=int(r["restarts"]),
                 waited_ticks=int(r["waited_ticks"]), motion_checks=int(r["motion_checks"]))
 
-
-def timed(fn, *args, **kw):
-    t = time.perf_counter()
-    out = fn(*args, **kw)
-    return out, time.perf_counter() - t

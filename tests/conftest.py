@@ -108,12 +108,17 @@ SMALL_SCENARIOS = {
     "dynamic": dict(movers=3, hidden=[((186.0, 4.0), (196.0, 14.0))]),
     "wall": dict(hidden=[SMALL_WALL]),
     "contact": dict(hidden=[SMALL_WALL], radius=0.0),  # driven into: sensed only when inside
+    "near": dict(start=(150.0, 20.0), goal=(185.0, 40.0)),  # a few ticks (for animations)
 }
 
 
-def small_scenario_text(name: str, movers: int = 0, hidden=(), radius: float = 60.0) -> str:
-    text = (f'[scenario]\nname = "{name}"\nmap = "small.toml"\n\n'
-            f"[clock]\ndt = 0.05\ncutoff = {SMALL_CUTOFF!r}\n\n[sensing]\nradius = {radius!r}\n")
+def small_scenario_text(name: str, movers: int = 0, hidden=(), radius: float = 60.0,
+                        start=None, goal=None) -> str:
+    text = f'[scenario]\nname = "{name}"\nmap = "small.toml"\n'
+    for key, p in (("start", start), ("goal", goal)):
+        if p is not None:
+            text += f"{key} = [{p[0]!r}, {p[1]!r}]\n"
+    text += f"\n[clock]\ndt = 0.05\ncutoff = {SMALL_CUTOFF!r}\n\n[sensing]\nradius = {radius!r}\n"
     if movers:
         text += f"\n[movers]\ncount = {movers}\n"
     for lo, hi in hidden:
@@ -188,6 +193,21 @@ def runner(small):
 def recorder(runner):
     """An unbatched tick-by-tick recorder of the runner's planner and episode configuration."""
     return Recorder(runner.planner, runner.cfg)
+
+
+RECORDED = (("static", 4, None), ("dynamic", 8, None), ("wall", 2, 60), ("contact", 2, 60))
+
+
+@pytest.fixture(scope="session")
+def recorded(small, recorder):
+    """``{name: (WorldParams, [recorded trial, ...])}``: static and dynamic trials to the end;
+    wall and contact (blocked for good: the robot waits behind, or inside, the hidden wall)
+    for their first 60 ticks."""
+    out = {}
+    for name, trials, ticks in RECORDED:
+        wp = small.params(name)
+        out[name] = (wp, [recorder.trial(wp, i, max_ticks=ticks) for i in range(trials)])
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

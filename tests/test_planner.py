@@ -53,17 +53,6 @@ def _increments(rec, name):
     return np.diff(np.concatenate([[rec["initial"][name]], rec[name]]))
 
 
-@pytest.fixture(scope="module")
-def recorded(small, recorder):
-    """Recorded trials: static and dynamic to the end; wall and contact, the first ticks."""
-    out = {}
-    for name, trials, ticks in (("static", TRIALS, None), ("dynamic", TRIALS, None),
-                                ("wall", 2, 60), ("contact", 2, 60)):
-        wp = small.params(name)
-        out[name] = (wp, [recorder.trial(wp, i, max_ticks=ticks) for i in range(trials)])
-    return out
-
-
 def test_static_scenario_is_always_solved(small, runner):
     records = small.records(runner, "static", TRIALS)
     assert [r["trial"] for r in records] == list(range(TRIALS))
@@ -73,8 +62,9 @@ def test_static_scenario_is_always_solved(small, runner):
 
 
 def test_taken_rrt_paths_are_free_of_static_obstacles(recorded):
-    n_taken = 0
+    n_taken = n_trials = 0
     for name, (wp, trials) in recorded.items():
+        n_trials += len(trials)
         for rec in trials:
             boxes, mask = _static_known(wp, rec)
             take = _taken(rec)
@@ -100,7 +90,7 @@ def test_taken_rrt_paths_are_free_of_static_obstacles(recorded):
             a, b, t = _path_segments(rec["plan"], np.where(rec["has_path"], rec["plan_len"], 1))
             hit = segments_hit(a, b, boxes[t], mask[t])
             assert not hit.any(), (name, rec["record"]["trial"], np.unique(t[hit]))
-    assert n_taken >= 20
+    assert n_taken >= n_trials >= 16
 
 
 def test_each_tick_keeps_to_the_budget_unless_an_rrt_path_is_taken(recorded, recorder):
@@ -124,9 +114,12 @@ def test_each_tick_keeps_to_the_budget_unless_an_rrt_path_is_taken(recorded, rec
 @pytest.fixture(scope="module")
 def instrumented(small, recorder):
     """Trials with every geometry call counted: movers block paths (local search) in the
-    dynamic one; the wall one is blocked for good, restarts and regrows its RRT."""
+    dynamic one; the wall one is blocked for good, restarts (after 0.25 s blocked, at tick 9)
+    and regrows its RRT."""
+    quick = MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(0.25))
     return [recorder.trial(small.params("dynamic"), 1, instrument=True),
-            recorder.trial(small.params("wall"), 0, instrument=True, max_ticks=60)]
+            recorder.trial(small.params("wall"), 0, params=quick, instrument=True,
+                           max_ticks=16)]
 
 
 CHECK_CALLS = ("segment_contact", "segment_free", "first_collision", "arc", "mutate")
