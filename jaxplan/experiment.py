@@ -61,13 +61,19 @@ class Runner:
 
     def __post_init__(self):
         p, cfg, n = self.planner, self.cfg, self.chunk_ticks
+        self._warmed: set[int] = set()
         self._init = jax.jit(jax.vmap(partial(episode.init, p), in_axes=(None, None, 0)))
         self._run = jax.jit(jax.vmap(
             lambda wp, params, s, k: episode.run(p, cfg, wp, params, s, k, n),
             in_axes=(None, None, 0, 0)))
 
     def warm(self, wp: world.WorldParams, params, batch: int) -> float:
-        """Compile the programs for ``batch`` slots (no ticks are run); returns seconds."""
+        """Compile the programs for ``batch`` slots (no ticks are run); returns seconds.
+
+        Only the first call per batch size does anything (later calls return 0)."""
+        if batch in self._warmed:
+            return 0.0
+        self._warmed.add(batch)
         t = time.perf_counter()
         keys = trial_keys(0, np.arange(batch))
         state = self._init(wp, params, keys)

@@ -66,7 +66,7 @@ def main() -> None:
           f"{np.mean([r['time_s'] for r in recs]):.1f} |"
           + ("" if recs == single else " RECORDS DIFFER FROM ONE-AT-A-TIME"))
     for b in args.batches:
-        t_c = runner.warm(wp, params, b) if b != 1 else t_c1
+        t_c = runner.warm(wp, params, b) if b != 1 else t_c1  # batch 1: compiled above
         t = time.perf_counter()
         recs = run_trials(scenario, args.planner, b, seed=args.seed, batch=b, runner=runner,
                           workers=1)

@@ -97,6 +97,19 @@ max = [70.0, 140.0]
 min = [130.0, 60.0]
 max = [140.0, 200.0]
 """
+# A wall leaving an 8-unit gap along the bottom border: too narrow for the 10-unit robot.
+BORDER_MAP = """\
+[map]
+name = "border"
+width = 200.0
+height = 200.0
+start = [20.0, 5.0]
+goal = [180.0, 5.0]
+
+[[box]]
+min = [100.0, 8.0]
+max = [110.0, 200.0]
+"""
 SMALL_CUTOFF = 20.0  # seconds: 400 ticks of 0.05 s, two Runner chunks of 200
 # A hidden wall across the whole map: once sensed, start and goal are disconnected and every
 # path's first collision is this one obstacle (row 2 of the known obstacles).
@@ -109,12 +122,13 @@ SMALL_SCENARIOS = {
     "wall": dict(hidden=[SMALL_WALL]),
     "contact": dict(hidden=[SMALL_WALL], radius=0.0),  # driven into: sensed only when inside
     "near": dict(start=(150.0, 20.0), goal=(185.0, 40.0)),  # a few ticks (for animations)
+    "border": dict(map_file="border.toml"),
 }
 
 
 def small_scenario_text(name: str, movers: int = 0, hidden=(), radius: float = 60.0,
-                        start=None, goal=None) -> str:
-    text = f'[scenario]\nname = "{name}"\nmap = "small.toml"\n'
+                        start=None, goal=None, map_file: str = "small.toml") -> str:
+    text = f'[scenario]\nname = "{name}"\nmap = "{map_file}"\n'
     for key, p in (("start", start), ("goal", goal)):
         if p is not None:
             text += f"{key} = [{p[0]!r}, {p[1]!r}]\n"
@@ -134,6 +148,7 @@ class Small:
 
         self.folder = folder
         (folder / "small.toml").write_text(SMALL_MAP)
+        (folder / "border.toml").write_text(BORDER_MAP)
         self.paths = {}
         for name, kw in SMALL_SCENARIOS.items():
             self.paths[name] = folder / f"{name}.toml"

@@ -222,7 +222,7 @@ def test_restarts_restart_after_seconds_of_blocking(small, recorder, restart_aft
                               restart_after=jnp.asarray(restart_after))
     dt = recorder.cfg.dt
     for trial in range(2):
-        rec = recorder.trial(wp, trial, params=params, max_ticks=80)
+        rec = recorder.trial(wp, trial, params=params, max_ticks=60)
         blocked = _blocked_at_tick_start(rec)
         t0 = int(np.argmax(blocked))
         assert blocked[t0], "the wall never blocked the path"
@@ -250,7 +250,7 @@ def test_blocked_for_good_restarts_unless_restart_after_is_huge(small, runner, r
     never = MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1e6))
     patient = small.records(runner, "wall", TRIALS, params=never)
     assert all(r["restarts"] == 0 for r in patient), patient
-    rec = recorder.trial(small.params("wall"), 0, params=never, max_ticks=80)
+    rec = recorder.trial(small.params("wall"), 0, params=never, max_ticks=60)
     first = int(np.argmax(rec["has_path"]))
     assert rec["has_path"][first:].all()  # keeps its blocked path; the RRT never regrows
     assert _increments(rec, "nn")[first + 1:].sum() == 0

@@ -1,0 +1,221 @@
+"""Batched experiments (jaxplan.experiment), their statistics (jaxplan.stats) and the
+``run`` / ``animate`` commands, on the small scenarios of ``conftest.py``.
+
+Every run goes through the session's one Runner (chunk 200), compiled for batch sizes 8, 7
+and 1 only; the CLI is pointed at it too (it would otherwise compile its own).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jax
+import numpy as np
+import pytest
+from PIL import Image
+from scipy import stats as st
+
+from jaxplan import cli, experiment
+from jaxplan.experiment import RECORD_FIELDS, run_trials, trial_keys
+from jaxplan.stats import mean_ci, summarize, wilson
+
+TRIALS = 8
+
+
+def _run(small, runner, batch, compact=False, trials=TRIALS, **kw):
+    return run_trials(small.scenario("dynamic"), "multistage", trials, batch=batch,
+                      capacity=small.capacity, runner=runner, compact=compact, **kw)
+
+
+def _spy(runner, monkeypatch) -> list[tuple[int, bool]]:
+    """Per chunk call of ``runner``: (slots, whether a fresh trial runs beside a live one)."""
+    calls = []
+    real = runner._run
+
+    def spy(wp, params, state, keys):
+        tick, done = np.asarray(state.tick), np.asarray(state.done)
+        calls.append((len(tick), bool((tick == 0).any() and ((tick > 0) & ~done).any())))
+        return real(wp, params, state, keys)
+
+    monkeypatch.setattr(runner, "_run", spy)
+    return calls
+
+
+def test_records_do_not_depend_on_batch_size_chunking_or_compaction(small, runner, recorder,
+                                                                     monkeypatch):
+    calls = _spy(runner, monkeypatch)
+    base = _run(small, runner, 64)  # all 8 at once
+    assert {n for n, _ in calls} == {TRIALS}
+    calls.clear()
+    assert _run(small, runner, 1) == base  # one at a time
+    assert {n for n, _ in calls} == {1}
+    # Nine trials in eight slots: the ninth waits for a free slot, then runs alone in the
+    # eight slots or, compacting, in one.
+    nine = {}
+    for compact in (False, True):
+        calls.clear()
+        nine[compact] = _run(small, runner, 8, compact, trials=TRIALS + 1)
+        slots = [n for n, _ in calls]
+        assert slots[0] == 8 and len(slots) >= 2
+        assert (min(slots) < 8) if compact else (set(slots) == {8})
+    assert nine[True] == nine[False]
+    assert nine[True][:TRIALS] == base
+    assert nine[True][TRIALS:] == _run(small, runner, 1, trials=1, first_trial=TRIALS)
+    # Seven slots and chunks of 25 ticks: each trial spans three chunks or more and the
+    # eighth starts while the others are mid-episode.
+    short = experiment.Runner(runner.planner, runner.cfg, chunk_ticks=25)
+    short_calls = _spy(short, monkeypatch)
+    assert _run(small, short, 7) == base
+    assert {n for n, _ in short_calls} == {7}
+    assert any(mixed for _, mixed in short_calls)
+    assert min(r["time_s"] for r in base) > 2 * 25 * runner.cfg.dt
+    # Tick by tick, unbatched: the same again.
+    wp = small.params("dynamic")
+    assert [recorder.trial(wp, i)["record"] for i in range(TRIALS)] == base
+
+
+def test_run_trials_returns_records_in_trial_order(small, runner):
+    records = small.records(runner, "dynamic", TRIALS, batch=64)
+    assert [r["trial"] for r in records] == list(range(TRIALS))
+    for r in records:
+        assert tuple(r) == RECORD_FIELDS
+        assert r["seed"] == 0
+        assert isinstance(r["success"], bool)
+        for k in ("time_s", "path_length"):
+            assert isinstance(r[k], float) and math.isfinite(r[k])
+        for k in ("collision_checks", "nn_lookups", "contacts", "restarts", "waited_ticks",
+                  "motion_checks"):
+            assert isinstance(r[k], int) and r[k] >= 0
+        assert r["collision_checks"] > 0 and r["nn_lookups"] > 0 and r["motion_checks"] > 0
+    # Trials are distinct runs (their own keys), and a later window of trials is the same
+    # trials: trial i's record depends only on (seed, i).
+    assert len({r["collision_checks"] for r in records}) > 1
+    later = run_trials(small.scenario("dynamic"), "multistage", 3, first_trial=5, batch=1,
+                       capacity=small.capacity, runner=runner)
+    assert later == records[5:]
+    other = small.records(runner, "dynamic", TRIALS, seed=1, batch=64)
+    assert [r["seed"] for r in other] == [1] * TRIALS
+    assert [r["trial"] for r in other] == list(range(TRIALS))
+    assert [r["collision_checks"] for r in other] != [r["collision_checks"] for r in records]
+    np.testing.assert_array_equal(jax.random.key_data(trial_keys(3, [0, 1, 2])[2]),
+                                  jax.random.key_data(trial_keys(3, [2])[0]))
+
+
+def _wilson(k, n):
+    """The Wilson score interval, closed form, 95 %."""
+    z = st.norm.ppf(0.975)
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return centre - half, centre + half
+
+
+def test_summary_statistics(small, runner):
+    records = (small.records(runner, "dynamic", TRIALS, batch=64)
+               + small.records(runner, "wall", TRIALS))  # the wall trials all time out
+    s = summarize(records)
+    n, k = len(records), sum(r["success"] for r in records)
+    assert (s["trials"], s["successes"]) == (n, k) == (16, 8)
+    rate = s["success_rate"]
+    assert rate["mean"] == k / n
+    assert rate["lo"] < rate["mean"] < rate["hi"]
+    np.testing.assert_allclose((rate["lo"], rate["hi"]), _wilson(k, n), rtol=1e-9)
+    # Times and path lengths over the successful trials, counts over all.
+    for key, rows in (("time_s", [r for r in records if r["success"]]),
+                      ("path_length", [r for r in records if r["success"]]),
+                      ("collision_checks", records), ("restarts", records)):
+        x = np.array([r[key] for r in rows], float)
+        d = s[key]
+        assert d["n"] == len(x)
+        assert d["mean"] == pytest.approx(x.mean())
+        assert d["std"] == pytest.approx(x.std(ddof=1))
+        half = st.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x))
+        assert (d["lo"], d["hi"]) == pytest.approx((x.mean() - half, x.mean() + half))
+        assert d["lo"] < d["mean"] < d["hi"]
+    # Edge cases: all or no successes, one value, none.
+    for k, n in ((8, 8), (0, 8), (1, 1)):
+        lo, hi = wilson(k, n)
+        assert lo <= k / n <= hi
+        np.testing.assert_allclose((lo, hi), _wilson(k, n), atol=1e-12)
+    assert math.isnan(mean_ci([2.0])["lo"]) and mean_ci([2.0])["mean"] == 2.0
+    assert mean_ci([])["n"] == 0
+
+
+@pytest.fixture
+def shared_runner(runner, monkeypatch):
+    """Make the CLI's run_trials use the session's Runner (same planner and episode
+    configuration, so the same results) instead of compiling its own, and keep the CLI
+    from switching on JAX's persistent compilation cache for the rest of the session."""
+    real = experiment.Runner
+    calls = {"runner": 0, "cache": 0}
+
+    def make(planner, cfg, chunk_ticks=200):
+        if (planner.name, cfg, chunk_ticks) == (runner.planner.name, runner.cfg,
+                                                runner.chunk_ticks):
+            calls["runner"] += 1
+            return runner
+        return real(planner, cfg, chunk_ticks)
+
+    monkeypatch.setattr(experiment, "Runner", make)
+    monkeypatch.setattr(cli, "_enable_compilation_cache",
+                        lambda: calls.__setitem__("cache", calls["cache"] + 1))
+    return calls
+
+
+def test_cli_run_writes_summary_and_trials(small, runner, shared_runner, tmp_path, capsys):
+    out = tmp_path / "res" / "r.json"
+    rc = cli.main(["run", "--scenario", str(small.paths["dynamic"]), "--trials", "3",
+                   "--batch", "1", "--out", str(out)])
+    stdout, err = capsys.readouterr()
+    assert rc == 0, err
+    assert shared_runner == {"runner": 1, "cache": 1}
+    assert f"wrote {out}" in stdout and "multistage" in stdout
+    data = json.loads(out.read_text())
+    assert (data["scenario"], data["planner"], data["seed"]) == ("dynamic", "multistage", 0)
+    trials = data["trials"]
+    assert [t["trial"] for t in trials] == [0, 1, 2]
+    for t in trials:
+        assert {"trial", "seed", "success", "time_s", "collision_checks", "nn_lookups",
+                "contacts", "path_length", "restarts"} <= set(t)
+    # The same trials as run_trials gives (JSON keeps floats exactly).
+    assert trials == small.records(runner, "dynamic", TRIALS, batch=64)[:3]
+    assert data["summary"] == json.loads(json.dumps(summarize(trials) | {
+        "algorithm": "multistage"}))
+    assert data["summary"]["trials"] == 3
+
+
+@pytest.mark.parametrize(("argv", "fragments"), [
+    (["--trials", "0"], ["--trials", "must be > 0"]),
+    (["--trials", "-3"], ["--trials"]),
+    (["--planner", "no-such-planner"], ["no-such-planner", "unknown planner"]),
+    (["--batch", "0"], ["--batch"]),
+])
+def test_cli_run_bad_input_is_one_line_exit_2(small, capsys, tmp_path, argv, fragments):
+    out = tmp_path / "r.json"
+    rc = cli.main(["run", "--scenario", str(small.paths["dynamic"]), "--out", str(out), *argv])
+    stdout, err = capsys.readouterr()
+    assert rc == 2
+    assert "Traceback" not in err and stdout == ""
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jaxplan: error: "), err
+    for f in fragments:
+        assert f in lines[0]
+    assert not out.exists()
+
+
+def test_cli_animate_writes_a_gif(small, shared_runner, tmp_path, capsys):
+    gif = tmp_path / "a.gif"
+    rc = cli.main(["animate", "--scenario", str(small.paths["near"]), "-o", str(gif)])
+    stdout, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "reached the goal" in stdout and f"wrote {gif}" in stdout
+    with Image.open(gif) as img:
+        assert img.format == "GIF"
+        assert img.n_frames > 1
+        frames = []
+        for i in range(img.n_frames):
+            img.seek(i)
+            frames.append(np.asarray(img.convert("RGB")))
+    assert not np.array_equal(frames[0], frames[-1])  # the robot moved
+    assert f"({img.n_frames} frames)" in stdout
