@@ -197,10 +197,10 @@ def _check_endpoints(s: Scenario, file: str) -> None:
     boxes = np.concatenate([s.map.boxes, s.hidden]).reshape(-1, 4)
     for field, p in (("start", s.start), ("goal", s.goal)):
         x, y = p
-        if not (half <= x <= s.map.width - half and half <= y <= s.map.height - half):
+        if not (half < x < s.map.width - half and half < y < s.map.height - half):
             raise ConfigError(file, f"scenario.{field}",
-                              f"{p} is outside the map (the robot needs {half:g} units of "
-                              f"margin inside {s.map.width:g} x {s.map.height:g})")
+                              f"{p} is outside the map (the robot needs more than {half:g} "
+                              f"units of margin inside {s.map.width:g} x {s.map.height:g})")
         inside = ((x >= boxes[:, 0] - half) & (x <= boxes[:, 2] + half)
                   & (y >= boxes[:, 1] - half) & (y <= boxes[:, 3] + half))
         if inside.any():

@@ -103,8 +103,8 @@ BORDER_MAP = """\
 name = "border"
 width = 200.0
 height = 200.0
-start = [20.0, 5.0]
-goal = [180.0, 5.0]
+start = [20.0, 6.0]
+goal = [180.0, 6.0]
 
 [[box]]
 min = [100.0, 8.0]
@@ -122,7 +122,8 @@ SMALL_SCENARIOS = {
     "wall": dict(hidden=[SMALL_WALL]),
     "contact": dict(hidden=[SMALL_WALL], radius=0.0),  # driven into: sensed only when inside
     "near": dict(start=(150.0, 20.0), goal=(185.0, 40.0)),  # a few ticks (for animations)
-    "border": dict(map_file="border.toml"),
+    "border": dict(map_file="border-map.toml"),
+    "edge": dict(start=(20.0, 5.0)),  # the robot's square touches the bottom border
 }
 
 
@@ -148,7 +149,7 @@ class Small:
 
         self.folder = folder
         (folder / "small.toml").write_text(SMALL_MAP)
-        (folder / "border.toml").write_text(BORDER_MAP)
+        (folder / "border-map.toml").write_text(BORDER_MAP)
         self.paths = {}
         for name, kw in SMALL_SCENARIOS.items():
             self.paths[name] = folder / f"{name}.toml"

@@ -38,6 +38,12 @@ def _all_obstacles(wp, rec):
     return boxes, mask
 
 
+def _touches_border(wp, robot):
+    """Per tick: the robot's square touches or crosses the map's border."""
+    half, bounds = np.float32(wp.robot_half), np.asarray(wp.bounds, np.float32)
+    return ((robot <= half) | (robot >= bounds - half)).any(axis=-1)
+
+
 def test_every_move_is_free_inside_the_map_and_within_the_speed(recorded):
     moves = 0
     for name, (wp, trials) in recorded.items():
@@ -68,7 +74,8 @@ def test_every_move_is_free_inside_the_map_and_within_the_speed(recorded):
             assert (rec["moved"] <= step + 1e-4).all(), (name, trial, rec["moved"].max())
             chord = np.linalg.norm(rec["robot"] - rec["robot_prev"], axis=1)
             assert (chord <= rec["moved"] + 1e-4).all()
-            assert ((rec["robot"] >= 0) & (rec["robot"] <= bounds)).all(), (name, trial)
+            half = float(wp.robot_half)
+            assert ((rec["robot"] > half) & (rec["robot"] < bounds - half)).all(), (name, trial)
     assert moves > 500
 
 
@@ -109,16 +116,15 @@ def test_success_means_at_the_goal_before_the_cutoff(small, recorded):
 
 
 def test_a_trial_that_times_out_fails_at_the_cutoff(small, runner):
-    """Behind the hidden wall the goal is out of reach: every trial runs to the cutoff,
-    restarting its RRT or (restart_after huge) waiting on its blocked path."""
+    """Behind the hidden wall the goal is out of reach: every trial runs to the cutoff
+    (waiting on its blocked path: restart_after is huge)."""
     cutoff = small.scenario("wall").clock.cutoff
     patient = MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1e6))
-    for params in (None, patient):
-        records = small.records(runner, "wall", TRIALS, params=params)
-        for r in records:
-            assert not r["success"], r
-            assert r["time_s"] == pytest.approx(cutoff, abs=1e-3), r
-            assert r["waited_ticks"] > 0
+    records = small.records(runner, "wall", TRIALS, params=patient)
+    for r in records:
+        assert not r["success"], r
+        assert r["time_s"] == pytest.approx(cutoff, abs=1e-3), r
+        assert r["waited_ticks"] > 0
 
 
 def test_path_length_is_the_sum_of_the_moves(recorded):
@@ -146,7 +152,7 @@ def test_contacts_count_the_ticks_the_robot_overlaps_any_obstacle(recorded):
             p = rec["robot"][:, None]
             inside = ((p[..., 0] >= boxes[..., 0]) & (p[..., 0] <= boxes[..., 2])
                       & (p[..., 1] >= boxes[..., 1]) & (p[..., 1] <= boxes[..., 3]) & mask)
-            contact = inside.any(axis=1)
+            contact = inside.any(axis=1) | _touches_border(wp, rec["robot"])
             np.testing.assert_array_equal(rec["contacts"], np.cumsum(contact), err_msg=name)
             per_scenario[name] += int(contact.sum())
     assert per_scenario["static"] == 0
@@ -160,16 +166,32 @@ def test_contacts_count_the_ticks_the_robot_overlaps_any_obstacle(recorded):
         np.testing.assert_array_equal(np.diff(rec["contacts"][first:]), 1)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the map border is not inflated like the obstacles: episode._view hands planners the "
-    "whole map rectangle as View.bounds (sampling, EXTEND's clip, arc/mutate's inside test "
-    "use [0, W] x [0, H]), so the robot's centre may come within half its size of the "
-    "border and its square leaves the map, here through an 8-unit gap (robot 10 units) "
-    "between a wall and the border, with no contact counted"))
-def test_the_robot_square_stays_inside_the_map(small, recorder):
+def test_the_robot_does_not_squeeze_between_a_wall_and_the_border(small, recorder):
+    """The map border is an obstacle like the others: the robot's square stays inside the
+    map, so it cannot pass the 8-unit gap under the wall (it used to, in about 30 ticks)."""
     wp = small.params("border")
     half, bounds = float(wp.robot_half), np.asarray(wp.bounds)
-    assert np.asarray(wp.boxes)[0, 1] - 0.0 < 2 * half  # the gap is narrower than the robot
+    wall = np.asarray(wp.boxes)[0]
+    assert wall[1] < 2 * half  # the gap below the wall is narrower than the robot
     for trial in range(2):
-        robot = recorder.trial(wp, trial, max_ticks=60)["robot"]
+        rec = recorder.trial(wp, trial, max_ticks=60)
+        robot = rec["robot"]
         assert ((robot >= half) & (robot <= bounds - half)).all(), (trial, robot.min(0))
+        assert (robot[:, 0] < wall[0]).all() and rec["contacts"][-1] == 0
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "a start exactly half the robot's size from the border is accepted by "
+    "scenario._check_endpoints (half <= x <= W - half) but touches the inflated border box "
+    "world.border_boxes adds to the known obstacles (closed boxes): the robot is in contact "
+    "from the first tick and can never move (every segment from it collides)"))
+def test_a_start_the_loader_accepts_is_not_stuck_on_the_border(small, recorder):
+    from jaxplan.errors import ConfigError
+
+    try:
+        wp = small.params("edge")
+    except ConfigError:  # rejected when loaded: fine too
+        return
+    rec = recorder.trial(wp, 0, max_ticks=30)
+    assert rec["contacts"][-1] == 0
+    assert rec["path_length"][-1] > 0

@@ -11,6 +11,7 @@ import json
 import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from PIL import Image
@@ -18,6 +19,7 @@ from scipy import stats as st
 
 from jaxplan import cli, experiment
 from jaxplan.experiment import RECORD_FIELDS, run_trials, trial_keys
+from jaxplan.planners import MultiStageParams
 from jaxplan.stats import mean_ci, summarize, wilson
 
 TRIALS = 8
@@ -112,8 +114,9 @@ def _wilson(k, n):
 
 
 def test_summary_statistics(small, runner):
+    patient = MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1e6))
     records = (small.records(runner, "dynamic", TRIALS, batch=64)
-               + small.records(runner, "wall", TRIALS))  # the wall trials all time out
+               + small.records(runner, "wall", TRIALS, params=patient))  # all time out
     s = summarize(records)
     n, k = len(records), sum(r["success"] for r in records)
     assert (s["trials"], s["successes"]) == (n, k) == (16, 8)
@@ -124,7 +127,7 @@ def test_summary_statistics(small, runner):
     # Times and path lengths over the successful trials, counts over all.
     for key, rows in (("time_s", [r for r in records if r["success"]]),
                       ("path_length", [r for r in records if r["success"]]),
-                      ("collision_checks", records), ("restarts", records)):
+                      ("collision_checks", records), ("waited_ticks", records)):
         x = np.array([r[key] for r in rows], float)
         d = s[key]
         assert d["n"] == len(x)

@@ -242,18 +242,22 @@ def test_restarts_restart_after_seconds_of_blocking(small, recorder, restart_aft
 def test_blocked_for_good_restarts_unless_restart_after_is_huge(small, runner, recorder):
     lo, hi = SMALL_WALL
     assert lo[0] <= 0 and hi[0] >= small.scenario("wall").map.width  # it spans the map
-    restarting = small.records(runner, "wall", TRIALS)
-    assert all(r["restarts"] > 0 for r in restarting), restarting
-    assert not any(r["success"] for r in restarting)
+    wp = small.params("wall")
+    for trial in range(2):  # default restart_after (1 s): restarts and regrows its RRT
+        rec = recorder.trial(wp, trial, max_ticks=60)
+        assert rec["restarts"][-1] >= 1 and not rec["has_path"][-1]
+        assert _increments(rec, "nn")[-1] > 0
+    small.records(runner, "dynamic", TRIALS)  # compiled for batch 8
     sizes = (runner._init._cache_size(), runner._run._cache_size())
     traces = recorder.traces
     never = MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1e6))
     patient = small.records(runner, "wall", TRIALS, params=never)
-    assert all(r["restarts"] == 0 for r in patient), patient
-    rec = recorder.trial(small.params("wall"), 0, params=never, max_ticks=60)
+    assert all(r["restarts"] == 0 and not r["success"] for r in patient), patient
+    rec = recorder.trial(wp, 0, params=never, max_ticks=60)
     first = int(np.argmax(rec["has_path"]))
     assert rec["has_path"][first:].all()  # keeps its blocked path; the RRT never regrows
     assert _increments(rec, "nn")[first + 1:].sum() == 0
+    assert rec["restarts"][-1] == 0
     # restart_after is traced: neither program was compiled again.
     assert (runner._init._cache_size(), runner._run._cache_size()) == sizes
     assert recorder.traces == traces

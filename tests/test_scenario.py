@@ -372,7 +372,9 @@ def test_make_params_pads_and_masks(name):
     for fn in (world.known_obstacles, world.all_obstacles):
         _, m = fn(p, state)
         m = np.asarray(m)
-        assert not m[n:cap.boxes].any() and not m[cap.boxes + s.movers.count:].any()
+        assert not m[n:cap.boxes].any()
+        assert not m[cap.boxes + s.movers.count:cap.boxes + cap.movers].any()
+        assert m[cap.boxes + cap.movers:].all()  # the map border
 
 
 def test_make_params_scalars_follow_the_scenario(base_text, write_scenario):

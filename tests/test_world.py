@@ -216,7 +216,7 @@ def test_scenario_without_movers_has_only_padding():
     np.testing.assert_array_equal(np.asarray(st2.mover_pos), np.asarray(st.mover_pos))
     assert float(st2.time) == pytest.approx(s.clock.dt)
     _, mask = known_obstacles(p, st2)
-    assert not np.asarray(mask)[OFFICE_CAP.boxes:].any()
+    assert not np.asarray(mask)[OFFICE_CAP.boxes:OFFICE_CAP.boxes + OFFICE_CAP.movers].any()
 
 
 # --------------------------------------------------------------------------- step
@@ -416,17 +416,27 @@ def test_known_and_all_obstacles_are_inflated_and_include_movers(runs):
     boxes, mask = map(np.asarray, known_obstacles(p, st))
     all_boxes, all_mask = map(np.asarray, all_obstacles(p, st))
     B, M = OFFICE_CAP
-    assert boxes.shape == all_boxes.shape == (B + M, 4) and mask.shape == (B + M,)
+    K = world.BORDER_ROWS
+    assert boxes.shape == all_boxes.shape == (B + M + K, 4) and mask.shape == (B + M + K,)
     rh = np.float32(r.s.robot.size / 2)
     grow = np.array([-1, -1, 1, 1], np.float32)
     np.testing.assert_allclose(boxes[:B], np.asarray(p.boxes) + grow * rh, rtol=0, atol=1e-4)
     movers = np.asarray(st.mover_pos)
     want_movers = np.concatenate([movers, movers], 1) + grow * (r.half + rh)
-    np.testing.assert_allclose(boxes[B:], want_movers, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(boxes[B:B + M], want_movers, rtol=0, atol=1e-4)
     np.testing.assert_array_equal(all_boxes, boxes)
-    # Movers are always visible; padding never is.
-    np.testing.assert_array_equal(mask[B:], np.asarray(p.mover_mask))
-    np.testing.assert_array_equal(all_mask[B:], np.asarray(p.mover_mask))
+    # Movers are always visible; padding never is; the map border always is.
+    np.testing.assert_array_equal(mask[B:B + M], np.asarray(p.mover_mask))
+    np.testing.assert_array_equal(all_mask[B:B + M], np.asarray(p.mover_mask))
+    assert mask[B + M:].all() and all_mask[B + M:].all()
+    w, h = np.asarray(p.bounds)
+    inside = np.array([[rh + 0.5, h / 2], [w - rh - 0.5, h / 2], [w / 2, rh + 0.5],
+                       [w / 2, h - rh - 0.5]], np.float32)
+    near = np.array([[rh - 0.5, h / 2], [w - rh + 0.5, h / 2], [w / 2, rh - 0.5],
+                     [w / 2, h - rh + 0.5]], np.float32)
+    border = jnp.asarray(boxes[B + M:])
+    assert not np.asarray(collision.points_in_any(jnp.asarray(inside), border)).any()
+    assert np.asarray(collision.points_in_any(jnp.asarray(near), border)).all()
     n_static, n = r.s.map.num_boxes, r.s.map.num_boxes + len(r.s.hidden)
     # The robot sits at the start: walls known, hidden boxes not; all_obstacles has them.
     assert mask[:n_static].all() and not mask[n_static:B].any()

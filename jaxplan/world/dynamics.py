@@ -157,20 +157,34 @@ def mover_boxes(p: WorldParams, state: WorldState) -> chex.Array:
     return jnp.concatenate([state.mover_pos - h, state.mover_pos + h], axis=1)
 
 
+BORDER_ROWS = 4  # the map border as four thin boxes just outside the map
+
+
+def border_boxes(p: WorldParams) -> chex.Array:
+    """The map's border as four boxes of unit thickness outside ``[0, W] x [0, H]``, ``(4, 4)``.
+
+    Inflated like every obstacle, they keep the robot's square inside the map.
+    """
+    w, h = p.bounds[0], p.bounds[1]
+    z, t = jnp.zeros_like(w), jnp.ones_like(w)
+    return jnp.stack([jnp.stack([-t, -t, w + t, z]), jnp.stack([-t, h, w + t, h + t]),
+                      jnp.stack([-t, -t, z, h + t]), jnp.stack([w, -t, w + t, h + t])])
+
+
 def known_obstacles(p: WorldParams, state: WorldState) -> tuple[chex.Array, chex.Array]:
     """What the planner may see, inflated by the robot's half-size (Minkowski sum).
 
-    Returns ``(boxes (B + M, 4), mask (B + M,))``: static obstacles that are not hidden or have
-    been sensed, then the movers (always visible).
+    Returns ``(boxes (B + M + 4, 4), mask (B + M + 4,))``: static obstacles that are not
+    hidden or have been sensed, then the movers (always visible), then the map border.
     """
     known = p.box_mask & (~p.box_hidden | state.sensed)
-    boxes = jnp.concatenate([p.boxes, mover_boxes(p, state)], axis=0)
-    mask = jnp.concatenate([known, p.mover_mask])
+    boxes = jnp.concatenate([p.boxes, mover_boxes(p, state), border_boxes(p)], axis=0)
+    mask = jnp.concatenate([known, p.mover_mask, jnp.ones(BORDER_ROWS, bool)])
     return _inflate(boxes, p.robot_half), mask
 
 
 def all_obstacles(p: WorldParams, state: WorldState) -> tuple[chex.Array, chex.Array]:
     """Every obstacle, known or not, inflated like :func:`known_obstacles` (for metrics)."""
-    boxes = jnp.concatenate([p.boxes, mover_boxes(p, state)], axis=0)
-    mask = jnp.concatenate([p.box_mask, p.mover_mask])
+    boxes = jnp.concatenate([p.boxes, mover_boxes(p, state), border_boxes(p)], axis=0)
+    mask = jnp.concatenate([p.box_mask, p.mover_mask, jnp.ones(BORDER_ROWS, bool)])
     return _inflate(boxes, p.robot_half), mask
