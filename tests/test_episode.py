@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from jaxplan.episode import GOAL_TOLERANCE
+from jaxplan.errors import ConfigError
 from jaxplan.planners import MultiStageParams
 from tests.conftest import segments_hit
 
@@ -180,18 +181,8 @@ def test_the_robot_does_not_squeeze_between_a_wall_and_the_border(small, recorde
         assert (robot[:, 0] < wall[0]).all() and rec["contacts"][-1] == 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "a start exactly half the robot's size from the border is accepted by "
-    "scenario._check_endpoints (half <= x <= W - half) but touches the inflated border box "
-    "world.border_boxes adds to the known obstacles (closed boxes): the robot is in contact "
-    "from the first tick and can never move (every segment from it collides)"))
-def test_a_start_the_loader_accepts_is_not_stuck_on_the_border(small, recorder):
-    from jaxplan.errors import ConfigError
-
-    try:
-        wp = small.params("edge")
-    except ConfigError:  # rejected when loaded: fine too
-        return
-    rec = recorder.trial(wp, 0, max_ticks=30)
-    assert rec["contacts"][-1] == 0
-    assert rec["path_length"][-1] > 0
+def test_a_start_touching_the_border_is_rejected(small):
+    """A robot whose square touches the (inflated, closed) border would be in contact from
+    the first tick and could never move, so the loader refuses such a start."""
+    with pytest.raises(ConfigError, match="scenario.start"):
+        small.scenario("edge")
