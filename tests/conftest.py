@@ -179,7 +179,7 @@ class Small:
         """``run_trials`` records through the shared runner (cached per argument set)."""
         from jaxplan import experiment
 
-        key = (name, trials, seed, batch, None if params is None else
+        key = (id(runner), name, trials, seed, batch, None if params is None else
                tuple(float(v) for v in params), first_trial, compact)
         if key not in self._records:
             self._records[key] = experiment.run_trials(

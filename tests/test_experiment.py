@@ -1,8 +1,9 @@
 """Batched experiments (jaxplan.experiment), their statistics (jaxplan.stats) and the
 ``run`` / ``animate`` commands, on the small scenarios of ``conftest.py``.
 
-Every run goes through the session's one Runner (chunk 200), compiled for batch sizes 8, 7
-and 1 only; the CLI is pointed at it too (it would otherwise compile its own).
+Compilation dominates, so there are three batched programs in all: the session's Runner
+(chunk 200) at batch sizes 8 and 1, which the CLI is pointed at too (it would otherwise
+compile its own), and a Runner of 25-tick chunks at batch size 7.
 """
 
 from __future__ import annotations
