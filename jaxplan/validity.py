@@ -67,14 +67,6 @@ def segment_contact(view: View, a: chex.Array, b: chex.Array
     return collision.segment_first_contact_set(a, b, view.boxes)
 
 
-def point_free(view: View, p: chex.Array) -> chex.Array:
-    """One collision check: is the point ``p (2,)`` free and inside the map?"""
-    bs = view.boxes
-    inside = jnp.all((p >= 0) & (p <= view.bounds))
-    hit = jnp.any((p[0] >= bs.lox) & (p[0] <= bs.hix) & (p[1] >= bs.loy) & (p[1] <= bs.hiy))
-    return inside & ~hit
-
-
 def sample_free_space(key: chex.Array, view: View) -> chex.Array:
     """A uniform sample of the map's rectangle, ``(2,)`` (obstacles are not excluded)."""
     return jax.random.uniform(key, (2,), dtype=view.bounds.dtype) * view.bounds
