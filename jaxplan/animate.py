@@ -13,12 +13,16 @@ from jaxplan.experiment import episode_config, trial_keys
 from jaxplan.planners import get_planner
 from jaxplan.scenario import Scenario
 
+TREE_COLOR = (0.6, 0.75, 0.6)  # the planner's trees
+FOREST_COLOR = (0.95, 0.6, 0.2)  # MP-RRT's forest (subtrees cut off from the trees)
+
 
 def _frame(planner, s: episode.EpisodeState) -> dict:
     path, has = planner.plan(s.planner)
+    vis = planner.visual(s.planner)
     return dict(robot=s.world.robot, movers=s.world.mover_pos, sensed=s.world.sensed,
                 path=path.points, path_len=jnp.where(has, path.length, 0), done=s.done,
-                time=s.world.time, trees=planner.visual(s.planner)["trees"])
+                time=s.world.time, trees=vis["trees"], forest=vis.get("forest", []))
 
 
 def record(scenario: Scenario, planner_name: str, seed: int, trial: int,
@@ -65,11 +69,12 @@ def write_gif(scenario: Scenario, frames: dict, out, fps: int = 20, max_frames: 
     def draw(i):
         ax.clear()
         f = jax.tree.map(lambda a: a[i], frames)
-        for nodes, parent, count in f["trees"]:
-            c = int(count)
-            seg = [(nodes[j], nodes[parent[j]]) for j in range(1, c) if parent[j] >= 0]
-            for a, b in seg:
-                ax.plot([a[0], b[0]], [a[1], b[1]], color=(0.6, 0.75, 0.6), linewidth=0.5)
+        for key, color in (("trees", TREE_COLOR), ("forest", FOREST_COLOR)):
+            for nodes, parent, count in f[key]:
+                c = int(count)
+                seg = [(nodes[j], nodes[parent[j]]) for j in range(c) if parent[j] >= 0]
+                for a, b in seg:
+                    ax.plot([a[0], b[0]], [a[1], b[1]], color=color, linewidth=0.5)
         k = int(f["path_len"])
         render.draw_scene(ax, scenario, robot=f["robot"], movers=f["movers"],
                           sensed=f["sensed"], path=f["path"][:k] if k else None,

@@ -80,10 +80,11 @@ def tree_init(root: chex.Array, capacity: int) -> Tree:
                 count=jnp.ones((), jnp.int32))
 
 
-def nearest(tree: Tree, q: chex.Array) -> chex.Array:
+def nearest(tree: Tree, q: chex.Array, mask: chex.Array | None = None) -> chex.Array:
     """Index ``() int32`` of the node nearest to ``q (2,)`` (Euclidean; ties: lowest index).
 
-    One nearest-neighbour lookup; the caller counts it.
+    ``mask (N,)`` (optional) restricts the search to some used nodes (the root must be among
+    them). One nearest-neighbour lookup; the caller counts it.
     """
     chex.assert_shape(q, (2,))
     _assert_tree(tree)
@@ -92,7 +93,11 @@ def nearest(tree: Tree, q: chex.Array) -> chex.Array:
     # are each several times slower inside vmapped loops on CPU (measured: 31 -> 6 us per
     # lookup over 1024 nodes at batch 16).
     d2 = jnp.square(tree.nodes[:, 0] - q[0]) + jnp.square(tree.nodes[:, 1] - q[1])
-    d2 = jnp.where(jnp.arange(n) < tree.count, d2, jnp.finfo(d2.dtype).max)
+    live = jnp.arange(n) < tree.count
+    if mask is not None:
+        chex.assert_shape(mask, (n,))
+        live = live & mask
+    d2 = jnp.where(live, d2, jnp.finfo(d2.dtype).max)
     best = jnp.min(d2)
     return jnp.min(jnp.where(d2 == best, jnp.arange(n, dtype=jnp.int32), n)).astype(jnp.int32)
 
@@ -121,18 +126,19 @@ def _maybe_add(tree: Tree, q: chex.Array, parent: chex.Array, do: chex.Array
     return tree, jnp.where(do, index, -1)
 
 
-def extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig
-           ) -> tuple[Tree, chex.Array, chex.Array, Counters]:
+def extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig,
+           mask: chex.Array | None = None) -> tuple[Tree, chex.Array, chex.Array, Counters]:
     """EXTEND(T, q) with the paper's blocked-midpoint rule.
 
     Returns ``(tree, status, new_index, counters)``: ``status`` one of TRAPPED / ADVANCED /
     REACHED (``() int32``); ``new_index`` the index of the node added (or of the existing node
     equal to ``q`` on a degenerate REACHED), -1 when TRAPPED; ``counters`` the work done
     (1 nearest-neighbour lookup, 1 collision check unless ``q`` coincides with its nearest node).
+    ``mask (N,)`` (optional) restricts the nearest-node search (see :func:`nearest`).
     """
     chex.assert_shape(q, (2,))
     q = jnp.asarray(q, tree.nodes.dtype)
-    near = nearest(tree, q)
+    near = nearest(tree, q, mask)
     q_near = tree.nodes[near]
     diff = q - q_near
     dist = jnp.sqrt(jnp.sum(jnp.square(diff)))

@@ -4,17 +4,25 @@ from __future__ import annotations
 
 from jaxplan.errors import ConfigError
 from jaxplan.planners.base import Planner, PlannerStats
+from jaxplan.planners.drrt import make_drrt
+from jaxplan.planners.mprrt import make_mprrt
 from jaxplan.planners.multistage import MultiStageConfig, MultiStageParams, make_multistage
+from jaxplan.planners.replan import ReplanConfig, ReplanParams
 
-PLANNERS = ("multistage",)
+PLANNERS = ("multistage", "drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv")
 
 
 def get_planner(name: str, dt: float = 0.05) -> Planner:
     """The planner called ``name`` (see :data:`PLANNERS`) for a scenario with time step dt."""
     if name == "multistage":
         return make_multistage(MultiStageConfig(dt=dt))
+    if name in ("drrt-noadv", "drrt-adv"):
+        return make_drrt(advance=name.endswith("-adv"))
+    if name in ("mprrt-noadv", "mprrt-adv"):
+        return make_mprrt(advance=name.endswith("-adv"))
     raise ConfigError(name, "", f"unknown planner (available: {', '.join(PLANNERS)})")
 
 
 __all__ = ["PLANNERS", "MultiStageConfig", "MultiStageParams", "Planner", "PlannerStats",
-           "get_planner", "make_multistage"]
+           "ReplanConfig", "ReplanParams", "get_planner", "make_drrt", "make_mprrt",
+           "make_multistage"]

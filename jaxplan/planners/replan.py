@@ -1,0 +1,309 @@
+"""The replanning RRTs the paper compares against (DRRT and MP-RRT), on one shared core.
+
+Both keep the paper's two trees ("we always use two trees rooted at q_init and q_goal"), a
+robot tree whose root is always the robot (re-rooted as it moves, :func:`treeops.reroot`) and
+a goal tree rooted at the goal, grown with the RRT stage's EXTEND (blocked midpoint) and
+merged when both reach the same sample. When they merge, the goal tree's branch is hung below
+the bridge in the robot tree, which then holds the solution: the robot follows the tree path
+from its root to that goal node. Every tick (one ``step``):
+
+1. **Invalidate.** Edges near an obstacle that changed since the last tick (a mover moved, a
+   hidden obstacle was sensed) are re-checked, one collision check each
+   (:func:`treeops.invalidate`); cut edges split the trees into components.
+2. **Prune.** DRRT trims every component cut off from a root (Ferguson et al.'s TrimRRT) and
+   caches the trimmed nodes as waypoints; MP-RRT keeps the ones with at least
+   ``forest_min_nodes`` nodes as its forest (Zucker et al.'s PruneAndPrepend, at most
+   ``forest_size`` subtrees, the oldest replaced).
+3. **Regrow** while the solution is broken, within what is left of the tick's budget. Samples:
+   the goal (``goal_bias``), a point near a cached waypoint (DRRT, ``waypoint_bias``), a forest
+   root (MP-RRT, ``forest_bias``; reaching it re-attaches the whole subtree), or uniform.
+4. **Plan.** Connected: the path to the goal. Otherwise ``adv`` moves toward the robot tree's
+   node nearest the goal (one nearest-neighbour lookup), ``noadv`` waits.
+
+Checks a tick spends beyond its budget (invalidation of large trees, the last EXTENDs) are
+carried over as debt and taken from the next ticks' budgets, so every planner gets the same
+compute per simulated second. See ``docs/planners.md`` for every choice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxplan import collision, rrt, validity
+from jaxplan.path import Path
+from jaxplan.planners import forest as F
+from jaxplan.planners import treeops as T
+from jaxplan.planners.base import Planner, PlannerStats
+from jaxplan.validity import Counters
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplanConfig:
+    """Static configuration (hashable: part of the compiled program)."""
+
+    name: str = "drrt-noadv"
+    advance: bool = False  # adv: move toward the robot tree's node nearest the goal meanwhile
+    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)
+    waypoints: int = 0  # DRRT's waypoint cache size (trimmed nodes), 0 for none
+    forest_size: int = 0  # MP-RRT's forest capacity (subtrees), 0 for none (DRRT trims)
+    forest_min_nodes: int = 5  # smallest subtree saved to the forest
+    changed_chunk: int = 64  # changed obstacles re-checked per pass
+
+
+class ReplanParams(NamedTuple):
+    """Traced parameters (probabilities per sample; they must sum to at most 1)."""
+
+    goal_bias: chex.Array  # () the sample is the goal
+    waypoint_bias: chex.Array  # () DRRT: near a cached (trimmed) node
+    waypoint_radius: chex.Array  # () half-width of the square "vicinity" of a waypoint
+    forest_bias: chex.Array  # () MP-RRT: the root of a forest subtree
+
+
+class ReplanState(NamedTuple):
+    start: rrt.Tree  # the robot tree: node 0 is the robot; forest subtrees cut from it too
+    goal_tree: rrt.Tree  # the goal tree: node 0 is the goal; forest subtrees cut from it too
+    goal_at: chex.Array  # () int32 index of the goal in the robot tree (-1 none)
+    pair: chex.Array  # (2,) int32 ends of the edge the robot (root) stands on, -1 none
+    forest: F.Forest  # (forest_size,) saved subtrees
+    cache: chex.Array  # (max(waypoints, 1), 2) cached waypoints
+    cache_n: chex.Array  # () int32 number of cached waypoints
+    prev: collision.BoxSet  # the known obstacles of the previous tick
+    route: chex.Array  # (P,) int32 robot-tree nodes of the plan, route[0] = 0 (the robot)
+    route_len: chex.Array  # () int32
+    has_plan: chex.Array  # () bool
+    debt: chex.Array  # () int32 checks spent beyond past budgets, not yet paid back
+    clock: chex.Array  # () int32 steps taken
+    counters: Counters
+    restarts: chex.Array  # () int32
+    goal: chex.Array  # (2,)
+
+
+def _fresh_trees(cfg, robot, goal):
+    n = cfg.rrt.capacity
+    same = jnp.all(robot == goal)
+    return (rrt.tree_init(robot, n), rrt.tree_init(jnp.asarray(goal, robot.dtype), n),
+            jnp.where(same, 0, -1).astype(jnp.int32), jnp.full((2,), -1, jnp.int32))
+
+
+def _where(c, a, b):
+    return jax.tree.map(lambda x, y: jnp.where(c, x, y), a, b)
+
+
+def _main(tree: rrt.Tree) -> chex.Array:
+    """``up (N,)``: component roots, 0 for unused rows (so appended nodes join the main tree)."""
+    up = T.component_roots(tree.parent)
+    return jnp.where(jnp.arange(up.shape[0]) < tree.count, up, 0)
+
+
+def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
+    """A replanning RRT (DRRT or MP-RRT, by ``cfg``) as a :class:`Planner` bundle."""
+    w = max(cfg.waypoints, 1)
+
+    def default_params():
+        return ReplanParams(*(jnp.asarray(v, jnp.float32) for v in default))
+
+    def init(params, key, robot, goal, view):
+        del params, key
+        chex.assert_shape([robot, goal], (2,))
+        start, gtree, goal_at, pair = _fresh_trees(cfg, robot, goal)
+        cap = cfg.rrt.path_capacity
+        return ReplanState(
+            start=start, goal_tree=gtree, goal_at=goal_at, pair=pair,
+            forest=F.empty(cfg.forest_size), cache=jnp.broadcast_to(robot, (w, 2)),
+            cache_n=jnp.zeros((), jnp.int32), prev=view.boxes,
+            route=jnp.zeros((cap,), jnp.int32), route_len=jnp.ones((), jnp.int32),
+            has_plan=goal_at >= 0, debt=jnp.zeros((), jnp.int32),
+            clock=jnp.zeros((), jnp.int32), counters=Counters.zero(),
+            restarts=jnp.zeros((), jnp.int32), goal=jnp.asarray(goal, robot.dtype))
+
+    def step(params, state, view, key, budget):
+        changed = T.changed_rows(state.prev, view.boxes)
+        cut_s, c_s = T.invalidate(state.start, view.boxes, changed, cfg.changed_chunk)
+        cut_g, c_g = T.invalidate(state.goal_tree, view.boxes, changed, cfg.changed_chunk)
+        state = _prune(cfg, state, cut_s, cut_g)
+        used = c_s + c_g
+        allowance = jnp.maximum(budget - state.debt - used, 0)
+        state, grown = _grow(cfg, params, state, view, key, allowance)
+        state, nn = _plan(cfg, state)
+        checks = used + grown.checks
+        return state._replace(
+            counters=state.counters.add(checks, grown.nn + nn),
+            debt=jnp.maximum(state.debt + checks - budget, 0).astype(jnp.int32),
+            prev=view.boxes, clock=state.clock + 1)
+
+    def plan(state):
+        return Path(state.start.nodes[state.route], jnp.maximum(state.route_len, 1)), \
+            state.has_plan
+
+    def moved(params, state, path):
+        del params
+        passed = state.route_len - path.length
+        start, pair = T.reroot(state.start, state.route, state.route_len, passed,
+                               path.points[0], state.pair)
+        j = jnp.arange(state.route.shape[0])
+        rte = jnp.where(j == 0, 0, state.route[jnp.clip(j + passed, 0, j.shape[0] - 1)])
+        return state._replace(start=start, pair=pair, route=rte.astype(jnp.int32),
+                              route_len=jnp.maximum(path.length, 1).astype(jnp.int32))
+
+    def stats(state):
+        return PlannerStats(state.counters, state.restarts)
+
+    def visual(state):
+        out = {"trees": [], "forest": []}
+        for t in (state.start, state.goal_tree):
+            main = _main(t) == 0
+            out["trees"].append((t.nodes, jnp.where(main, t.parent, -1), t.count))
+            out["forest"].append((t.nodes, jnp.where(main, -1, t.parent), t.count))
+        return out
+
+    return Planner(cfg.name, init, step, plan, moved, stats, default_params, visual)
+
+
+def _prune(cfg, state, cut_s, cut_g):
+    """Cut the invalid edges; keep the main trees (and MP-RRT's forest); compact."""
+    trees = [t._replace(parent=jnp.where(c, -1, t.parent))
+             for t, c in ((state.start, cut_s), (state.goal_tree, cut_g))]
+    n = cfg.rrt.capacity
+    up = jnp.stack([T.component_roots(t.parent) for t in trees])
+    in_use = jnp.arange(n)[None] < jnp.stack([t.count for t in trees])[:, None]
+    forest, keep = F.select(state.forest, up, in_use, state.clock, cfg.forest_min_nodes)
+    (start, r_s), (gtree, r_g) = (T.compact(t, k) for t, k in zip(trees, keep, strict=True))
+    state = state._replace(
+        start=start, goal_tree=gtree, forest=F.remap(forest, jnp.stack([r_s, r_g])),
+        goal_at=T.remap_index(r_s, state.goal_at), pair=T.remap_index(r_s, state.pair))
+    if cfg.waypoints:
+        state = _cache_trimmed(cfg, state, trees, in_use & ~keep)
+    return state
+
+
+def _cache_trimmed(cfg, state, trees, removed):
+    """DRRT's waypoint cache: up to ``waypoints`` of the nodes trimmed this tick, evenly
+    spread over them (kept from earlier ticks when nothing was trimmed)."""
+    w = cfg.waypoints
+    flat = removed.reshape(-1)
+    pos = jnp.concatenate([t.nodes for t in trees])
+    total = jnp.sum(flat.astype(jnp.int32))
+    csum = jnp.cumsum(flat.astype(jnp.int32))
+    k = jnp.arange(w)
+    want = jnp.where(total <= w, k, (k * total) // w) + 1
+    rows = jnp.clip(jnp.searchsorted(csum, want, side="left"), 0, flat.shape[0] - 1)
+    some = total > 0
+    return state._replace(cache=jnp.where(some, pos[rows], state.cache),
+                          cache_n=jnp.where(some, jnp.minimum(total, w), state.cache_n))
+
+
+def _sample(cfg, params, state, view, key, start, gtree, forest):
+    """``(q (2,), slot ())``: the next sample and, for a forest root, its slot (else -1)."""
+    ku, kq, kw, kj, kf = jax.random.split(key, 5)
+    u = jax.random.uniform(ku, ())
+    q = validity.sample_free_space(kq, view).astype(start.nodes.dtype)
+    gb = params.goal_bias
+    wb = params.waypoint_bias * (state.cache_n > 0) if cfg.waypoints else 0.0
+    q = jnp.where(u < gb, state.goal, q)
+    slot = jnp.full((), -1, jnp.int32)
+    if cfg.waypoints:
+        c = state.cache[jax.random.randint(kw, (), 0, jnp.maximum(state.cache_n, 1))]
+        near = c + jax.random.uniform(kj, (2,), minval=-1.0, maxval=1.0) * params.waypoint_radius
+        q = jnp.where((u >= gb) & (u < gb + wb), jnp.clip(near, 0.0, view.bounds), q)
+    if cfg.forest_size:
+        used = forest.tree >= 0
+        s = jnp.argmax(jnp.where(used, jax.random.uniform(kf, used.shape), -1.0))
+        r = jnp.clip(forest.root[s], 0)
+        root = jnp.where(forest.tree[s] == 0, start.nodes[r], gtree.nodes[r])
+        pick = (u >= gb + wb) & (u < gb + wb + params.forest_bias) & jnp.any(used)
+        q = jnp.where(pick, root, q)
+        slot = jnp.where(pick, s, -1).astype(jnp.int32)
+    return q, slot
+
+
+def _merge(tree, up, status, index, count_before, ours, root):
+    """Re-attach the forest subtree ``root`` when this tree's EXTEND reached it (``ours``:
+    the subtree lies in this tree). The EXTEND appended a node at the root's position; the
+    root takes its parent instead and the duplicate is dropped. Returns
+    ``(tree, up, bridge index, merged)``."""
+    do = ours & (status == rrt.REACHED)
+    i = jnp.arange(tree.nodes.shape[0])
+    appended = index >= count_before
+    near = jnp.where(appended, tree.parent[jnp.clip(index, 0)], index)
+    parent = jnp.where(do & (i == root), near, tree.parent)
+    drop = do & appended & (i == tree.count - 1)
+    nodes = jnp.where(drop[:, None], tree.nodes[0], tree.nodes)
+    parent = jnp.where(drop, -1, parent).astype(jnp.int32)
+    tree = rrt.Tree(nodes, parent, tree.count - (do & appended).astype(jnp.int32))
+    up = jnp.where(do & (up == root), 0, up)
+    return tree, up, jnp.where(do, root, index).astype(jnp.int32), do
+
+
+def _linked(goal_at, up_s):
+    return (goal_at >= 0) & (up_s[jnp.clip(goal_at, 0)] == 0)
+
+
+def _grow(cfg, params, state, view, key, allowance):
+    """Regrow both trees while the solution is broken, within ``allowance`` checks."""
+    n = cfg.rrt.capacity
+
+    def cond(c):
+        start, up_s, gtree, _, _, met, _, cnt, i = c
+        full = (start.count >= n) | (gtree.count >= n)
+        return (~met & ~_linked(state.goal_at, up_s) & ~full & (cnt.checks + 2 <= allowance)
+                & (i < allowance))
+
+    def body(c):
+        start, up_s, gtree, up_g, forest, met, bridge, cnt, i = c
+        q, slot = _sample(cfg, params, state, view, jax.random.fold_in(key, i), start, gtree,
+                          forest)
+        cs, cg = start.count, gtree.count
+        start, st_s, i_s, c1 = rrt.extend(start, view, q, cfg.rrt, up_s == 0)
+        gtree, st_g, i_g, c2 = rrt.extend(gtree, view, q, cfg.rrt, up_g == 0)
+        b_s, b_g = i_s, i_g
+        if cfg.forest_size:
+            owner = jnp.where(slot >= 0, forest.tree[jnp.clip(slot, 0)], -1)
+            root = forest.root[jnp.clip(slot, 0)]
+            start, up_s, b_s, m_s = _merge(start, up_s, st_s, i_s, cs, owner == 0, root)
+            gtree, up_g, b_g, m_g = _merge(gtree, up_g, st_g, i_g, cg, owner == 1, root)
+            gone = (m_s | m_g) & (jnp.arange(forest.tree.shape[0]) == slot)
+            forest = forest._replace(tree=jnp.where(gone, -1, forest.tree))
+        now = (st_s == rrt.REACHED) & (st_g == rrt.REACHED)
+        bridge = jnp.where(now, jnp.stack([b_s, b_g]), bridge)
+        cnt = cnt.add(c1.checks + c2.checks, c1.nn + c2.nn)
+        return start, up_s, gtree, up_g, forest, met | now, bridge, cnt, i + 1
+
+    init = (state.start, _main(state.start), state.goal_tree, _main(state.goal_tree),
+            state.forest, jnp.zeros((), bool), jnp.full((2,), -1, jnp.int32), Counters.zero(),
+            jnp.zeros((), jnp.int32))
+    start, _, gtree, _, forest, met, bridge, cnt, _ = jax.lax.while_loop(cond, body, init)
+
+    # Merged: hang the goal tree's branch from the bridge below the bridge in the robot tree.
+    pts, length = rrt.branch_to_root(gtree, bridge[1], cfg.rrt.path_capacity)
+    joined, last, ok = T.append_chain(start, pts, length, bridge[0])
+    start = _where(met, joined, start)
+    goal_at = jnp.where(met & ok, last, state.goal_at)
+    stuck = ~_linked(goal_at, _main(start)) & (
+        (start.count >= n) | (gtree.count >= n) | (met & ~ok))
+    state = state._replace(start=start, goal_tree=gtree, forest=forest, goal_at=goal_at)
+    # A tree that filled up without a solution (or a merge too long to keep): start over.
+    s0, g0, ga0, p0 = _fresh_trees(cfg, state.start.nodes[0], state.goal)
+    fresh = state._replace(start=s0, goal_tree=g0, goal_at=ga0, pair=p0,
+                           forest=F.empty(cfg.forest_size), cache_n=jnp.zeros((), jnp.int32))
+    state = _where(stuck, fresh, state)
+    return state._replace(restarts=state.restarts + stuck.astype(jnp.int32)), cnt
+
+
+def _plan(cfg, state):
+    """The route the robot follows: to the goal, or (adv) toward the node nearest the goal."""
+    up = _main(state.start)
+    linked = _linked(state.goal_at, up)
+    target = jnp.where(linked, state.goal_at, -1)
+    nn = jnp.zeros((), jnp.int32)
+    if cfg.advance:
+        best = rrt.nearest(state.start, state.goal, up == 0)
+        target = jnp.where(linked, target, best)
+        nn = (~linked).astype(jnp.int32)
+    rte, length = T.route(state.start, target, cfg.rrt.path_capacity)
+    return state._replace(route=rte, route_len=jnp.maximum(length, 1).astype(jnp.int32),
+                          has_plan=linked | cfg.advance), nn

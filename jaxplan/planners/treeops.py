@@ -1,0 +1,236 @@
+"""Fixed-capacity tree surgery for the replanning RRTs (DRRT and MP-RRT).
+
+Everything works on one :class:`jaxplan.rrt.Tree` (nodes, parent, count) of one trial, with
+gathers, masked writes and pointer doubling instead of per-node Python loops; nothing is
+jitted. Node order carries no meaning here (re-rooting reverses edges), so nothing relies on
+parents having lower indices.
+
+* :func:`changed_rows` / :func:`invalidate`: which tree edges the obstacles that changed since
+  the last tick now cut, and what that costs (Ferguson et al.'s InvalidateNodes: only edges
+  near a changed obstacle are re-checked).
+* :func:`component_roots`: for every node, the root of its component once cut edges are removed.
+* :func:`compact`: keep some nodes, close the gaps, remap the parent pointers.
+* :func:`route`: the node indices from the root down to a node.
+* :func:`reroot`: move the root to the robot's new position (MP-RRT's re-rooting).
+* :func:`append_chain`: hang a branch of the other tree below a node (the merge of the trees).
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxplan import collision
+from jaxplan.collision.segment import _EMPTY
+from jaxplan.rrt import Tree
+
+
+def _in_use(tree: Tree) -> chex.Array:
+    return jnp.arange(tree.nodes.shape[0]) < tree.count
+
+
+def edges(tree: Tree) -> tuple[chex.Array, chex.Array, chex.Array]:
+    """``(child (N,2), parent end (N,2), has_edge (N,))`` of every tree edge."""
+    par = jnp.clip(tree.parent, 0)
+    return tree.nodes, tree.nodes[par], _in_use(tree) & (tree.parent >= 0)
+
+
+def changed_rows(prev: collision.BoxSet, cur: collision.BoxSet) -> chex.Array:
+    """``(K,) bool``: obstacle rows that differ between two ticks' known sets.
+
+    A row that appeared (newly sensed) or moved counts; padding and unknown rows are empty
+    boxes in a prepared set, so they compare equal.
+    """
+    return ((prev.lox != cur.lox) | (prev.loy != cur.loy) | (prev.hix != cur.hix)
+            | (prev.hiy != cur.hiy))
+
+
+def _chunk(cur: collision.BoxSet, changed: chex.Array, offset: chex.Array, size: int
+           ) -> collision.BoxSet:
+    """The changed rows ``offset .. offset + size`` (in row order) as a small box set."""
+    csum = jnp.cumsum(changed.astype(jnp.int32))
+    want = offset + jnp.arange(size) + 1
+    rows = jnp.clip(jnp.searchsorted(csum, want, side="left"), 0, changed.shape[0] - 1)
+    ok = want <= csum[-1]
+    lo = lambda a: jnp.where(ok, a[rows], _EMPTY)  # noqa: E731
+    hi = lambda a: jnp.where(ok, a[rows], -_EMPTY)  # noqa: E731
+    return collision.BoxSet(lo(cur.lox), lo(cur.loy), hi(cur.hix), hi(cur.hiy), cur.mag)
+
+
+def invalidate(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: int = 64
+               ) -> tuple[chex.Array, chex.Array]:
+    """Edges of ``tree`` that the changed obstacles now cut, and the checks that cost.
+
+    An edge was free when it was made and the unchanged obstacles still leave it free, so
+    only the changed rows (``changed (K,)``) can cut it. An edge whose bounding box overlaps
+    a changed obstacle is re-checked, and charged one collision check (the broad phase, a
+    bounding-box overlap a grid would answer, is free); the others are not touched. The
+    changed rows are processed ``chunk`` at a time (usually one pass).
+
+    Returns ``(cut (N,) bool, checks () int32)``: ``cut[i]`` when the edge from node ``i`` to
+    its parent is cut.
+    """
+    a, b, has = edges(tree)
+    lo, hi = jnp.minimum(a, b), jnp.maximum(a, b)
+    total = jnp.sum(changed.astype(jnp.int32))
+    hits = jax.vmap(collision.segment_hits_any_set, in_axes=(0, 0, None))
+
+    def cond(c):
+        return c[0] < total
+
+    def body(c):
+        offset, near, cut = c
+        bs = _chunk(cur, changed, offset, chunk)
+        over = ((lo[:, 0:1] <= bs.hix[None]) & (hi[:, 0:1] >= bs.lox[None])
+                & (lo[:, 1:2] <= bs.hiy[None]) & (hi[:, 1:2] >= bs.loy[None]))
+        return offset + chunk, near | jnp.any(over, axis=1), cut | hits(a, b, bs)
+
+    n = tree.nodes.shape[0]
+    init = (jnp.zeros((), jnp.int32), jnp.zeros((n,), bool), jnp.zeros((n,), bool))
+    _, near, cut = jax.lax.while_loop(cond, body, init)
+    near = near & has
+    return near & cut, jnp.sum(near.astype(jnp.int32))
+
+
+def component_roots(parent: chex.Array) -> chex.Array:
+    """``(N,) int32``: the root (node with parent -1) of each node's component.
+
+    Pointer doubling: ``ceil(log2 N)`` rounds of ``up = up[up]``.
+    """
+    n = parent.shape[0]
+    idx = jnp.arange(n, dtype=jnp.int32)
+    up = jnp.where(parent < 0, idx, parent).astype(jnp.int32)
+    for _ in range(max(1, (n - 1).bit_length())):
+        up = up[up]
+    return up
+
+
+def remap_index(remap: chex.Array, i: chex.Array) -> chex.Array:
+    """Index ``i`` (any shape, -1 = none) after :func:`compact`'s ``remap``."""
+    return jnp.where(i >= 0, remap[jnp.clip(i, 0)], -1).astype(jnp.int32)
+
+
+def compact(tree: Tree, keep: chex.Array) -> tuple[Tree, chex.Array]:
+    """Keep the nodes where ``keep (N,)`` (the root must be kept), in their order.
+
+    Returns ``(tree, remap)``: ``remap[i]`` is node ``i``'s new index, -1 if dropped. A kept
+    node whose parent is dropped gets parent -1. Unused rows hold the root, parent -1.
+    """
+    n = tree.nodes.shape[0]
+    keep = keep & _in_use(tree)
+    csum = jnp.cumsum(keep.astype(jnp.int32))
+    m = csum[-1]
+    j = jnp.arange(n)
+    order = jnp.clip(jnp.searchsorted(csum, j + 1, side="left"), 0, n - 1)
+    remap = jnp.where(keep, csum - 1, -1).astype(jnp.int32)
+    live = j < m
+    nodes = jnp.where(live[:, None], tree.nodes[order], tree.nodes[0])
+    parent = jnp.where(live, remap_index(remap, tree.parent[order]), -1)
+    return Tree(nodes, parent.astype(jnp.int32), m.astype(jnp.int32)), remap
+
+
+def route(tree: Tree, index: chex.Array, cap: int) -> tuple[chex.Array, chex.Array]:
+    """Node indices from the root down to ``index``: ``(route (cap,), length ())``.
+
+    ``route[0]`` is the root and ``route[length - 1]`` is ``index`` when the branch fits in
+    ``cap``; a longer branch keeps its first ``cap`` nodes from the root (``length = cap``).
+    Rows after ``length`` repeat the last one. ``index`` -1 gives length 0, route all 0.
+    """
+    n = tree.nodes.shape[0]
+    index = jnp.asarray(index, jnp.int32)
+
+    def cond(c):
+        cur, k, _ = c
+        return (cur >= 0) & (k < n)
+
+    def body(c):  # a ring buffer of the last `cap` nodes walked (the ones nearest the root)
+        cur, k, ring = c
+        ring = jnp.where(jnp.arange(cap) == k % cap, cur, ring)
+        return tree.parent[cur], k + 1, ring
+
+    _, full, ring = jax.lax.while_loop(cond, body, (index, jnp.zeros((), jnp.int32),
+                                                    jnp.zeros((cap,), jnp.int32)))
+    length = jnp.minimum(full, cap)
+    j = jnp.minimum(jnp.arange(cap), jnp.maximum(length - 1, 0))
+    out = ring[(full - 1 - j) % cap]
+    return jnp.where(length > 0, out, 0).astype(jnp.int32), length.astype(jnp.int32)
+
+
+def reroot(tree: Tree, rte: chex.Array, rte_len: chex.Array, passed: chex.Array,
+           pos: chex.Array, pair: chex.Array) -> tuple[Tree, chex.Array]:
+    """Make the robot's new position ``pos (2,)`` the root (node 0) after it moved along
+    ``rte`` (a :func:`route` from the root), passing ``passed`` of its nodes.
+
+    The robot stands on the edge ``c_k -> c_{k+1}`` (``c = rte``, ``k = passed``). The passed
+    nodes' edges are reversed (``c_j``'s parent becomes ``c_{j+1}``, ``c_k``'s the new root) and
+    ``c_{k+1}`` hangs from the new root: every edge stays the same segment or a part of one, so
+    nothing needs a new check. The old root position is dropped when it was itself a point on
+    an edge (``pair (2,)`` holds that edge's ends, -1 when the root is a real node): the edge's
+    other end is re-attached along the same edge. Other branches that hung from the old root
+    keep it as a node, appended at ``count`` with parent ``c_1`` (or the new root when no node
+    was passed); if the tree is full they are cut off (parent -1: trimmed by DRRT, saved to the
+    forest by MP-RRT). Returns ``(tree, pair)`` with the new root's edge ends
+    ``(c_k, c_{k+1})`` (-1 where there is none). A robot that did not move changes nothing.
+    """
+    n = tree.nodes.shape[0]
+    cap = rte.shape[0]
+    idx = jnp.arange(n)
+    p0 = tree.nodes[0]
+    k = jnp.asarray(passed, jnp.int32)
+    c1 = rte[1 % cap]
+    ck = rte[jnp.clip(k, 0, cap - 1)]
+    nxt = jnp.where(k + 1 < rte_len, rte[jnp.clip(k + 1, 0, cap - 1)], -1)
+    moved = jnp.any(pos != p0) & (rte_len >= 2)
+
+    child0 = _in_use(tree) & (tree.parent == 0) & (idx > 0)
+    is_pair = (idx == pair[0]) | (idx == pair[1])
+    c1_in_pair = (pair[0] == c1) | (pair[1] == c1)
+    other_end = jnp.where(pair[0] == c1, pair[1], pair[0])
+    o_mask = child0 & is_pair & (idx != c1) & c1_in_pair
+    others = child0 & (idx != c1) & ~o_mask
+    mat = jnp.any(others)
+    room = tree.count < n
+    made = mat & room
+    m = tree.count
+    target = jnp.where(k >= 1, c1, 0)
+
+    parent = jnp.where(o_mask, target, tree.parent)
+    parent = jnp.where(others, jnp.where(room, m, -1), parent)
+    at_m = (idx == m) & made
+    nodes = jnp.where(at_m[:, None], p0, tree.nodes)
+    parent = jnp.where(at_m, target, parent)
+    j = jnp.arange(cap)
+    active = (j >= 1) & (j <= k)
+    new_par = jnp.where(j < k, rte[jnp.clip(j + 1, 0, cap - 1)], 0)
+    parent = parent.at[jnp.where(active, rte, n)].set(new_par, mode="drop")
+    parent = jnp.where((idx == nxt) & (nxt >= 0), 0, parent)
+    nodes = jnp.where((idx == 0)[:, None], pos.astype(nodes.dtype), nodes)
+    new = Tree(nodes, parent.astype(jnp.int32), tree.count + made.astype(jnp.int32))
+    behind = jnp.where(made, m, jnp.where(c1_in_pair, other_end, -1))
+    new_pair = jnp.where(k >= 1, jnp.stack([ck, nxt]), jnp.stack([behind, c1])).astype(jnp.int32)
+    out = jax.tree.map(lambda a, b: jnp.where(moved, a, b), new, tree)
+    return out, jnp.where(moved, new_pair, pair)
+
+
+def append_chain(tree: Tree, points: chex.Array, length: chex.Array, attach: chex.Array
+                 ) -> tuple[Tree, chex.Array, chex.Array]:
+    """Hang ``points[1:length]`` (``points (C,2)``, a branch whose first point coincides with
+    node ``attach``) below ``attach`` as a chain, in order.
+
+    Returns ``(tree, last, ok)``: ``last`` the index of the chain's end (``attach`` when
+    ``length`` is 1); ``ok`` False (tree unchanged) when the branch did not fit in ``points``
+    (``length > C``) or the chain does not fit in the tree.
+    """
+    n, c = tree.nodes.shape[0], points.shape[0]
+    length = jnp.asarray(length, jnp.int32)
+    ok = (length >= 1) & (length <= c) & (tree.count + length - 1 <= n)
+    i = jnp.arange(n)
+    new = ok & (i >= tree.count) & (i < tree.count + length - 1)
+    src = jnp.clip(i - tree.count + 1, 0, c - 1)
+    nodes = jnp.where(new[:, None], points[src].astype(tree.nodes.dtype), tree.nodes)
+    parent = jnp.where(new, jnp.where(i == tree.count, attach, i - 1), tree.parent)
+    out = Tree(nodes, parent.astype(jnp.int32),
+               tree.count + jnp.where(ok, length - 1, 0).astype(jnp.int32))
+    last = jnp.where(length > 1, tree.count + length - 2, attach)
+    return out, jnp.where(ok, last, -1).astype(jnp.int32), ok

@@ -1,0 +1,250 @@
+"""The baselines (DRRT and MP-RRT, adv and noadv) in closed loop on the small scenarios of
+``conftest.py``: they solve static scenarios, their trees stay free and well formed, the forest
+keeps its bounds, they keep to the shared budget and counting rules, adv and noadv differ only
+in the advance rule, and trial records do not depend on the batch size.
+
+Compiled programs: one batched Runner per planner (batch 8, the static test) plus one at
+batch 3 (invariance), and an unbatched tick recorder for drrt-noadv and mprrt-adv.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from unittest import mock
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxplan import episode, experiment, world
+from jaxplan import path as P
+from jaxplan.planners import PLANNERS, drrt, get_planner, mprrt
+from jaxplan.planners import treeops as T
+from tests.conftest import segments_hit
+
+BASELINES = [p for p in PLANNERS if p != "multistage"]
+TRIALS = 8
+
+
+@pytest.fixture(scope="module")
+def runners(small):
+    sc = small.scenario("dynamic")
+    cfg = experiment.episode_config(sc)
+    return {name: experiment.Runner(get_planner(name, sc.clock.dt), cfg, chunk_ticks=200)
+            for name in BASELINES}
+
+
+def _records(small, runners, name, scenario, batch=8, trials=TRIALS, first_trial=0):
+    return experiment.run_trials(small.scenario(scenario), name, trials, batch=batch,
+                                 first_trial=first_trial, capacity=small.capacity,
+                                 runner=runners[name])
+
+
+@pytest.mark.parametrize("name", BASELINES)
+def test_static_scenario_is_always_solved(small, runners, name):
+    records = _records(small, runners, name, "static")
+    assert all(r["success"] for r in records), records
+    assert all(r["contacts"] == 0 for r in records), records
+
+
+def test_records_do_not_depend_on_batch_size(small, runners):
+    name = "mprrt-adv"
+    full = _records(small, runners, name, "dynamic")
+    sc = small.scenario("dynamic")
+    other = experiment.Runner(runners[name].planner, runners[name].cfg, chunk_ticks=200)
+    assert _records(small, {name: other}, name, "dynamic", batch=3) == full
+    # A later slice of trials on its own gives the same records as in the full run.
+    part = experiment.run_trials(sc, name, 3, first_trial=4, batch=3, capacity=small.capacity,
+                                 runner=other)
+    assert part == full[4:7]
+
+
+def test_adv_and_noadv_configs_differ_only_in_the_advance_rule():
+    for adv, noadv in ((drrt.drrt_config(True), drrt.drrt_config(False)),
+                       (mprrt.mprrt_config(True), mprrt.mprrt_config(False))):
+        assert adv.advance and not noadv.advance
+        assert dataclasses.replace(adv, advance=False, name=noadv.name) == noadv
+    for make in (drrt.make_drrt, mprrt.make_mprrt):
+        a, b = make(True).default_params(), make(False).default_params()
+        assert all(float(x) == float(y) for x, y in zip(a, b, strict=True))
+
+
+# ---------------------------------------------------------------------------------------------
+# Tick-by-tick recordings (unbatched).
+
+
+class Recorder:
+    """One trial tick by tick: the planner state after each tick, the view it planned in and
+    the plan the motion rule got."""
+
+    def __init__(self, planner, cfg):
+        self.planner, self.cfg = planner, cfg
+        self._init = jax.jit(lambda wp, params, key: episode.init(planner, wp, params, key))
+        self._tick = jax.jit(self._tick_aux)
+
+    def _tick_aux(self, wp, params, state, key):
+        aux = {}
+        real_view, real_advance = episode._view, P.advance
+
+        def view(wp_, ws):
+            aux["boxes"], aux["mask"] = world.known_obstacles(wp_, ws)
+            return real_view(wp_, ws)
+
+        def advance(path, view_, distance, max_segments=4):
+            aux["plan"], aux["plan_len"] = path.points, path.length
+            return real_advance(path, view_, distance, max_segments)
+
+        with mock.patch.object(episode, "_view", view), mock.patch.object(P, "advance", advance):
+            new = episode.tick(self.planner, self.cfg, wp, params, state, key)
+        return new, aux
+
+    def trial(self, wp, trial, max_ticks=None):
+        params = self.planner.default_params()
+        key = experiment.trial_keys(0, [trial])[0]
+        state = self._init(wp, params, key)
+        boxes, mask = world.known_obstacles(wp, state.world)
+        out = [dict(state=jax.device_get(state), boxes=np.asarray(boxes), mask=np.asarray(mask))]
+        for _ in range(max_ticks or self.cfg.max_ticks):
+            if bool(state.done):
+                break
+            state, aux = self._tick(wp, params, state, key)
+            out.append(dict(state=jax.device_get(state), **jax.device_get(aux)))
+        return out
+
+
+@pytest.fixture(scope="module")
+def recorded(small):
+    sc = small.scenario("dynamic")
+    cfg = experiment.episode_config(sc)
+    out = {}
+    for name in ("drrt-noadv", "mprrt-adv"):
+        rec = Recorder(get_planner(name, sc.clock.dt), cfg)
+        out[name] = {s: [rec.trial(small.params(s), i, ticks) for i in range(n)]
+                     for s, n, ticks in (("dynamic", 3, None), ("wall", 2, 80))}
+    return out
+
+
+def _trees(ps):
+    return (("start", ps.start), ("goal", ps.goal_tree))
+
+
+def _roots(tree):
+    c = int(tree.count)
+    return np.asarray(T.component_roots(jnp.asarray(tree.parent)))[:c]
+
+
+@pytest.mark.parametrize("name", ["drrt-noadv", "mprrt-adv"])
+def test_trees_stay_free_and_well_formed(recorded, name):
+    ticks = 0
+    for scenario in ("dynamic", "wall"):
+        for trial in recorded[name][scenario]:
+            for t in trial[1:]:
+                ps = t["state"].planner
+                slots = {(int(a), int(b)) for a, b in zip(ps.forest.tree, ps.forest.root,
+                                                       strict=True) if a >= 0}
+                assert len(slots) <= 25
+                for k, (_, tree) in enumerate(_trees(ps)):
+                    c = int(tree.count)
+                    par, up = tree.parent[:c], _roots(tree)
+                    assert par[0] == -1 and np.all(par[up] == -1)  # a forest, no cycles
+                    e = np.nonzero(par >= 0)[0]
+                    hit = segments_hit(tree.nodes[e], tree.nodes[par[e]],
+                                       np.repeat(t["boxes"][None], len(e), 0),
+                                       np.repeat(t["mask"][None], len(e), 0))
+                    assert not hit.any(), (name, scenario, t["state"].tick, e[hit])
+                    others = sorted(set(up.tolist()) - {0})
+                    if name.startswith("drrt"):
+                        assert not others  # DRRT trims everything cut off
+                    for r in others:  # MP-RRT: every other component is a saved subtree
+                        assert (k, r) in slots
+                        assert np.sum(up == r) >= 5
+                ticks += 1
+    assert ticks > 100
+
+
+def _changed(prev, cur):
+    return (prev["mask"] != cur["mask"]) | (cur["mask"] & np.any(prev["boxes"] != cur["boxes"],
+                                                                 axis=1))
+
+
+def _candidates(tree, boxes, changed):
+    """NumPy: edges whose bounding box overlaps a changed known obstacle."""
+    c = int(tree.count)
+    e = np.nonzero(tree.parent[:c] >= 0)[0]
+    a, b = tree.nodes[e], tree.nodes[tree.parent[e]]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    bx = boxes[changed]
+    over = ((lo[:, None, 0] <= bx[None, :, 2]) & (hi[:, None, 0] >= bx[None, :, 0])
+            & (lo[:, None, 1] <= bx[None, :, 3]) & (hi[:, None, 1] >= bx[None, :, 1]))
+    return int(np.sum(np.any(over, axis=1)))
+
+
+@pytest.mark.parametrize("name", ["drrt-noadv", "mprrt-adv"])
+def test_checks_are_invalidation_plus_growth_within_the_budget(recorded, runners, name):
+    budget = runners[name].cfg.budget
+    grown = 0
+    for scenario in ("dynamic", "wall"):
+        for trial in recorded[name][scenario]:
+            for prev, t in zip(trial[:-1], trial[1:], strict=True):
+                before, after = prev["state"].planner, t["state"].planner
+                changed = _changed(prev, t)
+                inval = sum(_candidates(tree, t["boxes"], changed) for _, tree in _trees(before))
+                checks = int(after.counters.checks - before.counters.checks)
+                nn = int(after.counters.nn - before.counters.nn)
+                adv_nn = 0 if name.endswith("noadv") else int(not _linked(after))
+                growth, iters = checks - inval, (nn - adv_nn) // 2
+                assert (nn - adv_nn) % 2 == 0 and adv_nn in (0, 1)
+                assert iters <= growth <= 2 * iters, (scenario, int(t["state"].tick))
+                assert growth <= max(budget - int(before.debt) - inval, 0)
+                assert int(after.debt) == max(int(before.debt) + checks - budget, 0)
+                grown += iters
+    assert grown > 50
+
+
+def _linked(ps):
+    g = int(ps.goal_at)
+    return 0 <= g < int(ps.start.count) and _roots(ps.start)[g] == 0
+
+
+def test_noadv_waits_while_disconnected_and_adv_heads_for_the_node_nearest_the_goal(recorded,
+                                                                                    small):
+    goal = np.asarray(small.params("wall").goal)
+    waited = advanced = 0
+    for scenario in ("dynamic", "wall"):
+        for trial in recorded["drrt-noadv"][scenario]:
+            for prev, t in zip(trial[:-1], trial[1:], strict=True):
+                ps = t["state"].planner
+                assert bool(ps.has_plan) == _linked(ps)
+                if not ps.has_plan:
+                    np.testing.assert_array_equal(t["state"].world.robot, prev["state"].world.robot)
+                    waited += 1
+        for trial in recorded["mprrt-adv"][scenario]:
+            for t in trial[1:]:
+                ps = t["state"].planner
+                assert bool(ps.has_plan)
+                if _linked(ps):
+                    continue
+                c, up = int(ps.start.count), _roots(ps.start)
+                d = np.linalg.norm(ps.start.nodes[:c] - goal, axis=1)
+                d[up != 0] = np.inf
+                end = ps.start.nodes[ps.route[int(ps.route_len) - 1]]
+                np.testing.assert_allclose(np.linalg.norm(end - goal), d.min(), rtol=1e-6)
+                advanced += 1
+    assert waited > 20 and advanced > 20
+
+
+def test_the_plan_is_a_tree_path_from_the_robot(recorded):
+    for name in ("drrt-noadv", "mprrt-adv"):
+        for trial in recorded[name]["dynamic"]:
+            for t in trial[1:-1]:
+                if "plan" not in t:
+                    continue
+                ps = t["state"].planner
+                n = int(ps.route_len)
+                rte = ps.route[:n]
+                assert rte[0] == 0
+                # After the move the tree was re-rooted at the robot: consecutive route nodes
+                # are parent and child, walking down from the root.
+                assert np.all(ps.start.parent[rte[1:]] == rte[:-1])
+                np.testing.assert_array_equal(ps.start.nodes[0], t["state"].world.robot)
