@@ -248,3 +248,57 @@ def test_the_plan_is_a_tree_path_from_the_robot(recorded):
                 # are parent and child, walking down from the root.
                 assert np.all(ps.start.parent[rte[1:]] == rte[:-1])
                 np.testing.assert_array_equal(ps.start.nodes[0], t["state"].world.robot)
+
+
+# ---------------------------------------------------------------------------------------------
+# The command line.
+
+
+def test_cli_run_and_animate_take_every_baseline_name(small, runners, monkeypatch, tmp_path,
+                                                      capsys):
+    import json
+
+    from jaxplan import cli
+
+    real = experiment.Runner
+    monkeypatch.setattr(experiment, "Runner", lambda planner, cfg, chunk_ticks=200: (
+        runners[planner.name] if runners[planner.name].cfg == cfg else real(planner, cfg,
+                                                                             chunk_ticks)))
+    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    out = tmp_path / "r.json"
+    rc = cli.main(["run", "--scenario", str(small.paths["dynamic"]), "--planner", "drrt-adv",
+                   "--trials", "3", "--batch", "8", "--out", str(out)])
+    stdout, err = capsys.readouterr()
+    assert rc == 0, err
+    data = json.loads(out.read_text())
+    assert data["planner"] == "drrt-adv" and "drrt-adv" in stdout
+    assert data["trials"] == _records(small, runners, "drrt-adv", "dynamic")[:3]
+
+    gif = tmp_path / "a.gif"
+    rc = cli.main(["animate", "--scenario", str(small.paths["near"]), "--planner", "mprrt-adv",
+                   "-o", str(gif)])
+    stdout, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "reached the goal" in stdout and gif.stat().st_size > 0
+
+
+def test_animation_draws_the_forest(small, tmp_path):
+    from PIL import Image
+
+    from jaxplan import animate
+
+    n = 4
+    nodes = np.zeros((n, 2), np.float32)
+    nodes[1], nodes[2] = (20.0, 20.0), (180.0, 180.0)
+    tree = (nodes, np.array([-1, 0, -1, -1], np.int32), np.int32(3))
+    forest = (nodes, np.array([-1, -1, 1, -1], np.int32), np.int32(3))  # 2 -> 1, diagonal
+    frame = dict(robot=np.array([20.0, 20.0], np.float32), movers=np.zeros((0, 2), np.float32),
+                 sensed=np.zeros((1,), bool), path=np.zeros((2, 2), np.float32),
+                 path_len=np.int32(0), done=False, time=np.float32(0.0), trees=[tree],
+                 forest=[forest])
+    frames = jax.tree.map(lambda *a: np.stack(a), frame, frame)
+    gif = tmp_path / "f.gif"
+    animate.write_gif(small.scenario("static"), frames, gif, max_frames=2)
+    rgb = np.asarray(Image.open(gif).convert("RGB")).astype(int)
+    want = np.array(animate.FOREST_COLOR) * 255
+    assert np.any(np.abs(rgb - want).max(axis=-1) < 40), "no forest-coloured pixel"
