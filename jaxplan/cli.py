@@ -15,6 +15,9 @@ from jaxplan.errors import ConfigError
 DEFAULT_SCENARIO = "office-dynamic"
 
 
+PLANNER_HELP = ("multistage, drrt-noadv, drrt-adv, mprrt-noadv or mprrt-adv (default multistage; "
+                "see docs/planners.md)")
+
 def _scenario_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default=DEFAULT_SCENARIO,
                    help="built-in scenario name or path to a scenario TOML "
@@ -36,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run N trials of a planner on a scenario, print a table")
     _scenario_arg(run)
-    run.add_argument("--planner", default="multistage", help="planner name (default multistage)")
+    run.add_argument("--planner", default="multistage", help=PLANNER_HELP)
     run.add_argument("--trials", type=int, default=100, help="number of trials (default 100)")
     run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     run.add_argument("--batch", type=int, default=None,
@@ -50,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     an = sub.add_parser("animate", help="draw one trial as an animated GIF")
     _scenario_arg(an)
-    an.add_argument("--planner", default="multistage")
+    an.add_argument("--planner", default="multistage", help=PLANNER_HELP)
     an.add_argument("--seed", type=int, default=0)
     an.add_argument("--trial", type=int, default=0)
     an.add_argument("-o", "--out", type=Path, default=Path("run.gif"))
@@ -194,11 +197,14 @@ def _save(fig, out: Path) -> None:
 
 def _info(args) -> int:
     from jaxplan import configs
+    from jaxplan.planners import PLANNERS
     from jaxplan.scenario import load_scenario
 
     names = [args.scenario] if args.scenario else configs.available("scenarios")
     for n in names:
         print(load_scenario(n).summary())
+    if not args.scenario:
+        print(f"planners: {', '.join(PLANNERS)}")
     return 0
 
 
