@@ -302,3 +302,23 @@ def test_animation_draws_the_forest(small, tmp_path):
     rgb = np.asarray(Image.open(gif).convert("RGB")).astype(int)
     want = np.array(animate.FOREST_COLOR) * 255
     assert np.any(np.abs(rgb - want).max(axis=-1) < 40), "no forest-coloured pixel"
+
+
+def test_recheck_all_charges_every_edge_whenever_anything_changed():
+    from jaxplan import collision, rrt
+
+    nodes = jnp.asarray([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [50.0, 50.0]])
+    tree = rrt.Tree(nodes, jnp.asarray([-1, 0, 1, 0], jnp.int32), jnp.asarray(4, jnp.int32))
+    boxes = jnp.asarray([[4.0, -1.0, 6.0, 1.0], [90.0, 90.0, 95.0, 95.0]])
+    bs = collision.prepare_boxes(boxes)
+    # Edge 1 crosses box 0; edge 3 (the diagonal) only has its bounding box meet it.
+    for changed, near_checks in (([True, False], 2), ([False, True], 0), ([False, False], 0)):
+        changed = jnp.asarray(changed)
+        cut, checks = T.invalidate(tree, bs, changed)
+        cut_all, checks_all = T.invalidate(tree, bs, changed, every_edge=True)
+        assert int(checks) == near_checks
+        assert int(checks_all) == (3 if bool(changed.any()) else 0)
+        np.testing.assert_array_equal(cut, cut_all)
+        assert bool(cut[1]) == bool(changed[0]) and not bool(cut[2] | cut[3])
+    with pytest.raises(ValueError, match="recheck"):
+        drrt.drrt_config(recheck="sometimes")

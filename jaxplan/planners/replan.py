@@ -53,6 +53,13 @@ class ReplanConfig:
     forest_size: int = 0  # MP-RRT's forest capacity (subtrees), 0 for none (DRRT trims)
     forest_min_nodes: int = 5  # smallest subtree saved to the forest
     changed_chunk: int = 64  # changed obstacles re-checked per pass
+    # Which edges invalidation re-checks (and charges): "near" those whose bounding box meets
+    # a changed obstacle (a free broad phase); "all" every edge whenever anything changed.
+    recheck: str = "near"
+
+    def __post_init__(self):
+        if self.recheck not in ("near", "all"):
+            raise ValueError(f"recheck must be 'near' or 'all', got {self.recheck!r}")
 
 
 class ReplanParams(NamedTuple):
@@ -123,8 +130,10 @@ def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
 
     def step(params, state, view, key, budget):
         changed = T.changed_rows(state.prev, view.boxes)
-        cut_s, c_s = T.invalidate(state.start, view.boxes, changed, cfg.changed_chunk)
-        cut_g, c_g = T.invalidate(state.goal_tree, view.boxes, changed, cfg.changed_chunk)
+        every = cfg.recheck == "all"
+        cut_s, c_s = T.invalidate(state.start, view.boxes, changed, cfg.changed_chunk, every)
+        cut_g, c_g = T.invalidate(state.goal_tree, view.boxes, changed, cfg.changed_chunk,
+                                  every)
         state = _prune(cfg, state, cut_s, cut_g)
         used = c_s + c_g
         allowance = jnp.maximum(budget - state.debt - used, 0)

@@ -58,15 +58,17 @@ def _chunk(cur: collision.BoxSet, changed: chex.Array, offset: chex.Array, size:
     return collision.BoxSet(lo(cur.lox), lo(cur.loy), hi(cur.hix), hi(cur.hiy), cur.mag)
 
 
-def invalidate(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: int = 64
-               ) -> tuple[chex.Array, chex.Array]:
+def invalidate(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: int = 64,
+               every_edge: bool = False) -> tuple[chex.Array, chex.Array]:
     """Edges of ``tree`` that the changed obstacles now cut, and the checks that cost.
 
     An edge was free when it was made and the unchanged obstacles still leave it free, so
     only the changed rows (``changed (K,)``) can cut it. An edge whose bounding box overlaps
     a changed obstacle is re-checked, and charged one collision check (the broad phase, a
     bounding-box overlap a grid would answer, is free); the others are not touched. The
-    changed rows are processed ``chunk`` at a time (usually one pass).
+    changed rows are processed ``chunk`` at a time (usually one pass). With ``every_edge``
+    (static) there is no broad phase: when anything changed, every edge is re-checked and
+    charged.
 
     Returns ``(cut (N,) bool, checks () int32)``: ``cut[i]`` when the edge from node ``i`` to
     its parent is cut.
@@ -90,7 +92,8 @@ def invalidate(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: in
     init = (jnp.zeros((), jnp.int32), jnp.zeros((n,), bool), jnp.zeros((n,), bool))
     _, near, cut = jax.lax.while_loop(cond, body, init)
     near = near & has
-    return near & cut, jnp.sum(near.astype(jnp.int32))
+    charged = has & (total > 0) if every_edge else near
+    return near & cut, jnp.sum(charged.astype(jnp.int32))
 
 
 def component_roots(parent: chex.Array) -> chex.Array:
