@@ -198,7 +198,9 @@ def reroot(tree: Tree, rte: chex.Array, rte_len: chex.Array, passed: chex.Array,
     m = tree.count
     target = jnp.where(k >= 1, c1, 0)
 
-    parent = jnp.where(o_mask, target, tree.parent)
+    # The far end of the root's edge follows the edge: to c_1 when nodes were passed, else to
+    # the kept old root (which lies on that edge) or, when it is dropped, to the new root.
+    parent = jnp.where(o_mask, jnp.where(made & (k == 0), m, target), tree.parent)
     parent = jnp.where(others, jnp.where(room, m, -1), parent)
     at_m = (idx == m) & made
     nodes = jnp.where(at_m[:, None], p0, tree.nodes)
@@ -208,8 +210,9 @@ def reroot(tree: Tree, rte: chex.Array, rte_len: chex.Array, passed: chex.Array,
     new_par = jnp.where(j < k, rte[jnp.clip(j + 1, 0, cap - 1)], 0)
     parent = parent.at[jnp.where(active, rte, n)].set(new_par, mode="drop")
     parent = jnp.where((idx == nxt) & (nxt >= 0), 0, parent)
-    nodes = jnp.where((idx == 0)[:, None], pos.astype(nodes.dtype), nodes)
-    new = Tree(nodes, parent.astype(jnp.int32), tree.count + made.astype(jnp.int32))
+    count = tree.count + made.astype(jnp.int32)
+    nodes = jnp.where(((idx == 0) | (idx >= count))[:, None], pos.astype(nodes.dtype), nodes)
+    new = Tree(nodes, parent.astype(jnp.int32), count)
     behind = jnp.where(made, m, jnp.where(c1_in_pair, other_end, -1))
     new_pair = jnp.where(k >= 1, jnp.stack([ck, nxt]), jnp.stack([behind, c1])).astype(jnp.int32)
     out = jax.tree.map(lambda a, b: jnp.where(moved, a, b), new, tree)
