@@ -18,6 +18,7 @@ DEFAULT_SCENARIO = "office-dynamic"
 PLANNER_HELP = ("multistage, drrt-noadv, drrt-adv, mprrt-noadv or mprrt-adv (default multistage; "
                 "see docs/planners.md)")
 
+
 def _scenario_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default=DEFAULT_SCENARIO,
                    help="built-in scenario name or path to a scenario TOML "
@@ -59,6 +60,23 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("-o", "--out", type=Path, default=Path("run.gif"))
     an.add_argument("--fps", type=int, default=20)
 
+    rp = sub.add_parser("reproduce", help="every table of the paper and the obstacle sweep")
+    rp.add_argument("--experiment", default="paper",
+                    help="built-in experiment name or path to an experiment TOML (default paper)")
+    rp.add_argument("--trials", type=int, default=None,
+                    help="trials per cell (default: the experiment's, 100)")
+    rp.add_argument("--out", type=Path, default=Path("results/paper"),
+                    help="output folder (default results/paper)")
+    rp.add_argument("--resume", action="store_true",
+                    help="keep finished cells in --out and run only the missing ones")
+    rp.add_argument("--shard", default=None, metavar="I/N",
+                    help="run only cells i with i %% N == I (several hosts sharing --out)")
+    rp.add_argument("--distributed", action="store_true",
+                    help="jax.distributed.initialize() and take the shard from the process "
+                         "index and count")
+    rp.add_argument("--docs", type=Path, default=None,
+                    help="also write reproduction.md and its figures into this folder")
+
     i = sub.add_parser("info", help="list the built-in maps and scenarios with box counts")
     i.add_argument("--scenario", default=None, help="only this scenario")
     return parser
@@ -75,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run(args)
         if args.command == "animate":
             return _animate(args)
+        if args.command == "reproduce":
+            return _reproduce(args)
     except ConfigError as e:
         print(f"jaxplan: error: {e}", file=sys.stderr)
         return 2
@@ -193,6 +213,54 @@ def _save(fig, out: Path) -> None:
         fig.savefig(out)
     except OSError as e:
         raise ConfigError(str(out), "", f"cannot write: {e.strerror or e}") from None
+
+
+def _shard(args) -> tuple[int, int]:
+    if args.distributed:
+        import jax
+
+        jax.distributed.initialize()
+        return jax.process_index(), jax.process_count()
+    if args.shard is None:
+        return (0, 1)
+    try:
+        i, n = (int(x) for x in args.shard.split("/"))
+    except ValueError:
+        raise ConfigError("--shard", "", f"expected I/N, got {args.shard!r}") from None
+    if not 0 <= i < n:
+        raise ConfigError("--shard", "", f"need 0 <= I < N, got {args.shard!r}")
+    return i, n
+
+
+def _reproduce(args) -> int:
+    from jaxplan import experiment, reproduce
+
+    _positive("--trials", args.trials, allow_none=True)
+    exp = reproduce.load_experiment(args.experiment, args.trials)
+    shard = _shard(args)
+    _enable_compilation_cache()
+    try:
+        timing = reproduce.reproduce(exp, args.out, resume=args.resume, shard=shard)
+    except experiment.Interrupted:
+        print(f"jaxplan: interrupted; finished cells are in {args.out}, "
+              "continue with --resume", file=sys.stderr)
+        return 130
+    if shard[1] > 1:
+        print(f"shard {shard[0]}/{shard[1]} done: {timing['cells_run']} cells in "
+              f"{timing['wall_s']:.1f} s; once every shard is done, `jaxplan reproduce "
+              f"--resume --out {args.out}` writes the tables")
+        return 0
+    try:
+        written = reproduce.write_outputs(exp, args.out, args.docs)
+    except FileNotFoundError as e:
+        print(f"jaxplan: {e}", file=sys.stderr)
+        return 3
+    reproduce.write_timing(args.out, timing)
+    print(f"wall time {timing['wall_s']:.1f} s, of which compilation "
+          f"{timing['compile_s']:.1f} s ({timing['cells_run']} cells run)")
+    print(f"wrote {len(written)} files under {args.out}"
+          + (f" and {args.docs}" if args.docs else ""))
+    return 0
 
 
 def _info(args) -> int:

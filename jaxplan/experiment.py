@@ -23,7 +23,7 @@ import dataclasses
 import os
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
@@ -62,10 +62,12 @@ class Runner:
     def __post_init__(self):
         p, cfg, n = self.planner, self.cfg, self.chunk_ticks
         self._warmed: set[int] = set()
-        self._init = jax.jit(jax.vmap(partial(episode.init, p), in_axes=(None, None, 0)))
-        self._run = jax.jit(jax.vmap(
-            lambda wp, params, s, k: episode.run(p, cfg, wp, params, s, k, n),
-            in_axes=(None, None, 0, 0)))
+        self._meshes: dict = {}
+        self._init_fn = jax.vmap(partial(episode.init, p), in_axes=(None, None, 0))
+        self._run_fn = jax.vmap(lambda wp, params, s, k: episode.run(p, cfg, wp, params, s, k, n),
+                                in_axes=(None, None, 0, 0))
+        self._init = jax.jit(self._init_fn)
+        self._run = jax.jit(self._run_fn)
 
     def warm(self, wp: world.WorldParams, params, batch: int) -> float:
         """Compile the programs for ``batch`` slots (no ticks are run); returns seconds.
@@ -81,28 +83,48 @@ class Runner:
         jax.block_until_ready(self._run(wp, params, state, keys))
         return time.perf_counter() - t
 
+    def _per_device(self, mesh):
+        """``init`` and ``run`` with the slots split over ``mesh``'s devices: every device runs
+        the vmapped program on its own slice (``shard_map``: no cross-device partitioning of
+        the episode's loops, and a slice's loop stops when its own trials are done)."""
+        if mesh not in self._meshes:
+            P = jax.sharding.PartitionSpec
+            t = P("trials")
+            self._meshes[mesh] = tuple(
+                jax.jit(jax.shard_map(f, mesh=mesh, in_specs=specs, out_specs=t))
+                for f, specs in ((self._init_fn, (P(), P(), t)),
+                                 (self._run_fn, (P(), P(), t, t))))
+        return self._meshes[mesh]
+
     def run(self, wp: world.WorldParams, params, keys: jax.Array, trial_ids: np.ndarray,
             progress: Callable[[int, float], None] | None = None, batch: int | None = None,
-            compact: bool = True, out: dict[int, dict] | None = None) -> dict[int, dict]:
+            compact: bool = True, out: dict[int, dict] | None = None,
+            devices: Sequence[jax.Device] | None = None) -> dict[int, dict]:
         """Run the trials with these keys to completion; returns raw per-trial results.
 
         At most ``batch`` trials run at once, in slots: a slot whose trial finished takes the
         next pending trial (same compiled program). Once nothing is pending and at most half
         the slots are live, ``compact`` moves the survivors into a smaller power-of-two batch.
         Results are added to ``out`` (if given) as trials finish, so an interrupted run keeps
-        what it finished.
+        what it finished. ``devices``: run on these devices, the slots sharded over them
+        (``jax.sharding``, when the slot count divides evenly; compaction is then off).
         """
         ids_all = np.asarray(trial_ids)
         n = len(ids_all)
         size = min(batch or n, n)
         slot_ids = ids_all[:size].copy()
-        slot_keys = keys[:size]
+        placement = _placement(devices, size)
+        init, run = self._init, self._run
+        if placement is not None and len(placement.device_set) > 1:
+            compact = False
+            init, run = self._per_device(placement.mesh)
+        slot_keys = keys[:size] if placement is None else jax.device_put(keys[:size], placement)
         pending = list(range(size, n))
-        state = self._init(wp, params, slot_keys)
+        state = init(wp, params, slot_keys)
         out = {} if out is None else out
         live = np.ones(size, bool)
         while live.any():
-            state = self._run(wp, params, state, slot_keys)
+            state = run(wp, params, state, slot_keys)
             done = np.asarray(state.done)
             newly = done & live
             if newly.any():
@@ -118,7 +140,7 @@ class Runner:
                 take, pending = pending[: len(free)], pending[len(free):]
                 slot_ids[free] = ids_all[take]
                 slot_keys = slot_keys.at[free].set(keys[np.asarray(take)])
-                fresh = self._init(wp, params, slot_keys)
+                fresh = init(wp, params, slot_keys)
                 refill = np.zeros(size, bool)
                 refill[free] = True
                 state = _where_rows(jnp.asarray(refill), fresh, state)
@@ -133,6 +155,18 @@ class Runner:
                 slot_keys, slot_ids = slot_keys[take], slot_ids[take]
                 live = np.concatenate([np.ones(n_live, bool), np.zeros(len(pad), bool)])
         return out
+
+
+def _placement(devices, size: int):
+    """The sharding of ``size`` slots over ``devices``: all of them when ``size`` divides
+    evenly (the slot axis split over a one-axis mesh), else the first one; None for none."""
+    if not devices:
+        return None
+    devices = list(devices)
+    if len(devices) > 1 and size % len(devices) == 0:
+        mesh = jax.sharding.Mesh(np.array(devices), ("trials",))
+        return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("trials"))
+    return jax.sharding.SingleDeviceSharding(devices[0])
 
 
 def _where_rows(rows: jax.Array, a, b):
@@ -163,12 +197,15 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
                checks_per_second: float | None = None,
                progress: Callable[[int, float], None] | None = None,
                runner: Runner | None = None, compact: bool = False,
-               workers: int | None = None) -> list[dict]:
+               workers: int | None = None,
+               devices: Sequence[jax.Device] | None = None) -> list[dict]:
     """Trial records (see :data:`RECORD_FIELDS`) of ``trials`` trials, in trial order.
 
     ``batch`` is how many trials one program runs at once (default :data:`DEFAULT_BATCH`);
     with ``batch == 1`` the trials are spread over ``workers`` threads (default: one per core).
-    Results are identical for any batch size, worker count, chunking or compaction.
+    ``devices`` (default: every local device when there are several) spreads the work: a
+    batch is sharded over them, one-trial programs go to them in turn. Results are identical
+    for any batch size, worker count, chunking, compaction or device count.
     """
     planner = runner.planner if runner else get_planner(planner_name, scenario.clock.dt)
     runner = runner or Runner(planner, episode_config(scenario, checks_per_second), chunk_ticks)
@@ -186,9 +223,13 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
             with lock:
                 progress(len(records), t)
 
-    def one_group(rows):
+    if devices is None:
+        local = jax.local_devices()
+        devices = local if len(local) > 1 else None
+
+    def one_group(rows, where=devices):
         runner.run(wp, params, keys[rows], ids[rows], report, batch=batch, compact=compact,
-                   out=records)
+                   out=records, devices=where)
 
     groups = [np.arange(lo, min(lo + batch, trials)) for lo in range(0, trials, batch)]
     if batch > 1 or workers == 1:
@@ -201,7 +242,11 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
                 one_group(g)
         else:
             with ThreadPoolExecutor(workers) as ex:  # XLA releases the GIL while it runs
-                for f in [ex.submit(one_group, g) for g in groups]:
+                # One-trial programs go to the devices in turn (trial i to device i mod D).
+                where = [None if not devices else [devices[i % len(devices)]]
+                         for i in range(len(groups))]
+                for f in [ex.submit(one_group, g, d) for g, d in zip(groups, where,
+                                                                       strict=True)]:
                     f.result()
     except KeyboardInterrupt:
         raise Interrupted([_record(i, seed, records[int(i)]) for i in ids

@@ -1,0 +1,239 @@
+"""``jaxplan reproduce``: every table of the paper and the obstacle sweep, with one command.
+
+:func:`reproduce` runs the experiment's cells (skipping finished ones with ``resume``), then
+:func:`write_outputs` writes, from the cell files alone, the tables (Markdown and CSV, with the
+published figures beside ours), the plots and ``reproduction.md`` (the claims tested).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import platform
+import subprocess
+import time
+from pathlib import Path
+
+from jaxplan.reproduce import analysis
+from jaxplan.reproduce.cells import (
+    CellRunner,
+    cell_path,
+    prepare,
+    read_jsonl,
+    shard_of,
+    write_jsonl,
+)
+from jaxplan.reproduce.config import Experiment, load_experiment
+
+__all__ = ["Experiment", "load_experiment", "reproduce", "write_outputs"]
+
+
+@contextlib.contextmanager
+def _progress(cells: int, trials: int, enabled: bool):
+    """A rich progress display over cells and trials, with an ETA; yields a callback."""
+    if not enabled:
+        yield lambda **kw: None
+        return
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    cols = [TextColumn("{task.description:<28}"), BarColumn(), MofNCompleteColumn(),
+            TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
+    with Progress(*cols, console=Console(stderr=True)) as p:
+        tc = p.add_task("cells", total=cells)
+        tt = p.add_task("trials", total=cells * trials)
+        base = {"trials": 0}
+
+        def update(cell=None, done=None, finished=False, label=None):
+            if label:
+                p.update(tc, description=f"cells ({label})")
+            if done is not None:
+                p.update(tt, completed=base["trials"] + done)
+            if finished:
+                base["trials"] += trials
+                p.update(tt, completed=base["trials"])
+                p.advance(tc)
+
+        yield update
+
+
+def reproduce(exp: Experiment, out: Path, resume: bool = False, shard: tuple[int, int] = (0, 1),
+              progress: bool = True, make_runner=None, log=print) -> dict:
+    """Run the cells of this host's shard that have no result file yet; returns timings."""
+    out = Path(out)
+    prepare(exp, out, resume)
+    cells = shard_of(exp.cells(), *shard)
+    todo = [c for c in cells if not cell_path(out, c).exists()]
+    log(f"{exp.name}: {len(cells)} cells x {exp.trials} trials on this host; "
+        f"{len(cells) - len(todo)} already done")
+    runner = CellRunner(exp, make_runner)
+    t0 = time.perf_counter()
+    with _progress(len(todo), exp.trials, progress) as update:
+        for c in todo:
+            update(label=c.key)
+            records = runner.run(c, progress=lambda n, _t: update(done=n))
+            write_jsonl(cell_path(out, c), records)
+            update(finished=True)
+    wall = time.perf_counter() - t0
+    return dict(cells_run=len(todo), wall_s=wall, compile_s=runner.compile_s)
+
+
+def _results(exp: Experiment, out: Path) -> tuple[dict, dict, list[str]]:
+    tables, sweep, missing = {}, {}, []
+
+    def load(cell):
+        p = cell_path(out, cell)
+        if not p.exists():
+            missing.append(cell.key)
+            return []
+        return read_jsonl(p)
+
+    from jaxplan.reproduce.config import Cell
+
+    for t in exp.tables:
+        tables[t.name] = {p: load(Cell(f"{t.name}/{p}", t.scenario, p)) for p in exp.planners}
+    if exp.sweep:
+        for m in exp.sweep.movers:
+            sweep[m] = {p: load(exp.sweep_cell(m, p)) for p in exp.planners}
+    return tables, sweep, sorted(set(missing))
+
+
+def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[Path]:
+    """Tables, plots and ``reproduction.md`` from the cell files (all cells must exist).
+
+    Everything written here depends only on the cell files, so it is byte-identical for
+    identical results. With ``docs``, ``reproduction.md`` and its figures also go there.
+    """
+    out = Path(out)
+    tables, sweep, missing = _results(exp, out)
+    if missing:
+        raise FileNotFoundError(f"{len(missing)} cells have no results yet (first: "
+                                f"{missing[0]}); run with --resume to finish them")
+    written = []
+    tdir, fdir = out / "tables", out / "plots"
+    tdir.mkdir(parents=True, exist_ok=True)
+    md_tables, figs = [], {}
+    for t in exp.tables:
+        rows = analysis.table_rows(t, tables[t.name])
+        md = analysis.markdown(t, rows)
+        for ext, text in (("md", md), ("csv", analysis.csv_text(rows))):
+            (tdir / f"{t.name}.{ext}").write_text(text)
+            written.append(tdir / f"{t.name}.{ext}")
+        md_tables.append((t, md, rows))
+    plots = _plots(exp, tables, sweep, md_tables, fdir)
+    figs.update(plots)
+    text = _report(exp, md_tables, sweep, analysis.claims(exp, tables), "plots")
+    (out / "reproduction.md").write_text(text)
+    written.append(out / "reproduction.md")
+    if docs is not None:
+        docs = Path(docs)
+        fig_dir = docs / "figures" / "reproduction"
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        for name in figs:
+            (fig_dir / name).write_bytes((fdir / name).read_bytes())
+        (docs / "reproduction.md").write_text(
+            _report(exp, md_tables, sweep, analysis.claims(exp, tables),
+                    "figures/reproduction"))
+        written.append(docs / "reproduction.md")
+    return written
+
+
+def _plots(exp, tables, sweep, md_tables, fdir) -> dict:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return {}
+    fdir.mkdir(parents=True, exist_ok=True)
+    names = {analysis.table_plot(t, rows, fdir): t.name for t, _, rows in md_tables}
+    if exp.sweep:
+        names.update({n: exp.sweep.name for n in analysis.sweep_plots(exp, sweep, fdir)})
+    return names
+
+
+def _sweep_md(exp, sweep) -> str:
+    from jaxplan.stats import summarize
+
+    movers = sorted(sweep)
+    head = "| Algorithm | " + " | ".join(f"{m} obstacles" for m in movers) + " |\n"
+    head += "|---|" + "---|" * len(movers) + "\n"
+    rows = []
+    for p in exp.planners:
+        cells = []
+        for m in movers:
+            s = summarize(sweep[m][p])
+            cells.append(f"{s['time_s']['mean']:.2f} s, {100 * s['success_rate']['mean']:.0f} %")
+        rows.append(f"| {analysis.LABELS.get(p, p)} | " + " | ".join(cells) + " |\n")
+    return head + "".join(rows)
+
+
+DIFFERENCES = """\
+Why our figures differ from the published ones (see docs/scenarios.md and docs/planners.md):
+
+- **The time model.** The paper ran in real time on a 2009 PC. We simulate: each 0.05 s tick
+  the planner gets 225 collision checks (4,500 per simulated second, the rate implied by the
+  paper's DRRT-noadv row), then the robot moves 150 units/s along its plan. Times therefore
+  measure how far the plan makes the robot travel and how long it waits for a plan, not the
+  CPU speed.
+- **The unit of a collision check.** Ours is one segment against the whole known obstacle set.
+  The paper's RRT variants report about 20 checks per nearest-neighbour lookup where one EXTEND
+  makes one check and one lookup in ours, so their unit was finer (per obstacle or per
+  discretisation step). Absolute counts are not comparable; ratios between planners are.
+- **Maps measured off renders** (IoU 1.000 for office, 0.996 for 800), with the 800 map in 400
+  boxes where the paper's framework used 1,588.
+- **Parameters the paper does not state:** the robot's speed, the movers' motion model, the
+  sensing radius, the time step, the vicinity (50 units), the DRRT waypoint vicinity (20 units),
+  and how the baselines' invalidation is charged (edges near a changed obstacle are re-checked,
+  one check each; `recheck="all"` re-checks every edge).
+"""
+
+
+def _report(exp, md_tables, sweep, claims, figdir) -> str:
+    out = [f"# Reproduction: {exp.name}\n\n",
+           "Made by `jaxplan reproduce` from the cell files alone (trial records under "
+           "`cells/`); rerun it to check. ", f"{exp.trials} trials per cell, seed {exp.seed}. "
+           "Success rates with Wilson 95 % intervals; means with t intervals; times over the "
+           "successful trials, as the paper reports them.\n\n## Tables\n\n"]
+    for t, md, _ in md_tables:
+        out += [md, "\n", f"![{t.title}]({figdir}/{t.name}.png)\n\n"]
+    if exp.sweep:
+        out += [f"## {exp.sweep.title}\n\nMean time to goal and success rate "
+                f"(`{exp.sweep.scenario}` with the given number of moving obstacles):\n\n",
+                _sweep_md(exp, sweep), "\n",
+                f"![time]({figdir}/{exp.sweep.name}-time.png)\n",
+                f"![success]({figdir}/{exp.sweep.name}-success.png)\n\n"]
+    out.append("## The paper's claims\n\n")
+    for c in claims:
+        out += [f"### {c['claim']}: **{'holds' if c['holds'] else 'does not hold'}**\n\n",
+                f"Criterion: {c['criterion']}.\n\n"] + [f"- {e}\n" for e in c["evidence"]] + ["\n"]
+    out += ["## Where we differ, and why\n\n", DIFFERENCES]
+    return "".join(out)
+
+
+def machine() -> dict:
+    import jax
+
+    cpu = platform.processor() or platform.machine()
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    commit = "unknown"
+    with contextlib.suppress(OSError, subprocess.SubprocessError):
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, timeout=10, cwd=Path(__file__).parent
+                                ).stdout.strip() or "unknown"
+    return dict(cpu=cpu, devices=[str(d) for d in jax.devices()], jax=jax.__version__,
+                commit=commit)
+
+
+def write_timing(out: Path, timing: dict) -> None:
+    from jaxplan.report import write_json
+
+    write_json(Path(out) / "timing.json", timing | machine())

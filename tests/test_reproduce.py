@@ -1,0 +1,218 @@
+"""``jaxplan reproduce``: experiment files, resumable cells (byte-identical after an
+interruption), tables and claims, host shards, and device sharding (1 vs 2 devices).
+
+The cells run the small scenarios of ``conftest.py`` through the session's multistage Runner,
+so nothing here compiles except the two-device subprocess.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxplan import cli, experiment, reproduce
+from jaxplan.errors import ConfigError
+from jaxplan.reproduce import analysis, cells
+from jaxplan.reproduce.config import load_experiment
+from tests.conftest import ROOT
+
+EXPERIMENT = """\
+[experiment]
+name = "tiny"
+trials = 3
+planners = ["multistage"]
+
+[[table]]
+name = "t-static"
+title = "Static"
+scenario = "{static}"
+environment = "dynamic"
+published.multistage = {{ success = 100, checks = 10, nn = 5, time = 1.5, std = 0.1 }}
+
+[[table]]
+name = "t-dynamic"
+scenario = "{dynamic}"
+environment = "partial"
+
+[sweep]
+name = "sw"
+scenario = "{dynamic}"
+movers = [1, 3]
+"""
+
+
+@pytest.fixture
+def exp_file(small, tmp_path):
+    p = tmp_path / "tiny.toml"
+    p.write_text(EXPERIMENT.format(static=small.paths["static"], dynamic=small.paths["dynamic"]))
+    return p
+
+
+@pytest.fixture
+def make_runner(runner):
+    def make(planner, cfg):
+        assert (planner.name, cfg) == (runner.planner.name, runner.cfg)
+        return runner
+    return make
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.suffix in (".jsonl", ".md", ".csv", ".png")}
+
+
+def test_experiment_expands_into_cells_and_the_sweep_reuses_the_table_cell(exp_file):
+    exp = load_experiment(str(exp_file))
+    assert [c.key for c in exp.cells()] == ["t-static/multistage", "t-dynamic/multistage",
+                                            "sw-1/multistage"]
+    assert exp.sweep_cell(3, "multistage").key == "t-dynamic/multistage"
+    assert load_experiment(str(exp_file), trials=7).trials == 7
+    assert load_experiment(str(exp_file)).fingerprint() != load_experiment(
+        str(exp_file), trials=7).fingerprint()
+    paper = load_experiment("paper")
+    assert len(paper.cells()) == 5 * 5 + 4 * 5  # five tables, four new sweep points
+    assert dict(paper.tables[0].published)["drrt-noadv"].checks == 91644
+
+
+def test_resume_after_an_interruption_is_byte_identical(exp_file, make_runner, tmp_path,
+                                                        monkeypatch):
+    exp = load_experiment(str(exp_file))
+    whole, broken = tmp_path / "whole", tmp_path / "broken"
+    reproduce.reproduce(exp, whole, progress=False, make_runner=make_runner, log=lambda s: None)
+    reproduce.write_outputs(exp, whole)
+
+    real, calls = cells.write_jsonl, []
+
+    def dying(path, records):  # the run is killed right after the first cell was written
+        real(path, records)
+        calls.append(path)
+        raise experiment.Interrupted([])
+
+    monkeypatch.setattr(reproduce, "write_jsonl", dying)
+    with pytest.raises(experiment.Interrupted):
+        reproduce.reproduce(exp, broken, progress=False, make_runner=make_runner,
+                            log=lambda s: None)
+    assert len(calls) == 1
+    with pytest.raises(FileNotFoundError, match="--resume"):
+        reproduce.write_outputs(exp, broken)
+    # A kill during a write leaves at most a temporary file, which is not a result.
+    stray = cells.cell_path(broken, exp.cells()[1])
+    stray.parent.mkdir(parents=True, exist_ok=True)
+    (stray.parent / (stray.name + "x1.tmp")).write_text('{"trial": 0, "succ')
+    monkeypatch.setattr(reproduce, "write_jsonl", lambda p, r: (calls.append(p), real(p, r)))
+    timing = reproduce.reproduce(exp, broken, resume=True, progress=False,
+                                 make_runner=make_runner, log=lambda s: None)
+    assert timing["cells_run"] == 2 and len(calls) == 3
+    reproduce.write_outputs(exp, broken)
+    a, b = _files(whole), _files(broken)
+    assert set(a) >= {"cells/t-static/multistage.jsonl", "tables/t-static.md",
+                      "tables/t-dynamic.csv", "reproduction.md", "plots/sw-time.png"}
+    assert a.keys() == b.keys()
+    assert [k for k in a if a[k] != b[k]] == []
+    # The records are the experiment's trials, as run_trials gives them.
+    recs = cells.read_jsonl(whole / "cells/t-static/multistage.jsonl")
+    assert [r["trial"] for r in recs] == [0, 1, 2] and all(r["success"] for r in recs)
+
+
+def test_resume_refuses_a_folder_of_another_experiment(exp_file, make_runner, tmp_path,
+                                                       capsys, monkeypatch):
+    exp = load_experiment(str(exp_file))
+    out = tmp_path / "r"
+    reproduce.reproduce(exp, out, progress=False, make_runner=make_runner, log=lambda s: None)
+    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    rc = cli.main(["reproduce", "--experiment", str(exp_file), "--out", str(out), "--resume",
+                   "--trials", "2"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and len(err.splitlines()) == 1 and "different experiment" in err
+    # The same experiment resumes: nothing left to run, the tables are written.
+    rc = cli.main(["reproduce", "--experiment", str(exp_file), "--out", str(out), "--resume"])
+    out_text, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "0 cells run" in out_text and (out / "reproduction.md").exists()
+    assert json.loads((out / "timing.json").read_text())["cells_run"] == 0
+
+
+@pytest.mark.parametrize(("edit", "fragment"), [
+    (('planners = ["multistage"]', 'planners = ["multistage", "rrt-star"]'),
+     "experiment.planners[1]: unknown planner 'rrt-star'"),
+    (('environment = "dynamic"', 'environment = "stormy"'), "table[0].environment"),
+    (("movers = [1, 3]", "movers = [1, -3]"), "sweep.movers"),
+    (("trials = 3", "trials = 3\ntrails = 4"), "experiment.trails: unknown key"),
+    (("published.multistage", "published.drrt"), "table[0].published.drrt: unknown planner"),
+    (('name = "t-dynamic"', 'name = "t-static"'), "duplicate table name"),
+])
+def test_bad_experiment_files_are_one_line_exit_2(exp_file, capsys, edit, fragment):
+    exp_file.write_text(exp_file.read_text().replace(*edit))
+    rc = cli.main(["reproduce", "--experiment", str(exp_file), "--out", str(exp_file.parent)])
+    _, err = capsys.readouterr()
+    assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert str(exp_file) in err and fragment in err, err
+
+
+def test_shards_partition_the_cells():
+    exp = load_experiment("paper")
+    all_cells = exp.cells()
+    parts = [cells.shard_of(all_cells, i, 3) for i in range(3)]
+    assert sorted(c.key for p in parts for c in p) == sorted(c.key for c in all_cells)
+    assert sum(len(p) for p in parts) == len(all_cells)
+    with pytest.raises(ConfigError, match="0 <= I < N"):
+        cli._shard(type("A", (), {"distributed": False, "shard": "3/3"})())
+
+
+def _records(times, checks, nn, success=True):
+    return [dict(trial=i, seed=0, success=success, time_s=t, collision_checks=c, nn_lookups=n,
+                 contacts=0, path_length=1.0, restarts=0, waited_ticks=0, motion_checks=0)
+            for i, (t, c, n) in enumerate(zip(times, checks, nn, strict=True))]
+
+
+def test_claims_follow_the_statistics(exp_file):
+    exp = load_experiment(str(exp_file))
+    exp = exp.__class__(**{**exp.__dict__, "planners": ("multistage", "drrt-adv")})
+    rng = np.random.default_rng(0)
+
+    def results(fast, slow):
+        return {t.name: {"multistage": _records(*fast(t)), "drrt-adv": _records(*slow(t))}
+                for t in exp.tables}
+
+    n = 40
+    ms = lambda t: (rng.normal(8, 0.5, n), rng.normal(1000, 50, n), rng.normal(100, 5, n))  # noqa: E731
+    base = lambda t: (rng.normal(20 if t.environment == "dynamic" else 12, 6, n),  # noqa: E731
+                      rng.normal(5000, 500, n), rng.normal(900, 50, n))
+    verdicts = [c["holds"] for c in analysis.claims(exp, results(ms, base))]
+    assert verdicts == [True, True, True, True]
+    same = [c["holds"] for c in analysis.claims(exp, results(ms, ms))]
+    assert same == [False, False, False, False]
+
+
+_TWO_DEVICES = """
+import json, sys
+from jaxplan import world
+from jaxplan.experiment import run_trials
+from jaxplan.scenario import load_scenario
+import jax
+sc = load_scenario(sys.argv[1])
+cap = world.Capacity(boxes=3, movers=3)
+out = dict(devices=len(jax.devices()),
+           threads=run_trials(sc, "multistage", 4, batch=1, capacity=cap),
+           batch=run_trials(sc, "multistage", 4, batch=2, capacity=cap))
+print(json.dumps(out))
+"""
+
+
+def test_records_are_the_same_on_one_and_two_devices(small, runner):
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu")
+    proc = subprocess.run([sys.executable, "-c", _TWO_DEVICES, str(small.paths["dynamic"])],
+                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.splitlines()[-1])
+    assert got["devices"] == 2
+    want = small.records(runner, "dynamic", 4, batch=8)
+    assert got["threads"] == want
+    assert got["batch"] == want
