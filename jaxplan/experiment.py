@@ -91,7 +91,8 @@ class Runner:
             P = jax.sharding.PartitionSpec
             t = P("trials")
             self._meshes[mesh] = tuple(
-                jax.jit(jax.shard_map(f, mesh=mesh, in_specs=specs, out_specs=t))
+                jax.jit(jax.shard_map(f, mesh=mesh, in_specs=specs, out_specs=t,
+                                      check_vma=False))
                 for f, specs in ((self._init_fn, (P(), P(), t)),
                                  (self._run_fn, (P(), P(), t, t))))
         return self._meshes[mesh]
