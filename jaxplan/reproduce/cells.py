@@ -60,6 +60,7 @@ def write_jsonl(path: Path, records: list[dict]) -> None:
             f.write(json.dumps(r, sort_keys=True) + "\n")
         f.flush()
         os.fsync(f.fileno())
+    os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be shared
     os.replace(tmp, path)
 
 
