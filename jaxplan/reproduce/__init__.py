@@ -74,14 +74,18 @@ def reproduce(exp: Experiment, out: Path, resume: bool = False, shard: tuple[int
         f"{len(cells) - len(todo)} already done")
     runner = CellRunner(exp, make_runner)
     t0 = time.perf_counter()
+    per_cell = {}
     with _progress(len(todo), exp.trials, progress) as update:
         for c in todo:
             update(label=c.key)
+            t, compiled = time.perf_counter(), runner.compile_s
             records = runner.run(c, progress=lambda n, _t: update(done=n))
             write_jsonl(cell_path(out, c), records)
+            per_cell[c.key] = dict(wall_s=round(time.perf_counter() - t, 2),
+                                   compile_s=round(runner.compile_s - compiled, 2))
             update(finished=True)
     wall = time.perf_counter() - t0
-    return dict(cells_run=len(todo), wall_s=wall, compile_s=runner.compile_s)
+    return dict(cells_run=len(todo), wall_s=wall, compile_s=runner.compile_s, cells=per_cell)
 
 
 def _results(exp: Experiment, out: Path) -> tuple[dict, dict, list[str]]:

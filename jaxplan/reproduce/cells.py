@@ -18,7 +18,6 @@ import dataclasses
 import json
 import os
 import tempfile
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -117,9 +116,7 @@ class CellRunner:
         sc = scenario_of(cell)
         runner = self.runner(cell, sc)
         cap = self.caps[sc.map.name]
-        t = time.perf_counter()
-        compiled = runner.warm(world.make_params(sc, cap), runner.planner.default_params(), 1)
-        self.compile_s += compiled if compiled else 0.0
-        del t
+        self.compile_s += runner.warm(world.make_params(sc, cap),
+                                      runner.planner.default_params(), 1)
         return experiment.run_trials(sc, cell.planner, self.exp.trials, seed=self.exp.seed,
                                      capacity=cap, runner=runner, progress=progress)
