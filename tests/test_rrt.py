@@ -87,9 +87,9 @@ def _count_check(a, b):
     CALLS["checks"] += int(np.any(a != b))  # a zero-length segment is not a check
 
 
-def _counted_nearest(tree, q, real=rrt.nearest):
+def _counted_nearest(tree, q, mask=None, real=rrt.nearest):
     jax.debug.callback(_count_nn, q)
-    return real(tree, q)
+    return real(tree, q, mask)
 
 
 def _counted_contact(view, a, b, real=validity.segment_contact):
