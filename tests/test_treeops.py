@@ -675,7 +675,7 @@ def _check_step(old, new, pos, rte, k, pair, new_pair, orig):
         np.testing.assert_array_equal(nn[oc], p0)
     assert (Counter(map(tuple, nn[1:nc]))
             == Counter(map(tuple, on[1:oc])) + Counter([tuple(p0)] * grow))
-    assert (np_[nc:] == -1).all()
+    assert (np_[nc:] == -1).all() and (nn[nc:] == pos).all()  # unused rows: the root
     # The old root is kept exactly when it had a child other than the route's next node
     # and the other end of the edge the robot stood on (and there is room).
     c1 = rte[1]
@@ -700,10 +700,10 @@ def _check_step(old, new, pos, rte, k, pair, new_pair, orig):
     assert not bad.size, f"edges {bad} are not part of an old edge"
     bad = np.flatnonzero(~_contained(p, q, *orig))
     assert not bad.size, f"edges {bad} are not part of the tree"
-    # The new root stands on the edge between its pair, both its children.
-    for e in new_pair:
-        if e >= 0:
-            assert np_[e] == 0
+    # The new root stands on the edge between its pair, whose ends are its only children (no
+    # untracked child on that edge for the next step to keep a breadcrumb for).
+    kids_new = {i for i in range(1, nc) if np_[i] == 0}
+    assert kids_new == {int(e) for e in new_pair if e >= 0}, (kids_new, new_pair)
     if (new_pair >= 0).all():
         assert _seg_dist(pos, nn[new_pair[0]], nn[new_pair[1]])[0, 0] <= TOL
     return grow
