@@ -132,7 +132,8 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
         md_tables.append((t, md, rows))
     plots = _plots(exp, tables, sweep, md_tables, fdir)
     figs.update(plots)
-    text = _report(exp, md_tables, sweep, analysis.claims(exp, tables), "plots")
+    verdicts = analysis.claims(exp, tables)
+    text = _report(exp, md_tables, sweep, verdicts, "plots")
     (out / "reproduction.md").write_text(text)
     written.append(out / "reproduction.md")
     if docs is not None:
@@ -142,8 +143,7 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
         for name in figs:
             (fig_dir / name).write_bytes((fdir / name).read_bytes())
         (docs / "reproduction.md").write_text(
-            _report(exp, md_tables, sweep, analysis.claims(exp, tables),
-                    "figures/reproduction"))
+            _report(exp, md_tables, sweep, verdicts, "figures/reproduction"))
         written.append(docs / "reproduction.md")
     return written
 
