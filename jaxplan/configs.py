@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tomllib
 from pathlib import Path
 
 from jaxplan.errors import ConfigError
@@ -47,3 +48,15 @@ def resolve(name_or_path: str | os.PathLike, kind: str, base: Path | None = None
         names = ", ".join(available(kind)) or "none found"
         raise ConfigError(s, "", f"unknown {kind[:-1]} (built-in: {names})")
     return p
+
+
+def read_toml(path: Path) -> dict:
+    """The TOML file's tables, or a one-line :class:`ConfigError` naming the file."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(str(path), "", f"invalid TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError(str(path), "", f"cannot read: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(str(path), "", "not a UTF-8 text file") from None

@@ -61,13 +61,19 @@ def print_table(title: str, rows: list[dict]) -> None:
     console.print(t)
 
 
-def write_json(path: Path, data: dict) -> None:
-    """Write atomically: a crash never leaves a half-written file."""
+def write_text(path: Path, text: str) -> None:
+    """Write atomically (temporary file, fsync, rename): the file is complete or absent."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=1, default=float)
-        f.write("\n")
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
     os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be shared
     os.replace(tmp, path)
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Write atomically: a crash never leaves a half-written file."""
+    write_text(path, json.dumps(data, indent=1, default=float) + "\n")

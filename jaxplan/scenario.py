@@ -9,7 +9,6 @@ gets :class:`jaxplan.world.WorldParams`, the padded array form built by
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -94,15 +93,7 @@ class Scenario:
 def load_scenario(name_or_path: str) -> Scenario:
     """Load a built-in scenario by name or a scenario TOML file by path."""
     path = configs.resolve(name_or_path, "scenarios")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(str(path), "", f"invalid TOML: {e}") from None
-    except OSError as e:
-        raise ConfigError(str(path), "", f"cannot read: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise ConfigError(str(path), "", "not a UTF-8 text file") from None
-    return parse_scenario(data, str(path), path.parent)
+    return parse_scenario(configs.read_toml(path), str(path), path.parent)
 
 
 def parse_scenario(data: dict, file: str, base_dir: Path | None = None) -> Scenario:

@@ -122,7 +122,7 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
     written = []
     tdir, fdir = out / "tables", out / "plots"
     tdir.mkdir(parents=True, exist_ok=True)
-    md_tables, figs = [], {}
+    md_tables = []
     for t in exp.tables:
         rows = analysis.table_rows(t, tables[t.name])
         md = analysis.markdown(t, rows)
@@ -130,8 +130,7 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
             (tdir / f"{t.name}.{ext}").write_text(text)
             written.append(tdir / f"{t.name}.{ext}")
         md_tables.append((t, md, rows))
-    plots = _plots(exp, tables, sweep, md_tables, fdir)
-    figs.update(plots)
+    figs = _plots(exp, tables, sweep, md_tables, fdir)
     verdicts = analysis.claims(exp, tables)
     text = _report(exp, md_tables, sweep, verdicts, "plots")
     (out / "reproduction.md").write_text(text)

@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from jaxplan import experiment, world
 from jaxplan.errors import ConfigError
 from jaxplan.planners import get_planner
+from jaxplan.report import write_json, write_text
 from jaxplan.reproduce.config import Cell, Experiment
 from jaxplan.scenario import Scenario, load_scenario
 
@@ -52,15 +51,7 @@ def cell_path(out: Path, cell: Cell) -> Path:
 
 def write_jsonl(path: Path, records: list[dict]) -> None:
     """Atomically: the file is complete or absent."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        for r in records:
-            f.write(json.dumps(r, sort_keys=True) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be shared
-    os.replace(tmp, path)
+    write_text(path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
 
 
 def read_jsonl(path: Path) -> list[dict]:
@@ -85,8 +76,6 @@ def prepare(exp: Experiment, out: Path, resume: bool) -> None:
         for p in sorted((out / "cells").rglob("*.jsonl")):  # a fresh run starts clean
             p.unlink()
     out.mkdir(parents=True, exist_ok=True)
-    from jaxplan.report import write_json
-
     write_json(meta, want)
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import tomllib
 
 from jaxplan import configs
 from jaxplan.errors import ConfigError, Fields
@@ -97,13 +96,7 @@ def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
     """Load a built-in experiment by name or a file by path; ``trials`` overrides its count."""
     path = configs.resolve(name_or_path, "experiments")
     file = str(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(file, "", f"invalid TOML: {e}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(file, "", f"cannot read: {e}") from None
-    top = Fields(file, "", data)
+    top = Fields(file, "", configs.read_toml(path))
     ex = top.table_of("experiment")
     exp_trials = ex.integer("trials", 100, min=1)
     planners = ex.raw("planners", list(PLANNERS))
