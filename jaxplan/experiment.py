@@ -58,14 +58,19 @@ class Runner:
     planner: Planner
     cfg: episode.EpisodeConfig
     chunk_ticks: int = 200
+    # True: ``params`` passed to :meth:`run` carry a leading axis, one row per trial (in the
+    # order of ``keys``), and every slot runs with its own row: a parameter sweep is one
+    # vmapped program over (value, trial) pairs. False: one ``params`` for every trial.
+    per_slot_params: bool = False
 
     def __post_init__(self):
         p, cfg, n = self.planner, self.cfg, self.chunk_ticks
         self._warmed: set[int] = set()
         self._meshes: dict = {}
-        self._init_fn = jax.vmap(partial(episode.init, p), in_axes=(None, None, 0))
+        pa = 0 if self.per_slot_params else None
+        self._init_fn = jax.vmap(partial(episode.init, p), in_axes=(None, pa, 0))
         self._run_fn = jax.vmap(lambda wp, params, s, k: episode.run(p, cfg, wp, params, s, k, n),
-                                in_axes=(None, None, 0, 0))
+                                in_axes=(None, pa, 0, 0))
         self._init = jax.jit(self._init_fn)
         self._run = jax.jit(self._run_fn)
 
@@ -78,6 +83,8 @@ class Runner:
         self._warmed.add(batch)
         t = time.perf_counter()
         keys = trial_keys(0, np.arange(batch))
+        if self.per_slot_params:  # any rows will do: nothing runs
+            params = _rows(params, np.zeros(batch, int))
         state = self._init(wp, params, keys)
         state = state._replace(done=jnp.ones_like(state.done))  # every slot finished: no work
         jax.block_until_ready(self._run(wp, params, state, keys))
@@ -90,11 +97,12 @@ class Runner:
         if mesh not in self._meshes:
             P = jax.sharding.PartitionSpec
             t = P("trials")
+            pp = t if self.per_slot_params else P()
             self._meshes[mesh] = tuple(
                 jax.jit(jax.shard_map(f, mesh=mesh, in_specs=specs, out_specs=t,
                                       check_vma=False))
-                for f, specs in ((self._init_fn, (P(), P(), t)),
-                                 (self._run_fn, (P(), P(), t, t))))
+                for f, specs in ((self._init_fn, (P(), pp, t)),
+                                 (self._run_fn, (P(), pp, t, t))))
         return self._meshes[mesh]
 
     def run(self, wp: world.WorldParams, params, keys: jax.Array, trial_ids: np.ndarray,
@@ -109,17 +117,21 @@ class Runner:
         Results are added to ``out`` (if given) as trials finish, so an interrupted run keeps
         what it finished. ``devices``: run on these devices, the slots sharded over them
         (``jax.sharding``, when the slot count divides evenly; compaction is then off).
+        With ``per_slot_params``, ``params`` has one row per trial (in the order of ``keys``).
         """
         ids_all = np.asarray(trial_ids)
         n = len(ids_all)
         size = min(batch or n, n)
         slot_ids = ids_all[:size].copy()
+        slot_pos = np.arange(size)  # positions in keys / trial_ids / params rows
         placement = _placement(devices, size)
         init, run = self._init, self._run
         if placement is not None and len(placement.device_set) > 1:
             compact = False
             init, run = self._per_device(placement.mesh)
         slot_keys = keys[:size] if placement is None else jax.device_put(keys[:size], placement)
+        every = params
+        params = _rows(every, slot_pos) if self.per_slot_params else every
         pending = list(range(size, n))
         state = init(wp, params, slot_keys)
         out = {} if out is None else out
@@ -140,7 +152,10 @@ class Runner:
             if len(free):
                 take, pending = pending[: len(free)], pending[len(free):]
                 slot_ids[free] = ids_all[take]
+                slot_pos[free] = take
                 slot_keys = slot_keys.at[free].set(keys[np.asarray(take)])
+                if self.per_slot_params:
+                    params = _rows(every, slot_pos)
                 fresh = init(wp, params, slot_keys)
                 refill = np.zeros(size, bool)
                 refill[free] = True
@@ -153,7 +168,9 @@ class Runner:
                 pad = np.nonzero(~live)[0][: new_size - n_live]  # finished rows: no-ops
                 take = np.concatenate([rows, pad])
                 state = jax.tree.map(lambda a, take=take: a[take], state)
-                slot_keys, slot_ids = slot_keys[take], slot_ids[take]
+                slot_keys, slot_ids, slot_pos = slot_keys[take], slot_ids[take], slot_pos[take]
+                if self.per_slot_params:
+                    params = _rows(every, slot_pos)
                 live = np.concatenate([np.ones(n_live, bool), np.zeros(len(pad), bool)])
         return out
 
@@ -168,6 +185,11 @@ def _placement(devices, size: int):
         mesh = jax.sharding.Mesh(np.array(devices), ("trials",))
         return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("trials"))
     return jax.sharding.SingleDeviceSharding(devices[0])
+
+
+def _rows(tree, rows: np.ndarray):
+    """Rows ``rows`` of every leaf of a batched pytree."""
+    return jax.tree.map(lambda a: jnp.asarray(a)[rows], tree)
 
 
 def _where_rows(rows: jax.Array, a, b):

@@ -1,0 +1,245 @@
+"""Parameter sweeps: a grid of values of one planner parameter x trials, batched.
+
+Every traced planner parameter (a field of the planner's params pytree: ``vicinity`` and
+``restart_after`` for the multi-stage planner; ``goal_bias``, ``waypoint_bias``,
+``waypoint_radius``, ``forest_bias`` for the baselines) is swept inside one compiled
+program: the (value, trial) pairs are the slots of one vmapped episode program whose params
+carry a leading axis (:class:`jaxplan.experiment.Runner` with ``per_slot_params``), or, with
+``batch=1``, one-trial programs on worker threads that take the value as a traced argument.
+Either way nothing recompiles between values. The compute budget ``checks_per_second`` is
+part of the static episode configuration: sweeping it compiles one program per value.
+
+Trial ``t`` uses ``fold_in(key(seed), t)`` under every value (common random numbers), so the
+value is the only thing that differs between the rows of a column of trials, and a trial's
+record equals the one ``jaxplan run`` gives with that parameter value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplan import experiment, world
+from jaxplan.errors import ConfigError
+from jaxplan.planners import get_planner
+from jaxplan.scenario import Scenario
+from jaxplan.stats import mean_ci, wilson
+
+STATIC_PARAMS = ("checks_per_second",)
+"""Sweepable parameters that are not traced (one compiled program per value)."""
+
+OBJECTIVE = "time_s"
+"""The sweep's objective: mean time to goal over all trials, a failure counting as the
+cutoff (so a value that fails more often is worse, never better)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    scenario: str
+    planner: str
+    param: str
+    values: tuple[float, ...]
+    trials: int
+    seed: int = 0
+
+    def items(self) -> list[tuple[int, int]]:
+        """(value index, trial) pairs in slot order: value-major."""
+        return [(v, t) for v in range(len(self.values)) for t in range(self.trials)]
+
+
+def parse_values(text: str, field: str = "--values") -> tuple[float, ...]:
+    """``start:stop:num`` (``num`` evenly spaced values, both ends included, like
+    ``numpy.linspace``) or a comma-separated list ``10,20,50``."""
+    try:
+        if ":" in text:
+            parts = text.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, num = float(parts[0]), float(parts[1]), int(parts[2])
+            if num < 1:
+                raise ConfigError("command line", field, f"{text!r}: num must be >= 1")
+            vals = np.linspace(start, stop, num)
+        else:
+            vals = np.array([float(x) for x in text.split(",") if x.strip()])
+    except ValueError:
+        raise ConfigError("command line", field,
+                          f"{text!r}: expected start:stop:num or a comma list") from None
+    if len(vals) == 0 or not np.all(np.isfinite(vals)):
+        raise ConfigError("command line", field, f"{text!r}: expected finite values")
+    return tuple(float(v) for v in vals)
+
+
+def param_names(planner_name: str) -> tuple[str, ...]:
+    """Names of the sweepable parameters of a planner (traced ones first)."""
+    return tuple(get_planner(planner_name).default_params()._fields) + STATIC_PARAMS
+
+
+def stacked_params(planner_name: str, param: str, values, repeat: int):
+    """The planner's default params with ``param`` set per row: row ``v * repeat + t`` holds
+    ``values[v]`` (leading axis ``len(values) * repeat``)."""
+    default = get_planner(planner_name).default_params()
+    if param is not None and param not in default._fields:
+        raise ConfigError("command line", "--param",
+                          f"{param!r} is not a parameter of {planner_name} "
+                          f"(available: {', '.join(param_names(planner_name))})")
+    n = len(values) * repeat
+    rows = {k: jnp.broadcast_to(jnp.asarray(getattr(default, k)), (n,))
+            for k in default._fields}
+    if param is not None:
+        dtype = jnp.asarray(getattr(default, param)).dtype
+        rows[param] = jnp.repeat(jnp.asarray(values, dtype), repeat)
+    return type(default)(**rows)
+
+
+def one_value_params(planner_name: str, param: str, value):
+    default = get_planner(planner_name).default_params()
+    dtype = jnp.asarray(getattr(default, param)).dtype
+    return default._replace(**{param: jnp.asarray(value, dtype)})
+
+
+def run_sweep(spec: SweepSpec, scenario: Scenario, batch: int = 1, workers: int | None = None,
+              done: dict[int, dict] | None = None,
+              progress: Callable[[int], None] | None = None,
+              capacity: world.Capacity | None = None,
+              runner: experiment.Runner | None = None) -> dict[int, dict]:
+    """Records of every (value, trial) item, keyed by item index ``v * trials + t``.
+
+    ``done`` holds items already finished (resume): they are not run again, and new records
+    are added to it as they finish, so an interrupted sweep keeps what it finished.
+    ``batch > 1``: one vmapped program of ``batch`` slots over all pending items;
+    ``batch == 1``: one-trial programs on ``workers`` threads (default: one per core).
+    ``capacity`` pads the world (shared programs across scenarios); ``runner`` reuses a
+    compiled :class:`~jaxplan.experiment.Runner` of the same planner and episode configuration
+    (its ``per_slot_params`` must be ``batch > 1``).
+    """
+    done = {} if done is None else done
+    if runner is not None and runner.per_slot_params != (batch > 1):
+        raise ValueError("run_sweep: runner.per_slot_params must be batch > 1")
+    items = spec.items()
+    todo = np.array([i for i in range(len(items)) if i not in done], int)
+    if spec.param not in param_names(spec.planner):
+        stacked_params(spec.planner, spec.param, spec.values, 1)  # raises the clear error
+    if spec.param in STATIC_PARAMS and min(spec.values) <= 0:
+        raise ConfigError("command line", "--values", f"{spec.param} must be > 0")
+    if len(todo) == 0:
+        return done
+    planner = get_planner(spec.planner, scenario.clock.dt)
+    wp = world.make_params(scenario, capacity)
+    lock = threading.Lock()
+
+    def report(*_):
+        if progress is not None:
+            with lock:
+                progress(len(done))
+
+    if spec.param not in STATIC_PARAMS:
+        cfg = experiment.episode_config(scenario)
+        _run_items(spec, planner, cfg, wp, todo, batch, workers, done, report, runner)
+        return done
+    for v, value in enumerate(spec.values):  # a static parameter: one program per value
+        rows = todo[todo // spec.trials == v]
+        if len(rows):
+            cfg = experiment.episode_config(scenario, **{spec.param: value})
+            _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report)
+    return done
+
+
+def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runner=None
+               ) -> None:
+    """Run items ``rows`` (indices into ``spec.items()``) into ``done``."""
+    items = spec.items()
+    keys = experiment.trial_keys(spec.seed, [items[i][1] for i in rows])
+    traced = spec.param not in STATIC_PARAMS
+    if batch > 1:
+        runner = runner or experiment.Runner(planner, cfg, per_slot_params=True)
+        values = spec.values if traced else spec.values[:1]
+        every = stacked_params(spec.planner, spec.param if traced else None, values,
+                               spec.trials)
+        params = experiment._rows(every, rows if traced else np.zeros(len(rows), int))
+        runner.run(wp, params, keys, rows, report, batch=min(batch, len(rows)), compact=False,
+                   out=done)
+    else:
+        runner = runner or experiment.Runner(planner, cfg)
+        runner.warm(wp, planner.default_params(), 1)
+
+        def one(j):
+            v = items[rows[j]][0]
+            params = (one_value_params(spec.planner, spec.param, spec.values[v]) if traced
+                      else planner.default_params())
+            runner.run(wp, params, keys[j:j + 1], rows[j:j + 1], report, batch=1, out=done)
+
+        _threads(one, len(rows), workers)
+    for i in rows:  # raw results -> trial records
+        if int(i) in done and "trial" not in done[int(i)]:
+            done[int(i)] = experiment._record(items[i][1], spec.seed, done[int(i)])
+
+
+def _threads(fn, n: int, workers: int | None) -> None:
+    workers = max(1, workers or os.cpu_count() or 1)
+    if workers == 1:
+        for j in range(n):
+            fn(j)
+        return
+    with ThreadPoolExecutor(workers) as ex:  # XLA releases the GIL while a program runs
+        futures = [ex.submit(fn, j) for j in range(n)]
+        try:
+            for f in futures:
+                f.result()
+        except BaseException:  # interrupted: do not start the pending items
+            for f in futures:
+                f.cancel()
+            raise
+
+
+def records_by_value(spec: SweepSpec, done: dict[int, dict]) -> list[list[dict]]:
+    """``[value][trial]`` trial records (every item must be done)."""
+    items = spec.items()
+    def rec(i):
+        r = done[i]
+        return r if "trial" in r else experiment._record(items[i][1], spec.seed, r)
+    return [[rec(v * spec.trials + t) for t in range(spec.trials)]
+            for v in range(len(spec.values))]
+
+
+def summarize(spec: SweepSpec, recs: list[list[dict]]) -> list[dict]:
+    """One row per value: success (Wilson), objective, checks, NN, contacts (t intervals)."""
+    rows = []
+    for value, rs in zip(spec.values, recs, strict=True):
+        ok = sum(r["success"] for r in rs)
+        lo, hi = wilson(ok, len(rs))
+        row = dict(value=value, trials=len(rs), success=dict(mean=ok / len(rs), lo=lo, hi=hi))
+        for k in (OBJECTIVE, "collision_checks", "nn_lookups", "contacts", "restarts"):
+            row[k] = mean_ci([r[k] for r in rs])
+        rows.append(row)
+    return rows
+
+
+def best_value(spec: SweepSpec, recs: list[list[dict]], resamples: int = 2000,
+               seed: int = 0) -> dict:
+    """The grid value with the lowest mean objective and a 95 % bootstrap interval of it.
+
+    Trials are resampled together across values (they share their random numbers); the
+    argmin over the grid of each resample's means gives the distribution of the best value;
+    its 2.5 and 97.5 percentiles bound the interval. ``near`` lists the values whose mean lies
+    inside the best value's own 95 % t-interval of the mean.
+    """
+    x = np.array([[r[OBJECTIVE] for r in rs] for rs in recs])  # (V, T)
+    means = x.mean(1)
+    b = int(np.argmin(means))
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, x.shape[1], (resamples, x.shape[1]))
+    arg = np.argmin(x[:, idx].mean(2), axis=0)  # (resamples,)
+    vals = np.asarray(spec.values)[arg]
+    ci = mean_ci(x[b])
+    near = [float(v) for v, m in zip(spec.values, means, strict=True)
+            if not math.isnan(ci["lo"]) and ci["lo"] <= m <= ci["hi"]]
+    return dict(value=float(spec.values[b]), mean=float(means[b]),
+                lo=float(np.percentile(vals, 2.5)), hi=float(np.percentile(vals, 97.5)),
+                near=near or [float(spec.values[b])], resamples=resamples)

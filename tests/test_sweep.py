@@ -1,0 +1,128 @@
+"""Parameter sweeps: grid parsing, the per-slot-parameter batch, resume, the best value."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxplan import cli, experiment, sweep
+from jaxplan.errors import ConfigError
+from jaxplan.sweep import report as sweep_report
+
+VALUES = (8.0, 50.0)
+TRIALS = 3
+
+
+def test_parse_values_linspace_and_lists():
+    v = sweep.parse_values("2:60:15")
+    assert len(v) == 15 and v[0] == 2.0 and v[-1] == 60.0
+    np.testing.assert_allclose(np.diff(v), (60 - 2) / 14)
+    assert sweep.parse_values("10, 20,50") == (10.0, 20.0, 50.0)
+    assert sweep.parse_values("5:5:1") == (5.0,)
+    for bad in ("", "1:2", "1:2:0", "a,b", "1:x:3", "1:2:3:4", "nan,1"):
+        with pytest.raises(ConfigError, match="--values"):
+            sweep.parse_values(bad)
+
+
+def test_unknown_parameter_names_the_available_ones():
+    with pytest.raises(ConfigError, match="goal_bias.*multistage.*vicinity, restart_after"):
+        sweep.stacked_params("multistage", "goal_bias", (0.1,), 2)
+    assert "goal_bias" in sweep.param_names("drrt-adv")
+    assert "checks_per_second" in sweep.param_names("multistage")
+
+
+def test_stacked_params_are_value_major():
+    p = sweep.stacked_params("multistage", "vicinity", (1.0, 2.0, 3.0), 2)
+    np.testing.assert_array_equal(p.vicinity, [1, 1, 2, 2, 3, 3])
+    default = experiment.get_planner("multistage").default_params()
+    np.testing.assert_array_equal(p.restart_after, np.full(6, float(default.restart_after)))
+    spec = sweep.SweepSpec("s", "multistage", "vicinity", (1.0, 2.0, 3.0), 2)
+    assert spec.items() == [(0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (2, 1)]
+
+
+def _spec(small):
+    return sweep.SweepSpec(small.scenario("dynamic").name, "multistage", "vicinity", VALUES,
+                           TRIALS)
+
+
+@pytest.fixture(scope="module")
+def threaded(small, runner):
+    """The sweep through one-trial programs (the session's shared runner)."""
+    done = sweep.run_sweep(_spec(small), small.scenario("dynamic"), batch=1,
+                           capacity=small.capacity, runner=runner)
+    return sweep.records_by_value(_spec(small), done)
+
+
+def test_a_sweep_value_gives_the_records_of_a_run_with_that_value(small, runner, threaded):
+    sc = small.scenario("dynamic")
+    for value, recs in zip(VALUES, threaded, strict=True):
+        params = runner.planner.default_params()._replace(vicinity=np.float32(value))
+        ref = experiment.run_trials(sc, "multistage", TRIALS, params=params,
+                                    capacity=small.capacity, runner=runner, batch=1)
+        assert recs == ref
+    assert threaded[0] != threaded[1]  # the value matters (else the check above is empty)
+
+
+def test_the_vmapped_grid_equals_the_threaded_one_and_resumes(small, threaded):
+    """One vmapped program over (value, trial) slots, refilled as slots finish, gives the
+    same records; a resumed sweep runs only the missing items."""
+    spec, sc = _spec(small), small.scenario("dynamic")
+    runner = experiment.Runner(experiment.get_planner("multistage", sc.clock.dt),
+                               experiment.episode_config(sc), per_slot_params=True)
+    done = sweep.run_sweep(spec, sc, batch=4, capacity=small.capacity, runner=runner)
+    assert sweep.records_by_value(spec, done) == threaded
+    partial = {i: done[i] for i in (0, 4)}
+    seen = []
+    again = sweep.run_sweep(spec, sc, batch=4, capacity=small.capacity, runner=runner,
+                            done=dict(partial), progress=seen.append)
+    assert sweep.records_by_value(spec, again) == threaded
+    assert seen and seen[-1] == len(spec.items()) and min(seen) >= 2
+
+
+def test_best_value_and_its_interval_on_synthetic_records():
+    spec = sweep.SweepSpec("s", "p", "vicinity", (1.0, 2.0, 3.0, 4.0), 40)
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0, 0.2, 40)  # shared by all values, as common random numbers are
+    mean = {1.0: 12.0, 2.0: 9.0, 3.0: 9.05, 4.0: 11.0}
+    recs = [[{"time_s": mean[v] + n + rng.normal(0, 0.3)} for n in noise] for v in spec.values]
+    best = sweep.best_value(spec, recs)
+    assert best["value"] in (2.0, 3.0)
+    assert best["lo"] == 2.0 and best["hi"] == 3.0  # 2 and 3 are indistinguishable
+    assert 1.0 not in best["near"] and 4.0 not in best["near"]
+    clear = [[{"time_s": mean[v] + n} for n in noise] for v in spec.values]
+    b = sweep.best_value(spec, clear)
+    assert (b["value"], b["lo"], b["hi"]) == (2.0, 2.0, 2.0)
+
+
+def test_cli_sweep_table_file_plot_resume_and_refusal(small, runner, threaded, tmp_path,
+                                                      capsys, monkeypatch):
+    pytest.importorskip("matplotlib")
+    real = experiment.Runner
+    monkeypatch.setattr(experiment, "Runner", lambda p, c, **kw: runner if not kw else
+                        real(p, c, **kw))
+    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    out = tmp_path / "s.json"
+    spec = _spec(small)
+    sweep_report.write(out, spec, {0: threaded[0][0]}, complete=False)  # an interrupted run
+    argv = ["sweep", "--scenario", str(small.paths["dynamic"]), "--values", "8,50",
+            "--trials", str(TRIALS), "--out", str(out)]
+    assert cli.main(argv + ["--resume"]) == 0
+    stdout = capsys.readouterr().out
+    assert "resuming: 1 of 6" in stdout and "best vicinity" in stdout
+    data = json.loads(out.read_text())
+    assert data["complete"] and len(data["items"]) == 6
+    assert [data["items"][str(i)] for i in range(6)] == threaded[0] + threaded[1]
+    assert out.with_suffix(".png").stat().st_size > 1000
+    assert data["best"]["value"] in VALUES
+    # A different sweep is refused; bad input is one line with exit code 2.
+    for extra, frag in ((["--values", "8,51", "--resume"], "different sweep"),
+                        (["--param", "nope"], "not a parameter"),
+                        (["--param", "restart_after"], "give the values"),
+                        (["--values", "1:2"], "--values"),
+                        (["--trials", "0"], "--trials")):
+        rc = cli.main(["sweep", "--scenario", str(small.paths["dynamic"]), "--out", str(out),
+                       "--trials", str(TRIALS), *extra])
+        err = capsys.readouterr().err
+        assert rc == 2 and frag in err and len(err.strip().splitlines()) == 1, err
