@@ -13,6 +13,7 @@ from pathlib import Path
 from jaxplan.errors import ConfigError
 
 DEFAULT_SCENARIO = "office-dynamic"
+DEFAULT_VICINITY_GRID = "2:60:15"
 
 
 PLANNER_HELP = ("multistage, drrt-noadv, drrt-adv, mprrt-noadv or mprrt-adv (default multistage; "
@@ -77,6 +78,42 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--docs", type=Path, default=None,
                     help="also write reproduction.md and its figures into this folder")
 
+    sw = sub.add_parser("sweep", help="one planner parameter over a grid of values x trials: "
+                                      "table and plot with 95 %% CIs")
+    _scenario_arg(sw)
+    sw.add_argument("--planner", default="multistage", help=PLANNER_HELP)
+    sw.add_argument("--param", default="vicinity",
+                    help="a traced planner parameter (multistage: vicinity, restart_after; "
+                         "baselines: goal_bias, waypoint_bias, waypoint_radius, forest_bias) "
+                         "or checks_per_second (default vicinity)")
+    sw.add_argument("--values", default=None,
+                    help="start:stop:num (evenly spaced, ends included) or a comma list "
+                         f"(default for vicinity: {DEFAULT_VICINITY_GRID})")
+    sw.add_argument("--trials", type=int, default=100, help="trials per value (default 100)")
+    sw.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sw.add_argument("--batch", type=int, default=None,
+                    help="slots of the vmapped program over (value, trial) pairs (default 1: "
+                         "one-trial programs on threads, fastest on CPU); results do not "
+                         "depend on it")
+    sw.add_argument("--workers", type=int, default=None,
+                    help="threads when --batch is 1 (default: one per core)")
+    sw.add_argument("--out", type=Path, default=None,
+                    help="results JSON (default results/sweep-<scenario>-<planner>-<param>"
+                         ".json); written as items finish")
+    sw.add_argument("--plot", type=Path, default=None,
+                    help="PNG (default: --out with .png)")
+    sw.add_argument("--resume", action="store_true",
+                    help="keep the items finished in --out and run only the rest")
+
+    tv = sub.add_parser("tune-vicinity", help="tune the vicinity by gradient descent on a "
+                                              "smooth relaxation of the local search (optax)")
+    try:  # TEMPORARY until jaxplan.tuning lands
+        from jaxplan.tuning import command as tune_command
+
+        tune_command.add_arguments(tv)
+    except ImportError:
+        pass
+
     i = sub.add_parser("info", help="list the built-in maps and scenarios with box counts")
     i.add_argument("--scenario", default=None, help="only this scenario")
     return parser
@@ -95,6 +132,12 @@ def main(argv: list[str] | None = None) -> int:
             return _animate(args)
         if args.command == "reproduce":
             return _reproduce(args)
+        if args.command == "sweep":
+            return _sweep(args)
+        if args.command == "tune-vicinity":
+            from jaxplan.tuning import command as tune_command
+
+            return tune_command.run(args)
     except ConfigError as e:
         print(f"jaxplan: error: {e}", file=sys.stderr)
         return 2
@@ -260,6 +303,63 @@ def _reproduce(args) -> int:
           f"{timing['compile_s']:.1f} s ({timing['cells_run']} cells run)")
     print(f"wrote {len(written)} files under {args.out}"
           + (f" and {args.docs}" if args.docs else ""))
+    return 0
+
+
+def _sweep(args) -> int:
+    import time
+
+    from jaxplan import report, sweep
+    from jaxplan.scenario import load_scenario
+    from jaxplan.sweep import report as sweep_report
+
+    _positive("--trials", args.trials)
+    _positive("--batch", args.batch, allow_none=True)
+    _positive("--workers", args.workers, allow_none=True)
+    scenario = load_scenario(args.scenario)
+    if args.param not in sweep.param_names(args.planner):
+        sweep.stacked_params(args.planner, args.param, (0.0,), 1)  # one-line error
+    if args.values is None and args.param != "vicinity":
+        raise ConfigError("command line", "--values", f"give the values of {args.param}")
+    values = sweep.parse_values(args.values or DEFAULT_VICINITY_GRID)
+    spec = sweep.SweepSpec(scenario.name, args.planner, args.param, values, args.trials,
+                           args.seed)
+    out = args.out or Path(f"results/sweep-{scenario.name}-{args.planner}-{args.param}.json")
+    png = args.plot or out.with_suffix(".png")
+    done = sweep_report.load_done(out, spec) if args.resume and out.exists() else {}
+    if args.resume and done:
+        print(f"resuming: {len(done)} of {len(spec.items())} items already in {out}")
+    _enable_compilation_cache()
+    t0, last = time.perf_counter(), [time.perf_counter()]
+    total = len(spec.items())
+    try:
+        with report.progress_bar(total, f"{args.param} sweep, {len(values)} values") as bar:
+            def progress(n):
+                bar(n, 0.0)
+                if time.perf_counter() - last[0] > 30:  # checkpoint: lose little on a kill
+                    sweep_report.write(out, spec, done, complete=False)
+                    last[0] = time.perf_counter()
+
+            sweep.run_sweep(spec, scenario, batch=args.batch or 1, workers=args.workers,
+                            done=done, progress=progress)
+    except KeyboardInterrupt:
+        sweep_report.write(out, spec, done, complete=False)
+        print(f"interrupted: {len(done)} of {total} items are in {out}; continue with "
+              "--resume", file=sys.stderr)
+        raise
+    wall = time.perf_counter() - t0
+    recs = sweep.records_by_value(spec, done)
+    rows = sweep.summarize(spec, recs)
+    best = sweep.best_value(spec, recs)
+    sweep_report.print_table(spec, rows, best)
+    sweep_report.write(out, spec, done, complete=True,
+                       extra=dict(wall_s=wall, summary=rows, best=best))
+    print(f"wall time {wall:.1f} s; wrote {out}")
+    try:
+        sweep_report.plot(spec, rows, best, png)
+        print(f"wrote {png}")
+    except ConfigError as e:  # no matplotlib: the table and the file are still there
+        print(f"jaxplan: no plot: {e}", file=sys.stderr)
     return 0
 
 
