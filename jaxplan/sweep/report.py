@@ -27,7 +27,7 @@ def print_table(spec: SweepSpec, rows: list[dict], best: dict) -> None:
     for r in rows:
         s, tm = r["success"], r[OBJECTIVE]
         mark = " *" if r["value"] == best["value"] else ""
-        t.add_row(f"{r['value']:g}{mark}", f"{100 * s['mean']:.0f}",
+        t.add_row(f"{r['value']:.4g}{mark}", f"{100 * s['mean']:.0f}",
                   f"{100 * s['lo']:.0f}-{100 * s['hi']:.0f}",
                   f"{tm['mean']:.2f} ({tm['lo']:.2f}-{tm['hi']:.2f})",
                   f"{r['collision_checks']['mean']:.0f}", f"{r['nn_lookups']['mean']:.0f}",
@@ -40,10 +40,10 @@ def print_table(spec: SweepSpec, rows: list[dict], best: dict) -> None:
 
 
 def best_line(spec: SweepSpec, best: dict) -> str:
-    near = ", ".join(f"{v:g}" for v in best["near"])
-    return (f"best {spec.param} = {best['value']:g} (mean time {best['mean']:.2f} s, failures "
-            f"at the cutoff); 95 % bootstrap interval of the best value "
-            f"[{best['lo']:g}, {best['hi']:g}]; values inside the best one's 95 % CI of the "
+    near = ", ".join(f"{v:.4g}" for v in best["near"])
+    return (f"best {spec.param} = {best['value']:.4g} (mean time {best['mean']:.2f} s, "
+            f"failures at the cutoff); 95 % bootstrap interval of the best value "
+            f"[{best['lo']:.4g}, {best['hi']:.4g}]; values inside the best one's 95 % CI of the "
             f"mean: {near}")
 
 
@@ -53,7 +53,7 @@ def markdown(spec: SweepSpec, rows: list[dict], best: dict) -> str:
              "|---|---|---|---|---|---|"]
     for r in rows:
         s, tm = r["success"], r[OBJECTIVE]
-        v = f"**{r['value']:g}**" if r["value"] == best["value"] else f"{r['value']:g}"
+        v = f"**{r['value']:.4g}**" if r["value"] == best["value"] else f"{r['value']:.4g}"
         lines.append(f"| {v} | {100 * s['mean']:.0f} ({100 * s['lo']:.0f}-{100 * s['hi']:.0f}) "
                      f"| {tm['mean']:.2f} ({tm['lo']:.2f}-{tm['hi']:.2f}) "
                      f"| {r['collision_checks']['mean']:.0f} | {r['nn_lookups']['mean']:.0f} "
@@ -78,7 +78,8 @@ def plot(spec: SweepSpec, rows: list[dict], best: dict, path: Path,
         ax.fill_between(x, np.nan_to_num(lo, nan=y[0]), np.nan_to_num(hi, nan=y[0]),
                         alpha=0.25, color="#3b75af", lw=0)
         ax.plot(x, y, "o-", color="#3b75af", ms=3)
-        ax.axvline(best["value"], color="k", ls=":", lw=1, label=f"grid best {best['value']:g}")
+        ax.axvline(best["value"], color="k", ls=":", lw=1,
+                   label=f"grid best {best['value']:.4g}")
         for (name, v), c in zip((marks or {}).items(), ("#d62728", "#2ca02c"), strict=False):
             ax.axvline(v, color=c, ls="--", lw=1, label=f"{name} {v:.3g}")
         ax.set_xlabel(spec.param)
