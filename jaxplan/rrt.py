@@ -107,23 +107,26 @@ def add_node(tree: Tree, q: chex.Array, parent: chex.Array) -> tuple[Tree, chex.
 
     When the tree is full the index is -1 and the tree is unchanged.
     """
-    chex.assert_shape(q, (2,))
-    _assert_tree(tree)
-    n = tree.nodes.shape[0]
-    ok = tree.count < n
-    at = (jnp.arange(n) == tree.count) & ok
-    nodes = jnp.where(at[:, None], q.astype(tree.nodes.dtype), tree.nodes)
-    par = jnp.where(at, jnp.asarray(parent, jnp.int32), tree.parent)
-    index = jnp.where(ok, tree.count, -1).astype(jnp.int32)
-    return Tree(nodes, par, tree.count + ok.astype(jnp.int32)), index
+    return _maybe_add(tree, q, parent, jnp.ones((), bool))
 
 
 def _maybe_add(tree: Tree, q: chex.Array, parent: chex.Array, do: chex.Array
                ) -> tuple[Tree, chex.Array]:
-    """:func:`add_node` when ``do`` (traced bool), else the tree unchanged and index -1."""
-    new, index = add_node(tree, q, parent)
-    tree = jax.tree_util.tree_map(lambda a, b: jnp.where(do, a, b), new, tree)
-    return tree, jnp.where(do, index, -1)
+    """:func:`add_node` when ``do`` (traced bool), else the tree unchanged and index -1.
+
+    One-row writes (``.at[i].set`` with an out-of-range index when nothing is added), never
+    a select over the whole tree: inside loops XLA updates the buffers in place, so adding a
+    node costs O(1) instead of O(capacity).
+    """
+    chex.assert_shape(q, (2,))
+    _assert_tree(tree)
+    n = tree.nodes.shape[0]
+    ok = do & (tree.count < n)
+    at = jnp.where(ok, tree.count, n)  # n: dropped
+    nodes = tree.nodes.at[at].set(q.astype(tree.nodes.dtype), mode="drop")
+    par = tree.parent.at[at].set(jnp.asarray(parent, jnp.int32), mode="drop")
+    index = jnp.where(ok, tree.count, -1).astype(jnp.int32)
+    return Tree(nodes, par, tree.count + ok.astype(jnp.int32)), index
 
 
 def extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig,
@@ -136,6 +139,12 @@ def extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig,
     (1 nearest-neighbour lookup, 1 collision check unless ``q`` coincides with its nearest node).
     ``mask (N,)`` (optional) restricts the nearest-node search (see :func:`nearest`).
     """
+    return _extend(tree, view, q, cfg, mask, jnp.ones((), bool))
+
+
+def _extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig, mask: chex.Array | None,
+            live: chex.Array) -> tuple[Tree, chex.Array, chex.Array, Counters]:
+    """:func:`extend`, adding nothing to the tree unless ``live`` (traced bool)."""
     chex.assert_shape(q, (2,))
     q = jnp.asarray(q, tree.nodes.dtype)
     near = nearest(tree, q, mask)
@@ -156,7 +165,7 @@ def extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig,
     mid_ok = (advance >= cfg.min_advance) & (advance > 0)
 
     point = jnp.where(free, target, mid)
-    do_add = ~degenerate & (free | mid_ok)
+    do_add = ~degenerate & (free | mid_ok) & live
     tree, index = _maybe_add(tree, point, near, do_add)
     added = index >= 0
 
@@ -227,21 +236,25 @@ def _sample(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig) -> chex.A
     return jnp.where(to_goal, state.goal.nodes[0], q)
 
 
-def birrt_iteration(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig
-                    ) -> tuple[BiRRT, Counters]:
+def birrt_iteration(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig,
+                    live: chex.Array | None = None) -> tuple[BiRRT, Counters]:
     """One iteration: sample, EXTEND both trees toward the sample, merge if both reached it.
 
-    A no-op (zero counters) once the trees are connected.
+    A no-op (zero counters) once the trees are connected, or when ``live`` (optional traced
+    bool, default True) is False. The trees are only written where a node is added (no
+    select over whole trees), so callers that loop over batches can gate iterations for free.
     """
-    q = _sample(state, view, key, cfg)
-    start, s_status, s_index, c_s = extend(state.start, view, q, cfg)
-    goal, g_status, g_index, c_g = extend(state.goal, view, q, cfg)
-    met = (s_status == REACHED) & (g_status == REACHED)
-    new = BiRRT(start, goal, met, jnp.where(met, jnp.stack([s_index, g_index]), state.bridge))
     done = state.connected
-    out = jax.tree_util.tree_map(lambda old, nw: jnp.where(done, old, nw), state, new)
-    live = (~done).astype(jnp.int32)
-    counters = Counters((c_s.checks + c_g.checks) * live, (c_s.nn + c_g.nn) * live)
+    if live is not None:
+        done = done | ~jnp.asarray(live, bool)
+    q = _sample(state, view, key, cfg)
+    start, s_status, s_index, c_s = _extend(state.start, view, q, cfg, None, ~done)
+    goal, g_status, g_index, c_g = _extend(state.goal, view, q, cfg, None, ~done)
+    met = (s_status == REACHED) & (g_status == REACHED) & ~done
+    out = BiRRT(start, goal, state.connected | met,
+                jnp.where(met, jnp.stack([s_index, g_index]), state.bridge))
+    live_i = (~done).astype(jnp.int32)
+    counters = Counters((c_s.checks + c_g.checks) * live_i, (c_s.nn + c_g.nn) * live_i)
     return out, counters
 
 

@@ -1,0 +1,273 @@
+"""One-shot path queries on a static map: the bidirectional RRT, then greedy shortcutting.
+
+:func:`solve` answers one query (start, goal) on one :class:`jaxplan.validity.View`; it is
+pure and written for one query: ``jax.vmap`` it at the edge (:func:`solve_batch_vmap`) and
+``jax.jit`` at the caller's boundary. Two faster batch drivers give the same per-query
+results (query ``i`` uses ``fold_in(key, i)``)::
+
+    cfg = query.QueryConfig()
+    run = jax.jit(query.solve_batch, static_argnames="cfg")
+    out = run(starts, goals, view, jax.random.key(0), cfg=cfg)   # QueryResult, leading axis Q
+
+* :func:`solve_batch`: the RRT loop at the batch level over a vmapped one-query step
+  (:func:`lane_step`), so trees are updated in place instead of selected whole every
+  iteration, as a vmapped ``while_loop`` does; it pays for its slowest query;
+* :func:`solve_stream`: a fixed number of lanes, each refilled with the next query when its
+  own finishes, so a large batch pays for the mean query rather than the slowest.
+
+The RRT is :mod:`jaxplan.rrt` (``birrt_init``, ``grow`` within a budget of collision checks,
+``extract_path``; the drivers run ``grow``'s loop body themselves) and the shortcutting is
+:func:`jaxplan.path.post_process` (the paper's Algorithm 5). Both use only conservative
+collision tests (:mod:`jaxplan.collision`), so a returned path never touches an (inflated)
+obstacle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxplan import path as path_ops
+from jaxplan import rrt
+from jaxplan.path import Path
+from jaxplan.validity import Counters, View
+
+
+@dataclasses.dataclass(frozen=True)
+class QueryConfig:
+    """Static configuration of a one-shot query (hashable: pass it as a static argument)."""
+
+    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)  # as multistage
+    max_checks: int = 4096  # collision-check budget of the RRT (post-processing not included)
+
+
+class QueryResult(NamedTuple):
+    """What :func:`solve` returns for one query (leading batch axis under vmap)."""
+
+    raw: Path  # the RRT's path, (P, 2) points; the start alone when it failed
+    short: Path  # ``raw`` after greedy shortcutting, (P, 2)
+    success: chex.Array  # () bool: the trees connected and the path fits ``cfg.rrt.path_capacity``
+    counters: Counters  # RRT and shortcutting work: collision checks, nearest-neighbour lookups
+
+
+def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
+          cfg: QueryConfig) -> QueryResult:
+    """One query from ``start (2,)`` to ``goal (2,)`` on the static ``view``.
+
+    The RRT grows for at most ``cfg.max_checks`` collision checks (``rrt.grow``: it stops when
+    the trees connect, when a tree fills up or when the budget is spent); a successful path is
+    then shortcut by ``post_process``. On failure both paths are the start alone (length 1)
+    and no shortcutting check is made. The counters add both stages' work.
+    """
+    chex.assert_shape([start, goal], (2,))
+    dtype = view.bounds.dtype
+    start = jnp.asarray(start, dtype)
+    goal = jnp.asarray(goal, dtype)
+    state = rrt.birrt_init(start, goal, cfg.rrt)
+    state, grown = rrt.grow(state, view, key, jnp.int32(cfg.max_checks), cfg.rrt)
+    raw, ok = rrt.extract_path(state, cfg.rrt)
+    short, shortcut_checks = path_ops.post_process(raw, view)
+    counters = grown.add(checks=shortcut_checks)
+    chex.assert_shape(raw.points, (cfg.rrt.path_capacity, 2))
+    return QueryResult(raw, short, ok, counters)
+
+
+class Lane(NamedTuple):
+    """One query in flight inside :func:`solve_batch` / :func:`solve_stream`."""
+
+    tree: rrt.BiRRT
+    counters: Counters  # the RRT's work so far
+    i: chex.Array  # () int32 iterations done
+    key: chex.Array  # the query's key
+
+
+def lane_init(start: chex.Array, goal: chex.Array, key: chex.Array, cfg: QueryConfig) -> Lane:
+    """A query before its first RRT iteration (``start, goal (2,)``)."""
+    tree = rrt.birrt_init(start, goal, cfg.rrt)
+    return Lane(tree, Counters.zero(), jnp.zeros((), jnp.int32), key)
+
+
+def lane_active(lane: Lane, cfg: QueryConfig) -> chex.Array:
+    """``()`` bool: ``rrt.grow``'s loop condition (with ``max_checks = cfg.max_checks``)."""
+    return (~lane.tree.connected & ~rrt._exhausted(lane.tree)
+            & (lane.counters.checks + 2 <= cfg.max_checks) & (lane.i < cfg.max_checks))
+
+
+def lane_step(lane: Lane, view: View, cfg: QueryConfig, gate: chex.Array | None = None
+              ) -> Lane:
+    """One iteration of ``rrt.grow``'s loop body, a no-op once the lane is inactive.
+
+    ``gate`` (optional traced bool) also makes it a no-op when False.
+
+    Iterating this until :func:`lane_active` is False gives exactly ``rrt.grow``'s result;
+    the trees are written only where a node is added, so a batch loop over lanes costs no
+    select over the trees (which a vmapped ``while_loop`` would add every iteration).
+    """
+    live = lane_active(lane, cfg)
+    if gate is not None:
+        live = live & gate
+    tree, d = rrt.birrt_iteration(lane.tree, view, jax.random.fold_in(lane.key, lane.i),
+                                  cfg.rrt, live)
+    return Lane(tree, lane.counters.add(d.checks, d.nn), lane.i + live.astype(jnp.int32),
+                lane.key)
+
+
+def lane_finish(lane: Lane, view: View, cfg: QueryConfig) -> QueryResult:
+    """Extract and shortcut the lane's path, as :func:`solve` does after ``rrt.grow``."""
+    raw, ok = rrt.extract_path(lane.tree, cfg.rrt)
+    short, shortcut_checks = path_ops.post_process(raw, view)
+    return QueryResult(raw, short, ok, lane.counters.add(checks=shortcut_checks))
+
+
+def solve_batch(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
+                cfg: QueryConfig) -> QueryResult:
+    """:func:`solve` over ``starts, goals (Q, 2)``; query ``i`` uses ``fold_in(key, i)``.
+
+    Every field of the result gains a leading axis of size ``Q``; query ``i``'s result equals
+    ``solve(starts[i], goals[i], view, fold_in(key, i), cfg)`` and does not depend on ``Q``.
+    The RRT loop runs at the batch level (``while any lane is active: vmap(lane_step)``)
+    rather than as a vmapped ``while_loop``, so the trees are updated in place; a batch
+    still runs as many iterations as its slowest query.
+    """
+    chex.assert_rank([starts, goals], 2)
+    chex.assert_equal_shape([starts, goals])
+    chex.assert_axis_dimension(starts, 1, 2)
+    dtype = view.bounds.dtype
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(starts.shape[0]))
+    lanes = jax.vmap(lane_init, in_axes=(0, 0, 0, None))(
+        starts.astype(dtype), goals.astype(dtype), keys, cfg)
+    lanes = jax.lax.while_loop(
+        lambda ln: jnp.any(jax.vmap(lane_active, in_axes=(0, None))(ln, cfg)),
+        lambda ln: jax.vmap(lane_step, in_axes=(0, None, None))(ln, view, cfg), lanes)
+    return jax.vmap(lane_finish, in_axes=(0, None, None))(lanes, view, cfg)
+
+
+def solve_batch_vmap(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
+                     cfg: QueryConfig) -> QueryResult:
+    """:func:`solve_batch` as a plain ``vmap`` of :func:`solve` (same results; slower)."""
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(starts.shape[0]))
+    return jax.vmap(solve, in_axes=(0, 0, None, 0, None))(starts, goals, view, keys, cfg)
+
+
+class _Stream(NamedTuple):
+    lanes: Lane  # (L, ...) queries in flight
+    qid: chex.Array  # (L,) int32 query of each lane, -1 once the queries have run out
+    next: chex.Array  # () int32 next query to hand out
+    raw: Path  # (Q, P, 2) / (Q,) raw paths of the finished queries
+    ok: chex.Array  # (Q,) bool
+    checks: chex.Array  # (Q,) int32 RRT checks
+    nn: chex.Array  # (Q,) int32 RRT nearest-neighbour lookups
+
+
+def _reset(lane: Lane, start: chex.Array, goal: chex.Array, key: chex.Array, do: chex.Array,
+           cfg: QueryConfig) -> Lane:
+    """``lane_init(start, goal, key)`` where ``do``, else ``lane``; O(1) (rows past ``count``
+    are left stale: nothing reads them)."""
+    def root(tree: rrt.Tree, p: chex.Array) -> rrt.Tree:
+        at = jnp.where(do, 0, tree.nodes.shape[0])
+        return rrt.Tree(tree.nodes.at[at].set(p, mode="drop"),
+                        tree.parent.at[at].set(-1, mode="drop"),
+                        jnp.where(do, 1, tree.count).astype(jnp.int32))
+
+    fresh = rrt.birrt_init(start, goal, cfg.rrt)
+    t = lane.tree
+    tree = rrt.BiRRT(root(t.start, start), root(t.goal, goal),
+                     jnp.where(do, fresh.connected, t.connected),
+                     jnp.where(do, fresh.bridge, t.bridge))
+    w = lambda a, b: jnp.where(do, a, b)  # noqa: E731
+    return Lane(tree, Counters(w(0, lane.counters.checks), w(0, lane.counters.nn)),
+                w(0, lane.i).astype(jnp.int32), jax.random.wrap_key_data(
+                    w(jax.random.key_data(key), jax.random.key_data(lane.key))))
+
+
+def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
+                 cfg: QueryConfig, lanes: int = 256) -> QueryResult:
+    """:func:`solve_batch` with ``lanes`` queries in flight, refilled as queries finish.
+
+    Same results as :func:`solve_batch` (query ``i`` uses ``fold_in(key, i)``, outputs in
+    query order), but a lane whose query has finished takes the next unstarted query, so
+    ``Q`` queries cost about ``Q / lanes`` times the *mean* query's iterations instead of the
+    slowest's. The raw paths are extracted when an eighth of the lanes have finished (a
+    finished lane idles until then); the shortcutting runs on all of them at the end.
+    """
+    chex.assert_rank([starts, goals], 2)
+    chex.assert_equal_shape([starts, goals])
+    chex.assert_axis_dimension(starts, 1, 2)
+    q, dtype, cap = starts.shape[0], view.bounds.dtype, cfg.rrt.path_capacity
+    nl = min(lanes, q)
+    starts, goals = starts.astype(dtype), goals.astype(dtype)
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(q))
+    qid0 = jnp.arange(nl, dtype=jnp.int32)
+    init = _Stream(
+        lanes=jax.vmap(lane_init, in_axes=(0, 0, 0, None))(starts[:nl], goals[:nl], keys[:nl],
+                                                           cfg),
+        qid=qid0, next=jnp.asarray(nl, jnp.int32),
+        raw=Path(jnp.zeros((q, cap, 2), dtype), jnp.ones((q,), jnp.int32)),
+        ok=jnp.zeros((q,), bool), checks=jnp.zeros((q,), jnp.int32),
+        nn=jnp.zeros((q,), jnp.int32))
+    active = jax.vmap(lane_active, in_axes=(0, None))
+
+    def extract(tree: rrt.BiRRT, done: chex.Array) -> tuple[Path, chex.Array]:
+        # Lanes not done get bridge -1: their branch walks make no step.
+        masked = rrt.BiRRT(tree.start, tree.goal, tree.connected & done,
+                           jnp.where(done[:, None], tree.bridge, -1))
+        return jax.vmap(rrt.extract_path, in_axes=(0, None))(masked, cfg.rrt)
+
+    def skip(tree: rrt.BiRRT, done: chex.Array) -> tuple[Path, chex.Array]:
+        return (Path(jnp.zeros((nl, cap, 2), dtype), jnp.ones((nl,), jnp.int32)),
+                jnp.zeros((nl,), bool))
+
+    def harvest(st: _Stream, done: chex.Array, go: chex.Array) -> _Stream:
+        """Store the paths of the ``done (L,)`` lanes and hand them new queries, if ``go``.
+
+        Only the path extraction (a vmapped while loop) sits under the ``cond``; the trees and
+        the output buffers are updated by O(1)-per-lane scatters outside it, so XLA keeps them
+        in place (a ``cond`` would copy them on every step).
+        """
+        done = done & go
+        raw, ok = jax.lax.cond(go, extract, skip, st.lanes.tree, done)
+        at = jnp.where(done, st.qid, q)  # q: dropped
+        rank = jnp.cumsum(done.astype(jnp.int32)) - 1
+        new = jnp.where(done, st.next + rank, -1)
+        new = jnp.where(new < q, new, -1)
+        take = jnp.clip(new, 0, q - 1)
+        lanes_ = jax.vmap(_reset, in_axes=(0, 0, 0, 0, 0, None))(
+            st.lanes, starts[take], goals[take], keys[take], new >= 0, cfg)
+        c = st.lanes.counters
+        return _Stream(
+            lanes=lanes_, qid=jnp.where(done, new, st.qid),
+            next=st.next + jnp.sum(done.astype(jnp.int32)),
+            raw=Path(st.raw.points.at[at].set(raw.points, mode="drop"),
+                     st.raw.length.at[at].set(raw.length, mode="drop")),
+            ok=st.ok.at[at].set(ok, mode="drop"),
+            checks=st.checks.at[at].set(c.checks, mode="drop"),
+            nn=st.nn.at[at].set(c.nn, mode="drop"))
+
+    # Harvesting costs as much as tens of RRT iterations (the branch walks): it waits until an
+    # eighth of the lanes are done (the finished ones idle meanwhile), or every busy lane is.
+    quorum = max(1, nl // 8)
+
+    def body(st: _Stream) -> _Stream:
+        busy = st.qid >= 0
+        lanes_ = jax.vmap(lane_step, in_axes=(0, None, None, 0))(st.lanes, view, cfg, busy)
+        st = st._replace(lanes=lanes_)
+        done = busy & ~active(lanes_, cfg)
+        n_done = jnp.sum(done.astype(jnp.int32))
+        go = (n_done >= quorum) | ((n_done > 0) & (n_done == jnp.sum(busy.astype(jnp.int32))))
+        return harvest(st, done, go)
+
+    # A lane can be finished before its first step (start == goal): harvest once up front.
+    first = ~active(init.lanes, cfg)
+    st = harvest(init, first, jnp.any(first))
+    st = jax.lax.while_loop(lambda s: jnp.any(s.qid >= 0), body, st)
+    short, shortcut_checks = jax.vmap(path_ops.post_process, in_axes=(0, None))(st.raw, view)
+    return QueryResult(st.raw, short, st.ok, Counters(st.checks + shortcut_checks, st.nn))
+
+
+def path_length(p: Path) -> chex.Array:
+    """Length of one path, ``()`` (vmap for a batch)."""
+    return path_ops.path_cost(p)

@@ -1,0 +1,420 @@
+"""One-shot RRT queries per second: jaxplan's batched bidirectional RRT against OMPL's RRTConnect.
+
+    python scripts/bench_rrt.py [--maps office 800] [--batches 1 64 1024 4096] [--solves 64]
+                                [--seed 0] [--no-ompl] [--json OUT]
+
+Both tools solve the same problem: the scenario's start and goal (``<map>-dynamic`` without
+its movers), and the map's static boxes plus the four border boxes of
+``jaxplan.world.border_boxes``, all inflated by the robot's half-size (the planner's view),
+rounded once to float32 (jaxplan's dtype) so both tools see bit-identical geometry.
+
+jaxplan: ``jaxplan.query.solve_batch`` (bidirectional RRT within a budget of collision checks,
+then greedy shortcutting), jitted per batch size; the compile is timed on its own
+(``lower().compile()``, persistent cache off), then (after one untimed call for batches
+below 1024) batch ``B`` is called ``max(1, ceil(solves / B))`` times (call ``r`` with key
+``fold_in(key(seed), r)``) and plans/s is queries / wall time (plan and shortcut both
+included). Batches up to ``--lanes`` run as one vmapped batch loop (``query.solve_batch``:
+it pays for its slowest query); larger ones as ``--lanes`` lanes refilled with new queries
+as theirs finish (``query.solve_stream``). Same results either way.
+
+OMPL (``pip install 'jaxplan[bench]'``): RealVectorStateSpace(2) on the map's rectangle,
+RRTConnect with its default range, a Python ``StateValidityChecker`` (point in no box) and
+a Python ``MotionValidator`` subclass with an exact float64 segment test (pure Python or
+NumPy, whichever a short calibration finds faster on that map), ``solves`` solves timed
+(``ss.solve`` only: ``simplifySolution`` is timed apart). A second run uses OMPL's default
+discrete motion validation (states every 1 % of the space's extent) to count clipping paths.
+
+Every returned path is rechecked in NumPy float64 against the closed boxes with the exact
+separating-axis test (no tolerance: the only error is float64 rounding of the cross
+products, ~1e-13 units here). "clip" is the fraction of successful paths with a segment
+touching a box (raw / shortcut). "checks/plan": segment tests per plan (jaxplan: RRT and
+shortcutting; OMPL exact: ``checkMotion`` calls in ``solve``; OMPL discrete: state checks).
+
+All figures are ratios against OMPL's exact-validator run in the same process; on a shared
+machine only those are meaningful.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+from jaxplan.scenario import load_scenario
+
+SCENARIOS = {"office": "office-dynamic", "800": "800-dynamic"}
+
+
+# --------------------------------------------------------------------------------------------
+# The problem, in float64 NumPy (shared by both tools and the recheck)
+
+
+def problem(map_name: str) -> dict:
+    """Start, goal, bounds and the inflated boxes ``(K, 4)`` of one map (float32-exact)."""
+    s = load_scenario(SCENARIOS[map_name])
+    w, h = s.map.width, s.map.height
+    border = np.array([[-1, -1, w + 1, 0], [-1, h, w + 1, h + 1],
+                       [-1, -1, 0, h + 1], [w, -1, w + 1, h + 1]], np.float64)
+    half = s.robot.size / 2
+    raw = np.concatenate([s.map.boxes.reshape(-1, 4), border])
+    boxes = raw + np.array([-half, -half, half, half])
+    f32 = lambda a: np.asarray(np.asarray(a, np.float32), np.float64)  # noqa: E731
+    return {"name": map_name, "start": f32(s.start), "goal": f32(s.goal),
+            "bounds": f32([w, h]), "boxes": f32(boxes)}
+
+
+def segments_clip(a: np.ndarray, b: np.ndarray, boxes: np.ndarray, chunk: int = 2048
+                  ) -> np.ndarray:
+    """``(S,)`` bool: closed segment ``a[i] -> b[i]`` (``(S, 2)`` float64) touches a box.
+
+    Exact separating-axis test in float64: the bounding boxes overlap (exact comparisons)
+    and the box's corners do not all lie strictly on one side of the segment's line.
+    """
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    out = np.zeros(len(a), bool)
+    lox, loy, hix, hiy = (boxes[:, k][None, :] for k in range(4))
+    for i in range(0, len(a), chunk):
+        p, q = a[i:i + chunk, :, None], b[i:i + chunk, :, None]
+        x0, y0, x1, y1 = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
+        hit = ((np.minimum(x0, x1) <= hix) & (np.maximum(x0, x1) >= lox)
+               & (np.minimum(y0, y1) <= hiy) & (np.maximum(y0, y1) >= loy))
+        dx, dy = x1 - x0, y1 - y0
+        f = [dx * (cy - y0) - dy * (cx - x0)
+             for cx, cy in ((lox, loy), (lox, hiy), (hix, loy), (hix, hiy))]
+        fmax = np.maximum(np.maximum(f[0], f[1]), np.maximum(f[2], f[3]))
+        fmin = np.minimum(np.minimum(f[0], f[1]), np.minimum(f[2], f[3]))
+        out[i:i + chunk] = np.any(hit & (fmax >= 0) & (fmin <= 0), axis=1)
+    return out
+
+
+def paths_clip(points: list[np.ndarray], boxes: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: path ``n`` (``(L_n, 2)``) has a segment touching a box."""
+    if not points:
+        return np.zeros(0, bool)
+    owner = np.concatenate([np.full(max(len(p) - 1, 0), n) for n, p in enumerate(points)])
+    a = np.concatenate([p[:-1] for p in points])
+    b = np.concatenate([p[1:] for p in points])
+    bad = np.zeros(len(points), bool)
+    if len(a):
+        np.logical_or.at(bad, owner.astype(int), segments_clip(a, b, boxes))
+    return bad
+
+
+def lengths(points: list[np.ndarray]) -> np.ndarray:
+    return np.array([np.sum(np.hypot(*np.diff(p, axis=0).T)) for p in points])
+
+
+def quality(raw: list[np.ndarray], short: list[np.ndarray], ok: np.ndarray,
+            boxes: np.ndarray) -> dict:
+    """Success rate, mean lengths and clip fractions over the successful paths."""
+    raw = [p for p, k in zip(raw, ok, strict=True) if k]
+    short = [p for p, k in zip(short, ok, strict=True) if k]
+    n = len(raw)
+    nan = float("nan")
+    return {"solves": int(len(ok)), "success": float(np.mean(ok)) if len(ok) else nan,
+            "raw_length": float(np.mean(lengths(raw))) if n else nan,
+            "short_length": float(np.mean(lengths(short))) if n else nan,
+            "raw_points": float(np.mean([len(p) for p in raw])) if n else nan,
+            "clip_raw": float(np.mean(paths_clip(raw, boxes))) if n else nan,
+            "clip_short": float(np.mean(paths_clip(short, boxes))) if n else nan}
+
+
+# --------------------------------------------------------------------------------------------
+# jaxplan
+
+
+def bench_jaxplan(pb: dict, batches: list[int], solves: int, seed: int, cfg, lanes: int
+                  ) -> list[dict]:
+    import jax
+    import jax.numpy as jnp
+
+    from jaxplan import query, validity
+
+    boxes = jnp.asarray(pb["boxes"], jnp.float32)
+    view = validity.make_view(boxes, jnp.ones(len(boxes), bool),
+                              jnp.asarray(pb["bounds"], jnp.float32))
+    base = jax.random.key(seed)
+    rows = []
+    for bsz in batches:
+        if bsz > lanes:  # refilled lanes: the batch pays for the mean query, not the slowest
+            fn = jax.jit(functools.partial(query.solve_stream, lanes=lanes),
+                         static_argnames="cfg")
+        else:
+            fn = jax.jit(query.solve_batch, static_argnames="cfg")
+        starts = jnp.broadcast_to(jnp.asarray(pb["start"], jnp.float32), (bsz, 2))
+        goals = jnp.broadcast_to(jnp.asarray(pb["goal"], jnp.float32), (bsz, 2))
+        t0 = time.perf_counter()
+        compiled = fn.lower(starts, goals, view, base, cfg=cfg).compile()
+        compile_s = time.perf_counter() - t0
+        if bsz < 1024:  # one untimed call (for large batches it would double the run time)
+            jax.block_until_ready(compiled(starts, goals, view, jax.random.fold_in(base, 10**6)))
+        reps = max(1, math.ceil(solves / bsz))
+        outs = []
+        t0 = time.perf_counter()
+        for r in range(reps):
+            outs.append(jax.block_until_ready(compiled(starts, goals, view,
+                                                       jax.random.fold_in(base, r))))
+        wall = time.perf_counter() - t0
+        out = jax.tree_util.tree_map(lambda *x: np.concatenate([np.asarray(v) for v in x]),
+                                     *outs)
+        ok = out.success
+        raw = [np.asarray(p[:n], np.float64) for p, n in zip(out.raw.points, out.raw.length,
+                                                            strict=True)]
+        short = [np.asarray(p[:n], np.float64)
+                 for p, n in zip(out.short.points, out.short.length, strict=True)]
+        tool = f"jaxplan ({lanes} lanes, refilled)" if bsz > lanes else "jaxplan"
+        row = {"tool": tool, "batch": bsz, "plans_per_s": reps * bsz / wall,
+               "compile_s": compile_s, "wall_s": wall,
+               "checks": float(np.mean(out.counters.checks)),
+               **quality(raw, short, ok, pb["boxes"])}
+        rows.append(row)
+        print(f"  jaxplan {pb['name']} batch {bsz}: {row['plans_per_s']:.0f} plans/s, "
+              f"compile {compile_s:.1f} s, success {row['success']:.3f}", file=sys.stderr)
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# OMPL
+
+
+def _python_tests(boxes: np.ndarray):
+    """Pure-Python exact point and segment tests (closed boxes), as a Python user writes them."""
+    rows = [tuple(map(float, b)) for b in boxes]
+
+    def point_free(x, y):
+        for lx, ly, hx, hy in rows:  # noqa: SIM110 (a plain loop beats all() on a generator)
+            if lx <= x <= hx and ly <= y <= hy:
+                return False
+        return True
+
+    def segment_free(x0, y0, x1, y1):
+        sx0, sx1 = (x0, x1) if x0 <= x1 else (x1, x0)
+        sy0, sy1 = (y0, y1) if y0 <= y1 else (y1, y0)
+        dx, dy = x1 - x0, y1 - y0
+        for lx, ly, hx, hy in rows:
+            if sx0 > hx or sx1 < lx or sy0 > hy or sy1 < ly:
+                continue
+            f1 = dx * (ly - y0) - dy * (lx - x0)
+            f2 = dx * (hy - y0) - dy * (lx - x0)
+            f3 = dx * (ly - y0) - dy * (hx - x0)
+            f4 = dx * (hy - y0) - dy * (hx - x0)
+            if max(f1, f2, f3, f4) >= 0 and min(f1, f2, f3, f4) <= 0:
+                return False
+        return True
+
+    return point_free, segment_free
+
+
+def _numpy_tests(boxes: np.ndarray):
+    """NumPy exact point and segment tests (closed boxes, float64)."""
+    lox, loy, hix, hiy = (np.ascontiguousarray(boxes[:, k]) for k in range(4))
+
+    def point_free(x, y):
+        return not np.any((lox <= x) & (x <= hix) & (loy <= y) & (y <= hiy))
+
+    def segment_free(x0, y0, x1, y1):
+        cand = ((min(x0, x1) <= hix) & (max(x0, x1) >= lox)
+                & (min(y0, y1) <= hiy) & (max(y0, y1) >= loy))
+        if not cand.any():
+            return True
+        ax, ay, bx, by = lox[cand] - x0, loy[cand] - y0, hix[cand] - x0, hiy[cand] - y0
+        dx, dy = x1 - x0, y1 - y0
+        f1, f2, f3, f4 = dx * ay - dy * ax, dx * by - dy * ax, dx * ay - dy * bx, dx * by - dy * bx
+        fmax = np.maximum(np.maximum(f1, f2), np.maximum(f3, f4))
+        fmin = np.minimum(np.minimum(f1, f2), np.minimum(f3, f4))
+        return not np.any((fmax >= 0) & (fmin <= 0))
+
+    return point_free, segment_free
+
+
+def _calibrate(pb: dict, rng: np.random.Generator) -> tuple[str, dict]:
+    """The faster of the pure-Python and NumPy segment tests on random segments."""
+    w, h = pb["bounds"]
+    a = rng.uniform(0, 1, (2000, 2)) * (w, h)
+    b = a + rng.normal(0, 0.1 * max(w, h), a.shape)
+    cost = {}
+    for name, make in (("python", _python_tests), ("numpy", _numpy_tests)):
+        _, seg = make(pb["boxes"])
+        t0 = time.perf_counter()
+        for p, q in zip(a, b, strict=True):
+            seg(float(p[0]), float(p[1]), float(q[0]), float(q[1]))
+        cost[name] = (time.perf_counter() - t0) / len(a) * 1e6
+    return min(cost, key=cost.get), cost
+
+
+def bench_ompl(pb: dict, solves: int, seed: int, exact: bool, timeout: float,
+               tests: str) -> dict:
+    from ompl import base as ob
+    from ompl import geometric as og
+
+    point_free, segment_free = (_python_tests if tests == "python" else _numpy_tests)(pb["boxes"])
+
+    calls = [0, 0]  # state checks, motion checks (counting costs ~0.1 us a call)
+
+    class Validity(ob.StateValidityChecker):
+        def isValid(self, s):
+            calls[0] += 1
+            return point_free(s[0], s[1])
+
+    class ExactMotion(ob.MotionValidator):
+        def checkMotion(self, s1, s2):
+            calls[1] += 1
+            return segment_free(s1[0], s1[1], s2[0], s2[1])
+
+    space = ob.RealVectorStateSpace(2)
+    bounds = ob.RealVectorBounds(2)
+    for k in range(2):
+        bounds.setLow(k, 0.0)
+        bounds.setHigh(k, float(pb["bounds"][k]))
+    space.setBounds(bounds)
+    ss = og.SimpleSetup(space)
+    si = ss.getSpaceInformation()
+    svc = Validity(si)
+    ss.setStateValidityChecker(svc)
+    mv = ExactMotion(si) if exact else None
+    if exact:
+        si.setMotionValidator(mv)
+    start, goal = space.allocState(), space.allocState()
+    for k in range(2):
+        start[k], goal[k] = float(pb["start"][k]), float(pb["goal"][k])
+    ss.setStartAndGoalStates(start, goal)
+    planner = og.RRTConnect(si)
+    ss.setPlanner(planner)
+    ss.setup()
+
+    ok, raw, short, plan_s, simp_s, checks = [], [], [], 0.0, 0.0, 0
+    for _ in range(solves):
+        ss.clear()
+        calls[:] = [0, 0]
+        t0 = time.perf_counter()
+        ss.solve(timeout)
+        plan_s += time.perf_counter() - t0
+        checks += calls[1] if exact else calls[0]
+        good = bool(ss.haveExactSolutionPath())
+        ok.append(good)
+        if not good:
+            raw.append(np.array([pb["start"]]))
+            short.append(raw[-1])
+            continue
+        raw.append(np.array([[s[0], s[1]] for s in ss.getSolutionPath().getStates()]))
+        t0 = time.perf_counter()
+        ss.simplifySolution()
+        simp_s += time.perf_counter() - t0
+        short.append(np.array([[s[0], s[1]] for s in ss.getSolutionPath().getStates()]))
+    checker = f"exact MV ({tests})" if exact else "default discrete MV"
+    row = {"tool": f"OMPL RRTConnect, {checker}", "batch": 1,
+           "plans_per_s": solves / plan_s, "compile_s": 0.0, "wall_s": plan_s,
+           "checks": checks / solves,
+           "simplify_ms": 1e3 * simp_s / max(sum(ok), 1),
+           "resolution": float(si.getStateValidityCheckingResolution()),
+           "range": float(planner.getRange()),
+           **quality(raw, short, np.array(ok), pb["boxes"])}
+    print(f"  {row['tool']} {pb['name']}: {row['plans_per_s']:.0f} plans/s, "
+          f"success {row['success']:.3f}, clip {row['clip_raw']:.2f}", file=sys.stderr)
+    return row
+
+
+# --------------------------------------------------------------------------------------------
+# Report
+
+
+def _fmt(v, spec):
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def table(results: dict) -> str:
+    lines = []
+    for name, res in results.items():
+        ref = next((r for r in res["rows"] if r["tool"].startswith("OMPL") and "exact" in
+                    r["tool"]), None)
+        lines += [f"\nmap `{name}` ({len(res['problem']['boxes'])} inflated boxes, start "
+                  f"{tuple(res['problem']['start'])}, goal {tuple(res['problem']['goal'])})\n",
+                  "| tool | batch | plans/s | ratio vs OMPL (exact MV) | success | raw length | "
+                  "short length | clip (raw / short) | checks/plan | compile s |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in res["rows"]:
+            ratio = r["plans_per_s"] / ref["plans_per_s"] if ref else float("nan")
+            lines.append(
+                f"| {r['tool']} | {r['batch']} | {r['plans_per_s']:,.0f} | {_fmt(ratio, '.1f')} | "
+                f"{r['success']:.3f} ({r['solves']}) | {_fmt(r['raw_length'], '.1f')} | "
+                f"{_fmt(r['short_length'], '.1f')} | {_fmt(r['clip_raw'], '.2f')} / "
+                f"{_fmt(r['clip_short'], '.2f')} | {r['checks']:,.0f} | "
+                f"{_fmt(r['compile_s'], '.1f')} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--maps", nargs="+", default=["office", "800"], choices=sorted(SCENARIOS))
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024, 4096])
+    ap.add_argument("--solves", type=int, default=64,
+                    help="queries per batch size at least, and OMPL solves per run")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-ompl", action="store_true", help="skip OMPL")
+    ap.add_argument("--ompl-timeout", type=float, default=1.0, help="seconds per OMPL solve")
+    ap.add_argument("--capacity", type=int, default=None, help="jaxplan tree capacity")
+    ap.add_argument("--max-checks", type=int, default=None, help="jaxplan check budget")
+    ap.add_argument("--lanes", type=int, default=256,
+                    help="batches larger than this run as refilled lanes (query.solve_stream)")
+    ap.add_argument("--json", metavar="OUT", help="write the figures as JSON")
+    args = ap.parse_args()
+
+    if not args.no_ompl:
+        try:
+            import ompl.base  # noqa: F401
+            from ompl import util as ou
+        except ImportError:
+            sys.exit("bench_rrt: OMPL is not installed (pip install 'jaxplan[bench]', "
+                     "i.e. the `ompl` wheel), or pass --no-ompl")
+        ou.setLogLevel(ou.LOG_WARN)
+        ou.RNG.setSeed(args.seed + 1)  # OMPL needs a nonzero seed
+
+    import jax
+
+    jax.config.update("jax_enable_compilation_cache", False)
+    from jaxplan import query, rrt
+
+    d = query.QueryConfig()
+    cfg = query.QueryConfig(
+        rrt=rrt.RRTConfig(capacity=args.capacity or d.rrt.capacity,
+                          path_capacity=d.rrt.path_capacity),
+        max_checks=args.max_checks or d.max_checks)
+    print(f"jaxplan {cfg}", file=sys.stderr)
+    results = {}
+    rng = np.random.default_rng(args.seed)
+    for name in args.maps:
+        pb = problem(name)
+        rows = []
+        if not args.no_ompl:
+            tests, cost = _calibrate(pb, rng)
+            print(f"  {name}: segment test us/call {cost} -> {tests}", file=sys.stderr)
+            rows.append(bench_ompl(pb, args.solves, args.seed, True, args.ompl_timeout, tests))
+            rows.append(bench_ompl(pb, args.solves, args.seed, False, args.ompl_timeout, tests))
+        rows += bench_jaxplan(pb, args.batches, args.solves, args.seed, cfg, args.lanes)
+        results[name] = {"problem": {k: v.tolist() if isinstance(v, np.ndarray) else v
+                                     for k, v in pb.items()}, "rows": rows}
+    print(table(results))
+    print(f"\n{platform.node()}: {os.cpu_count()} CPUs, jax {jax.__version__}, "
+          f"{jax.devices()[0].platform}; jaxplan plans/s include shortcutting, OMPL's only "
+          "solve(); clip = exact float64 recheck, closed boxes, no tolerance")
+    if args.json:
+        meta = {"cpus": os.cpu_count(), "jax": jax.__version__, "seed": args.seed,
+                "solves": args.solves, "batches": args.batches,
+                "lanes": args.lanes, "jaxplan_config": {"capacity": cfg.rrt.capacity,
+                                   "path_capacity": cfg.rrt.path_capacity,
+                                   "max_checks": cfg.max_checks}}
+        for res in results.values():
+            res["problem"].pop("boxes")
+        with open(args.json, "w") as f:
+            json.dump({"meta": meta, "maps": results}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,145 @@
+"""One-shot queries (jaxplan.query): paths free under a float64 recheck, ends, batch
+determinism (single query, batch loop and refilled lanes agree per query), clean failure."""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxplan import query, rrt, validity
+
+_SPEC = importlib.util.spec_from_file_location(
+    "bench_rrt", pathlib.Path(__file__).parents[1] / "scripts" / "bench_rrt.py")
+bench = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(bench)
+
+# Small budget: enough for most queries on both maps, and fast to run.
+CFG = query.QueryConfig(rrt.RRTConfig(capacity=256, path_capacity=128), max_checks=1024)
+Q = 8
+
+
+def _ring(pb):
+    """Four boxes walling in the goal, ``(4, 4)``."""
+    gx, gy = pb["goal"]
+    return np.array([[gx - 20, gy - 20, gx - 15, gy + 20], [gx + 15, gy - 20, gx + 20, gy + 20],
+                     [gx - 20, gy - 20, gx + 20, gy - 15], [gx - 20, gy + 15, gx + 20, gy + 20]])
+
+
+K = 416  # every view is padded to K boxes: all tests share one program per function
+
+
+def _view(pb, blocked=False):
+    """The map's view, then the goal's ring (masked out unless ``blocked``), then padding."""
+    boxes = np.zeros((K, 4))
+    n = len(pb["boxes"])
+    boxes[:n], boxes[n:n + 4] = pb["boxes"], _ring(pb)
+    mask = np.arange(K) < n + (4 if blocked else 0)
+    return validity.make_view(jnp.asarray(boxes, jnp.float32), jnp.asarray(mask),
+                              jnp.asarray(pb["bounds"], jnp.float32))
+
+
+@functools.cache
+def _problem(name):
+    return bench.problem(name)
+
+
+def _ends(pb, q=Q):
+    s = jnp.broadcast_to(jnp.asarray(pb["start"], jnp.float32), (q, 2))
+    g = jnp.broadcast_to(jnp.asarray(pb["goal"], jnp.float32), (q, 2))
+    return s, g
+
+
+_batch = jax.jit(query.solve_batch, static_argnames="cfg")
+_stream = jax.jit(query.solve_stream, static_argnames=("cfg", "lanes"))
+_one = jax.jit(query.solve, static_argnames="cfg")
+
+
+@functools.cache
+def _run(name):
+    pb = _problem(name)
+    s, g = _ends(pb)
+    return jax.tree_util.tree_map(np.asarray, _batch(s, g, _view(pb), jax.random.key(3), CFG))
+
+
+def _paths(p):
+    return [np.asarray(pts[:n], np.float64) for pts, n in zip(p.points, p.length, strict=True)]
+
+
+@pytest.mark.parametrize("name", ["office", "800"])
+def test_paths_are_free_under_float64_recheck_and_join_start_to_goal(name):
+    pb = _problem(name)
+    out = _run(name)
+    assert out.success.any()  # the budget solves some queries on both maps
+    for p in (out.raw, out.short):
+        ok_paths = [pts for pts, k in zip(_paths(p), out.success, strict=True) if k]
+        assert not bench.paths_clip(ok_paths, pb["boxes"]).any()
+        for pts in ok_paths:
+            np.testing.assert_array_equal(pts[0], pb["start"])
+            np.testing.assert_array_equal(pts[-1], pb["goal"])
+            assert np.all((pts >= 0) & (pts <= pb["bounds"]))
+    raw_len, short_len = bench.lengths(_paths(out.raw)), bench.lengths(_paths(out.short))
+    assert np.all(short_len <= raw_len + 1e-3)  # shortcutting never lengthens
+    assert np.all(out.short.length <= out.raw.length)
+    # Failed queries: the start alone.
+    assert np.all(out.raw.length[~out.success] == 1)
+
+
+def test_recheck_detects_a_clipping_path():
+    # The float64 recheck itself must be able to fail: a straight line start -> goal crosses
+    # the office's walls, one grazing a box corner touches it, one passing beside it does not.
+    pb = _problem("office")
+    line = np.stack([pb["start"], pb["goal"]])
+    assert bench.paths_clip([line], pb["boxes"])[0]
+    box = np.array([[10.0, 10.0, 20.0, 20.0]])
+    assert bench.paths_clip([np.array([[0.0, 30.0], [30.0, 0.0]])], box)[0]  # through (20, 10)
+    assert bench.paths_clip([np.array([[0.0, 40.0], [40.0, 0.0]])], box)[0]  # corner (20, 20)
+    assert not bench.paths_clip([np.array([[0.0, 40.0001], [40.0001, 0.0]])], box)[0]
+
+
+def test_batch_equals_per_query_results():
+    name = "office"
+    pb = _problem(name)
+    view = _view(pb)
+    out = _run(name)
+    key = jax.random.key(3)
+    for i in (0, 5):
+        one = _one(jnp.asarray(pb["start"], jnp.float32), jnp.asarray(pb["goal"], jnp.float32),
+                   view, jax.random.fold_in(key, i), CFG)
+        for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(out),
+                        strict=True):
+            np.testing.assert_array_equal(np.asarray(a), b[i])
+
+
+def test_stream_equals_the_batch_loop():
+    name = "office"
+    pb = _problem(name)
+    s, g = _ends(pb)
+    view = _view(pb)
+    out = _run(name)
+    key = jax.random.key(3)
+    streamed = _stream(s, g, view, key, CFG, lanes=3)  # lanes refilled several times
+    for a, b in zip(jax.tree_util.tree_leaves(streamed), jax.tree_util.tree_leaves(out),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(a), b)
+    # Different keys give different trees (the comparison above is not vacuous).
+    assert len({int(n) for n in out.counters.nn}) > 1
+
+
+def test_blocked_goal_fails_cleanly():
+    # The goal walled in by four boxes: every query must fail within its budget, returning the
+    # start alone, with the budget respected.
+    pb = _problem("office")
+    s, g = _ends(pb)
+    out = jax.tree_util.tree_map(
+        np.asarray, _stream(s, g, _view(pb, blocked=True), jax.random.key(0), CFG, lanes=3))
+    assert not out.success.any()
+    assert np.all(out.raw.length == 1) and np.all(out.short.length == 1)
+    np.testing.assert_array_equal(out.raw.points[:, 0], s)
+    assert np.all(out.counters.checks <= CFG.max_checks)
+    assert np.all(np.isfinite(out.short.points))
