@@ -107,12 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     tv = sub.add_parser("tune-vicinity", help="tune the vicinity by gradient descent on a "
                                               "smooth relaxation of the local search (optax)")
-    try:  # TEMPORARY until jaxplan.tuning lands
-        from jaxplan.tuning import command as tune_command
+    from jaxplan.tuning import command as tune_command  # light: no jax until it runs
 
-        tune_command.add_arguments(tv)
-    except ImportError:
-        pass
+    tune_command.add_arguments(tv)
 
     i = sub.add_parser("info", help="list the built-in maps and scenarios with box counts")
     i.add_argument("--scenario", default=None, help="only this scenario")

@@ -1,0 +1,171 @@
+"""``jaxplan tune-vicinity``: tune the multi-stage planner's vicinity by gradient descent.
+
+The lead's ``jaxplan/cli.py`` registers it with ``add_arguments(subparser)`` and dispatches
+to ``run(args)``; bad input raises :class:`jaxplan.errors.ConfigError` (one line, exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from pathlib import Path
+
+from jaxplan.errors import ConfigError
+
+DEFAULT_SCENARIO = "office-dynamic"
+
+
+class _Defaults:
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+# The defaults of TuneConfig and HarvestConfig, repeated so that building the parser does not
+# import jax (tests/test_tuning.py checks that they agree).
+_TUNE_DEFAULTS = _Defaults(steps=40, lr=0.1, lo=2.0, hi=120.0, temperature=0.2, es_pairs=8,
+                           starts=(5.0, 10.0, 20.0, 35.0, 50.0, 80.0))
+_HARVEST_DEFAULTS = _Defaults(trials=16, ticks=200, max_problems=96)
+
+
+def _grid(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}"
+                                         ) from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``tune-vicinity`` (added to ``parser``, e.g. a subparser)."""
+    c, h = _TUNE_DEFAULTS, _HARVEST_DEFAULTS
+    parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                        help="built-in scenario name or scenario TOML "
+                             f"(default {DEFAULT_SCENARIO})")
+    parser.add_argument("--steps", type=int, default=c.steps,
+                        help=f"Adam steps (default {c.steps})")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the harvested episodes and the local-search draws "
+                             "(default 0)")
+    parser.add_argument("--lr", type=float, default=c.lr,
+                        help=f"Adam learning rate on log(vicinity), cosine-decayed "
+                             f"(default {c.lr:g})")
+    parser.add_argument("--init", type=float, default=None,
+                        help="initial vicinity (default: the vicinity of "
+                             f"{', '.join(f'{v:g}' for v in c.starts)} with the lowest relaxed J)")
+    parser.add_argument("--lo", type=float, default=c.lo,
+                        help=f"smallest vicinity (default {c.lo:g})")
+    parser.add_argument("--hi", type=float, default=c.hi,
+                        help=f"largest vicinity (default {c.hi:g})")
+    parser.add_argument("--temperature", type=float, default=c.temperature,
+                        help="world units: soft free = sigmoid(clearance / temperature) "
+                             f"(default {c.temperature:g})")
+    parser.add_argument("--trials", type=int, default=h.trials,
+                        help=f"episodes harvested for repair problems (default {h.trials})")
+    parser.add_argument("--ticks", type=int, default=h.ticks,
+                        help=f"ticks recorded per episode (default {h.ticks})")
+    parser.add_argument("--problems", type=int, default=h.max_problems,
+                        help=f"repair problems kept (default {h.max_problems})")
+    parser.add_argument("--es-pairs", type=int, default=c.es_pairs,
+                        help="antithetic pairs of the ES estimate of the unrelaxed gradient at "
+                             f"the final value (default {c.es_pairs}; 0: skip)")
+    parser.add_argument("--grid", type=_grid, default=(),
+                        help="comma-separated vicinities at which to also print the relaxed "
+                             "and unrelaxed objective, e.g. 20,35,50,80")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="write the trajectory and the final value as JSON")
+
+
+def config_from_args(args: argparse.Namespace):
+    """A :class:`~jaxplan.tuning.pipeline.TuneConfig` or :class:`ConfigError` (one line)."""
+    from jaxplan.tuning.harvest import HarvestConfig
+    from jaxplan.tuning.pipeline import TuneConfig, check_config
+
+    for name in ("lr", "init", "lo", "hi", "temperature"):
+        v = getattr(args, name)
+        if v is not None and not math.isfinite(v):
+            raise ConfigError(f"--{name}", "", f"must be finite, got {v}")
+    cfg = TuneConfig(
+        steps=args.steps, lr=args.lr, init=args.init, lo=args.lo, hi=args.hi,
+        temperature=args.temperature, es_pairs=args.es_pairs, grid=tuple(args.grid),
+        harvest=HarvestConfig(trials=args.trials, ticks=args.ticks,
+                              max_problems=args.problems))
+    try:
+        check_config(cfg)
+    except ValueError as e:
+        raise ConfigError("tune-vicinity", "", str(e)) from None
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    """Harvest, tune, print the trajectory table and the final vicinity; 0 on success."""
+    from jaxplan.scenario import load_scenario
+
+    cfg = config_from_args(args)
+    scenario = load_scenario(args.scenario)  # ConfigError for unknown names / bad files
+    _enable_compilation_cache()
+    from jaxplan.tuning.pipeline import tune_scenario
+
+    try:
+        result = tune_scenario(scenario, args.seed, cfg)
+    except ValueError as e:  # e.g. no blocked tick to learn from
+        raise ConfigError(args.scenario, "", str(e)) from None
+    print_result(result)
+    if args.out:
+        from jaxplan import report
+
+        report.write_json(args.out, result)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def print_result(result: dict) -> None:
+    """The trajectory table, the grid (if any), the final value and the timings."""
+    from rich.console import Console
+    from rich.table import Table
+
+    h = result["harvest"]
+    console = Console()
+    if not console.is_terminal:
+        console = Console(width=120)
+    t = Table(title=f"vicinity tuning on {result['scenario']} (seed {result['seed']}): "
+                    f"{h['problems']} repair problems from {h['trials']} episodes")
+    for col in ("step", "vicinity", "J(v) s", "dJ/dv s/unit"):
+        t.add_column(col, justify="right")
+    for r in result["trajectory"]:
+        t.add_row(str(r["step"]), f"{r['vicinity']:.2f}", f"{r['objective']:.4f}",
+                  f"{r['grad']:+.2e}")
+    if result.get("starts"):
+        console.print("start: relaxed J " + ", ".join(
+            f"{r['relaxed']:.4f} at {r['vicinity']:g}" for r in result["starts"])
+            + f" -> init {result['init']:g}")
+    console.print(t)
+    if result["grid"]:
+        g = Table(title="objective at fixed vicinities (same problems and draws)")
+        for col in ("vicinity", "relaxed J s", "dJ/dv", "unrelaxed J s"):
+            g.add_column(col, justify="right")
+        for r in result["grid"]:
+            g.add_row(f"{r['vicinity']:g}", f"{r['relaxed']:.4f}", f"{r['grad']:+.2e}",
+                      f"{r['unrelaxed']:.4f}")
+        console.print(g)
+    if result["es"]:
+        e, last = result["es"], result["trajectory"][-1]
+        console.print(f"ES estimate of the unrelaxed dJ/dv at the final value: "
+                      f"{e['grad']:+.2e} ± {e['stderr']:.1e} ({e['pairs']} pairs, "
+                      f"sigma {e['sigma']:g} in log v); pathwise {last['grad']:+.2e}")
+    w = result["wall_s"]
+    console.print(f"harvest: {h['blocked_ticks']} blocked ticks, restart cost "
+                  f"{h['restart_cost']:.3f} s, {h['mean_rounds']:.1f} rounds per tick; "
+                  f"wall time {w['total']:.1f} s (harvest {w['harvest']:.1f} s, "
+                  f"tuning {w['tune']:.1f} s)")
+    print(f"final vicinity {result['final']:.2f}")
+
+
+def _enable_compilation_cache() -> None:
+    """JAX's persistent cache, where ``jaxplan run`` keeps it (a second run skips compiling)."""
+    import jax
+
+    path = os.environ.get("JAXPLAN_CACHE_DIR",
+                          os.path.join(os.path.expanduser("~"), ".cache", "jaxplan", "xla"))
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
