@@ -99,7 +99,9 @@ def stacked_params(planner_name: str, param: str, values, repeat: int):
 
 
 def one_value_params(planner_name: str, param: str, value):
+    """The planner's default params with ``param = value`` (every field an array)."""
     default = get_planner(planner_name).default_params()
+    default = type(default)(*(jnp.asarray(x) for x in default))
     dtype = jnp.asarray(getattr(default, param)).dtype
     return default._replace(**{param: jnp.asarray(value, dtype)})
 
@@ -167,12 +169,15 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
                    out=done)
     else:
         runner = runner or experiment.Runner(planner, cfg)
-        runner.warm(wp, planner.default_params(), 1)
+
+        def params_of(v):  # every value with the same dtypes: one compiled program
+            return (one_value_params(spec.planner, spec.param, spec.values[v]) if traced
+                    else planner.default_params())
+
+        runner.warm(wp, params_of(0), 1)
 
         def one(j):
-            v = items[rows[j]][0]
-            params = (one_value_params(spec.planner, spec.param, spec.values[v]) if traced
-                      else planner.default_params())
+            params = params_of(items[rows[j]][0])
             runner.run(wp, params, keys[j:j + 1], rows[j:j + 1], report, batch=1, out=done)
 
         _threads(one, len(rows), workers)
