@@ -49,8 +49,10 @@ def run_grid(name: str, values, trials: int, seed: int, out: Path):
         finally:
             sweep_report.write(path, spec, done, complete=len(done) == len(spec.items()))
     recs = sweep.records_by_value(spec, done)
-    return spec, sweep.summarize(spec, recs), sweep.best_value(spec, recs), \
-        time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    if wall < 1 and path.exists():  # loaded: the wall time of the run that made the file
+        wall = json.loads(path.read_text()).get("wall_s", wall)
+    return spec, sweep.summarize(spec, recs), sweep.best_value(spec, recs), wall
 
 
 def run_tune(name: str, values, seed: int, out: Path) -> dict:
@@ -118,8 +120,8 @@ def section(results: list[dict], command: str) -> str:
         tr = res["trajectory"]
         lines += [f"### {spec.scenario}", "",
                   f"Sweep: {len(spec.values)} values x {spec.trials} trials (seed {spec.seed}, "
-                  f"common random numbers across values), {r['wall']:.0f} s of this run "
-                  "(0 when loaded from an earlier run).", "",
+                  f"common random numbers across values), {r['wall']:.0f} s wall "
+                  "(one-trial programs on 2 threads).", "",
                   sweep_report.markdown(spec, r["rows"], best),
                   sweep_report.best_line(spec, best) + ".", "",
                   f"Gradient tuning (`jaxplan tune-vicinity --scenario {spec.scenario}`): "
