@@ -68,9 +68,11 @@ class Runner:
         self._warmed: set[int] = set()
         self._meshes: dict = {}
         pa = 0 if self.per_slot_params else None
-        self._init_fn = jax.vmap(partial(episode.init, p), in_axes=(None, pa, 0))
-        self._run_fn = jax.vmap(lambda wp, params, s, k: episode.run(p, cfg, wp, params, s, k, n),
-                                in_axes=(None, pa, 0, 0))
+        # vmap_trials: a batch of one runs unbatched, so the planners' conds skip work.
+        self._init_fn = episode.vmap_trials(partial(episode.init, p), in_axes=(None, pa, 0))
+        self._run_fn = episode.vmap_trials(
+            lambda wp, params, s, k: episode.run(p, cfg, wp, params, s, k, n),
+            in_axes=(None, pa, 0, 0))
         self._init = jax.jit(self._init_fn)
         self._run = jax.jit(self._run_fn)
 

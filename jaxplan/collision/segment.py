@@ -98,6 +98,32 @@ def segment_hits_set(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
     return hit & (f_max >= k - tol) & (f_min <= k + tol)
 
 
+def _segment_hits_set_signed(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
+    """:func:`segment_hits_set` with the corner extremes picked by the signs of ``u``.
+
+    Rounding is monotone, so for a box (``lo <= hi``) ``max(ux*loy, ux*hiy)`` is the product
+    with the coordinate the sign of ``ux`` picks (equal up to the sign of a zero, which no
+    comparison sees): the same flags on every box, and padding rows fail the bounding-box
+    test either way. Per box it trades two products and four min/max for four selects on a
+    per-segment condition; faster on CPU for long box sets (``scripts/bench.py collision``),
+    slower for a scan of one or two chunks.
+    """
+    smin = jnp.minimum(p0, p1)
+    smax = jnp.maximum(p0, p1)
+    hit = (smin[0] <= bs.hix) & (smax[0] >= bs.lox) & (smin[1] <= bs.hiy) & (smax[1] >= bs.loy)
+    d = p1 - p0
+    m = jnp.max(jnp.abs(d))
+    u = d / jnp.where(m > 0, m, 1.0)
+    k = u[0] * p0[1] - u[1] * p0[0]
+    seg_mag = jnp.maximum(jnp.max(jnp.abs(p0)), jnp.max(jnp.abs(p1)))
+    eps = jnp.finfo(p0.dtype).eps
+    tol = _ERR_ULPS * eps * (seg_mag + bs.mag) + 4.0 * jnp.finfo(p0.dtype).tiny
+    px, py = u[0] >= 0, u[1] >= 0
+    f_max = u[0] * jnp.where(px, bs.hiy, bs.loy) - u[1] * jnp.where(py, bs.lox, bs.hix)
+    f_min = u[0] * jnp.where(px, bs.loy, bs.hiy) - u[1] * jnp.where(py, bs.hix, bs.lox)
+    return hit & (f_max >= k - tol) & (f_min <= k + tol)
+
+
 def segment_hits_boxes(p0: chex.Array, p1: chex.Array, boxes: chex.Array,
                        mask: chex.Array | None = None) -> chex.Array:
     """Per-box hit flags of one segment.
@@ -120,7 +146,9 @@ def segment_hits_any_set(p0: chex.Array, p1: chex.Array, bs: BoxSet,
     The boxes are visited in chunks of ``chunk`` by a ``lax.scan``: under ``vmap`` over
     segments, XLA then fuses each chunk's tests with their reduction (vectorised across
     segments) instead of materialising the ``(S, B)`` matrix; about 1.5-2x faster on CPU
-    (``scripts/bench_collision.py``). Padding to a multiple of ``chunk`` uses empty boxes.
+    (``scripts/bench.py collision``). Padding to a multiple of ``chunk`` uses empty boxes.
+    Sets of more than two chunks use :func:`_segment_hits_set_signed` (same flags): measured
+    1.1-1.7x faster at 128-1500 boxes, 0.8x at 64 (``scripts/bench.py collision``).
     """
     n = bs.lox.shape[0]
     if n <= chunk:
@@ -135,8 +163,10 @@ def segment_hits_any_set(p0: chex.Array, p1: chex.Array, bs: BoxSet,
     blk = BoxSet(blocks(bs.lox, e), blocks(bs.loy, e), blocks(bs.hix, -e), blocks(bs.hiy, -e),
                  jnp.broadcast_to(bs.mag, (nb,)))
 
+    hits = _segment_hits_set_signed if nb > 2 else segment_hits_set
+
     def body(acc, b):
-        return acc | jnp.any(segment_hits_set(p0, p1, b)), None
+        return acc | jnp.any(hits(p0, p1, b)), None
 
     return jax.lax.scan(body, jnp.zeros((), bool), blk)[0]
 

@@ -88,6 +88,10 @@ class ReplanState(NamedTuple):
     counters: Counters
     restarts: chex.Array  # () int32
     goal: chex.Array  # (2,)
+    # (2, N) int32 component roots of both trees as :func:`_main` computes them, kept up to
+    # date by prune and regrow (re-rooting keeps them, except when it cuts branches off a full
+    # tree: the next prune then recomputes them).
+    ups: chex.Array
 
 
 def _fresh_trees(cfg, robot, goal):
@@ -126,7 +130,8 @@ def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
             route=jnp.zeros((cap,), jnp.int32), route_len=jnp.ones((), jnp.int32),
             has_plan=goal_at >= 0, debt=jnp.zeros((), jnp.int32),
             clock=jnp.zeros((), jnp.int32), counters=Counters.zero(),
-            restarts=jnp.zeros((), jnp.int32), goal=jnp.asarray(goal, robot.dtype))
+            restarts=jnp.zeros((), jnp.int32), goal=jnp.asarray(goal, robot.dtype),
+            ups=jnp.zeros((2, cfg.rrt.capacity), jnp.int32))
 
     def step(params, state, view, key, budget):
         changed = T.changed_rows(state.prev, view.boxes)
@@ -134,11 +139,12 @@ def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
         cut_s, c_s = T.invalidate(state.start, view.boxes, changed, cfg.changed_chunk, every)
         cut_g, c_g = T.invalidate(state.goal_tree, view.boxes, changed, cfg.changed_chunk,
                                   every)
-        state = _prune(cfg, state, cut_s, cut_g)
+        state = jax.lax.cond(_prune_needed(cfg, state, cut_s, cut_g),
+                             lambda s: _prune(cfg, s, cut_s, cut_g), lambda s: s, state)
         used = c_s + c_g
         allowance = jnp.maximum(budget - state.debt - used, 0)
         state, grown = _grow(cfg, params, state, view, key, allowance)
-        state, nn = _plan(cfg, state)
+        state, nn = _plan(cfg, state, state.ups[0])
         checks = used + grown.checks
         return state._replace(
             counters=state.counters.add(checks, grown.nn + nn),
@@ -173,18 +179,48 @@ def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
     return Planner(cfg.name, init, step, plan, moved, stats, default_params, visual)
 
 
+def _prune_needed(cfg, state, cut_s, cut_g) -> chex.Array:
+    """``() bool``: whether :func:`_prune` could change anything.
+
+    After a prune the trees hold their main component and the forest's subtrees only, and the
+    forest table lists the subtrees in select order (newest first, no gaps). Until an edge is
+    cut, a branch is cut off (re-rooting a full tree), or a subtree rejoins a tree (leaving a
+    gap or an uncleared slot in the table), pruning again keeps everything where it is, so it
+    is skipped.
+    """
+    n = cfg.rrt.capacity
+    idx = jnp.arange(n)
+    f = state.forest
+    valid = f.tree >= 0
+    same = ~jnp.any(cut_s) & ~jnp.any(cut_g)
+    for k, t in enumerate((state.start, state.goal_tree)):
+        roots = jnp.sum(((idx < t.count) & (t.parent < 0)).astype(jnp.int32))
+        same &= roots == 1 + jnp.sum((valid & (f.tree == k)).astype(jnp.int32))
+    if cfg.forest_size:
+        same &= jnp.all(valid[1:] <= valid[:-1])  # no gaps
+        same &= jnp.all(valid | ((f.root < 0) & (f.age < 0)))  # rejoined slots were cleared
+    return ~same
+
+
 def _prune(cfg, state, cut_s, cut_g):
-    """Cut the invalid edges; keep the main trees (and MP-RRT's forest); compact."""
+    """Cut the invalid edges; keep the main trees (and MP-RRT's forest); compact. Also
+    recomputes ``state.ups``."""
     trees = [t._replace(parent=jnp.where(c, -1, t.parent))
              for t, c in ((state.start, cut_s), (state.goal_tree, cut_g))]
     n = cfg.rrt.capacity
     up = jnp.stack([T.component_roots(t.parent) for t in trees])
     in_use = jnp.arange(n)[None] < jnp.stack([t.count for t in trees])[:, None]
     forest, keep = F.select(state.forest, up, in_use, state.clock, cfg.forest_min_nodes)
-    (start, r_s), (gtree, r_g) = (T.compact(t, k) for t, k in zip(trees, keep, strict=True))
+    (start, r_s, o_s), (gtree, r_g, o_g) = (T.compact_order(t, k)
+                                            for t, k in zip(trees, keep, strict=True))
+    # The kept nodes' component roots, after compaction: a gather instead of pointer doubling.
+    j = jnp.arange(n)
+    ups = jnp.stack([jnp.where(j < t.count, r[u[o]], 0)
+                     for t, r, u, o in ((start, r_s, up[0], o_s), (gtree, r_g, up[1], o_g))])
     state = state._replace(
         start=start, goal_tree=gtree, forest=F.remap(forest, jnp.stack([r_s, r_g])),
-        goal_at=T.remap_index(r_s, state.goal_at), pair=T.remap_index(r_s, state.pair))
+        goal_at=T.remap_index(r_s, state.goal_at), pair=T.remap_index(r_s, state.pair),
+        ups=ups.astype(jnp.int32))
     if cfg.waypoints:
         state = _cache_trimmed(cfg, state, trees, in_use & ~keep)
     return state
@@ -235,14 +271,16 @@ def _merge(tree, up, status, index, count_before, ours, root):
     the subtree lies in this tree). The EXTEND appended a node at the root's position; the
     root takes its parent instead and the duplicate is dropped. Returns
     ``(tree, up, bridge index, merged)``."""
+    # One-row writes (an out-of-range row when nothing changes), not selects over the whole
+    # tree: inside the growth loop XLA updates the buffers in place.
+    n = tree.nodes.shape[0]
     do = ours & (status == rrt.REACHED)
-    i = jnp.arange(tree.nodes.shape[0])
     appended = index >= count_before
     near = jnp.where(appended, tree.parent[jnp.clip(index, 0)], index)
-    parent = jnp.where(do & (i == root), near, tree.parent)
-    drop = do & appended & (i == tree.count - 1)
-    nodes = jnp.where(drop[:, None], tree.nodes[0], tree.nodes)
-    parent = jnp.where(drop, -1, parent).astype(jnp.int32)
+    parent = tree.parent.at[jnp.where(do, root, n)].set(near.astype(jnp.int32), mode="drop")
+    last = jnp.where(do & appended, tree.count - 1, n)
+    nodes = tree.nodes.at[last].set(tree.nodes[0], mode="drop")
+    parent = parent.at[last].set(-1, mode="drop")
     tree = rrt.Tree(nodes, parent, tree.count - (do & appended).astype(jnp.int32))
     up = jnp.where(do & (up == root), 0, up)
     return tree, up, jnp.where(do, root, index).astype(jnp.int32), do
@@ -282,30 +320,35 @@ def _grow(cfg, params, state, view, key, allowance):
         cnt = cnt.add(c1.checks + c2.checks, c1.nn + c2.nn)
         return start, up_s, gtree, up_g, forest, met | now, bridge, cnt, i + 1
 
-    init = (state.start, _main(state.start), state.goal_tree, _main(state.goal_tree),
-            state.forest, jnp.zeros((), bool), jnp.full((2,), -1, jnp.int32), Counters.zero(),
+    init = (state.start, state.ups[0], state.goal_tree, state.ups[1], state.forest,
+            jnp.zeros((), bool), jnp.full((2,), -1, jnp.int32), Counters.zero(),
             jnp.zeros((), jnp.int32))
-    start, _, gtree, _, forest, met, bridge, cnt, _ = jax.lax.while_loop(cond, body, init)
+    start, up_s, gtree, up_g, forest, met, bridge, cnt, _ = jax.lax.while_loop(cond, body,
+                                                                               init)
 
     # Merged: hang the goal tree's branch from the bridge below the bridge in the robot tree.
     pts, length = rrt.branch_to_root(gtree, bridge[1], cfg.rrt.path_capacity)
     joined, last, ok = T.append_chain(start, pts, length, bridge[0])
     start = _where(met, joined, start)
     goal_at = jnp.where(met & ok, last, state.goal_at)
-    stuck = ~_linked(goal_at, _main(start)) & (
+    # The chain hangs below a main-tree node, in rows whose ``up`` is already 0.
+    stuck = ~_linked(goal_at, up_s) & (
         (start.count >= n) | (gtree.count >= n) | (met & ~ok))
-    state = state._replace(start=start, goal_tree=gtree, forest=forest, goal_at=goal_at)
+    state = state._replace(start=start, goal_tree=gtree, forest=forest, goal_at=goal_at,
+                           ups=jnp.stack([up_s, up_g]))
     # A tree that filled up without a solution (or a merge too long to keep): start over.
     s0, g0, ga0, p0 = _fresh_trees(cfg, state.start.nodes[0], state.goal)
     fresh = state._replace(start=s0, goal_tree=g0, goal_at=ga0, pair=p0,
-                           forest=F.empty(cfg.forest_size), cache_n=jnp.zeros((), jnp.int32))
+                           forest=F.empty(cfg.forest_size), cache_n=jnp.zeros((), jnp.int32),
+                           ups=jnp.zeros_like(state.ups))
     state = _where(stuck, fresh, state)
     return state._replace(restarts=state.restarts + stuck.astype(jnp.int32)), cnt
 
 
-def _plan(cfg, state):
-    """The route the robot follows: to the goal, or (adv) toward the node nearest the goal."""
-    up = _main(state.start)
+def _plan(cfg, state, up=None):
+    """The route the robot follows: to the goal, or (adv) toward the node nearest the goal.
+    ``up (N,)``: the robot tree's component roots (:func:`_main`), computed when None."""
+    up = _main(state.start) if up is None else up
     linked = _linked(state.goal_at, up)
     target = jnp.where(linked, state.goal_at, -1)
     nn = jnp.zeros((), jnp.int32)

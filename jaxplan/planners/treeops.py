@@ -120,17 +120,24 @@ def compact(tree: Tree, keep: chex.Array) -> tuple[Tree, chex.Array]:
     Returns ``(tree, remap)``: ``remap[i]`` is node ``i``'s new index, -1 if dropped. A kept
     node whose parent is dropped gets parent -1. Unused rows hold the root, parent -1.
     """
+    tree, remap, _ = compact_order(tree, keep)
+    return tree, remap
+
+
+def compact_order(tree: Tree, keep: chex.Array) -> tuple[Tree, chex.Array, chex.Array]:
+    """:func:`compact`, also returning ``order (N,) int32``: the old index of each new row
+    (rows past the new count hold an arbitrary valid index)."""
     n = tree.nodes.shape[0]
     keep = keep & _in_use(tree)
     csum = jnp.cumsum(keep.astype(jnp.int32))
     m = csum[-1]
     j = jnp.arange(n)
-    order = jnp.clip(jnp.searchsorted(csum, j + 1, side="left"), 0, n - 1)
+    order = jnp.clip(jnp.searchsorted(csum, j + 1, side="left"), 0, n - 1).astype(jnp.int32)
     remap = jnp.where(keep, csum - 1, -1).astype(jnp.int32)
     live = j < m
     nodes = jnp.where(live[:, None], tree.nodes[order], tree.nodes[0])
     parent = jnp.where(live, remap_index(remap, tree.parent[order]), -1)
-    return Tree(nodes, parent.astype(jnp.int32), m.astype(jnp.int32)), remap
+    return Tree(nodes, parent.astype(jnp.int32), m.astype(jnp.int32)), remap, order
 
 
 def route(tree: Tree, index: chex.Array, cap: int) -> tuple[chex.Array, chex.Array]:

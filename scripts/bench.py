@@ -1,0 +1,758 @@
+"""jaxplan's benchmarks: every figure beside a baseline measured in the same run.
+
+    python scripts/bench.py collision [--repeats 3] [--big]   # kernel vs NumPy slab, shapely
+    python scripts/bench.py episodes [--scenario S] [--planner P] [--batches 16 64] [--single 8]
+    python scripts/bench.py memory [--trials 1000]            # peak RSS of a 1,000-trial batch
+    python scripts/bench.py profile [--planners ...] [--batch 16] [--baseline-src DIR]
+    python scripts/bench.py all [--write-docs] [--rrt-json FILE]   # everything
+
+``--write-docs`` writes ``docs/benchmarks.md``: the machine (CPU model, cores, jax/jaxlib,
+commit), every figure with its baseline and ratio, and the command that produced it.
+``--rrt-json FILE`` adds a section rendered from ``scripts/bench_rrt.py --json`` output (a
+list of row dicts, or a dict with ``rows`` and optional ``title``/``command``/``notes``).
+
+``profile`` times the pieces of one closed-loop tick (world step, each planner stage, the
+motion rule, the whole tick) on episode states captured after 20-120 ticks, run one trial per
+program (as ``jaxplan run`` does by default) and vmapped over a batch. With ``--baseline-src
+DIR`` (a copy of an older ``jaxplan`` package's parent folder) it runs the same profile on
+both source trees in alternating subprocesses and prints after/before ratios: the before/after
+figures of an optimisation, on the same machine in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs" / "benchmarks.md"
+TARGETS = {
+    "collision_rate": 2e9,  # tests/s at 100k x 64
+    "collision_vs_shapely": 40.0,
+    "batched_vs_single": 50.0,
+    "memory_bytes": 2 * 1024 ** 3,
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# Shared helpers
+
+
+def best_time(fn, repeats: int, min_time: float = 0.2, clock=time.perf_counter) -> float:
+    """Best time of one call of ``fn`` over ``repeats`` rounds of enough calls to fill
+    ``min_time`` seconds (after one warm-up call). ``clock``: wall (default) or
+    ``time.process_time`` (CPU seconds of this process, all threads: less sensitive to other
+    jobs on a shared machine)."""
+    fn()
+    t = clock()
+    fn()
+    once = max(clock() - t, 1e-6)
+    n = max(1, int(min_time / once))
+    best = float("inf")
+    for _ in range(repeats):
+        t = clock()
+        for _ in range(n):
+            fn()
+        best = min(best, (clock() - t) / n)
+    return best
+
+
+def machine() -> dict:
+    """CPU model, core count, load, library versions and commit of this run."""
+    import jax
+    import jaxlib
+    import numpy as np
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            names = [ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")]
+        cpu = names[0] if names else cpu
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
+                                capture_output=True, timeout=10).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        commit = "unknown"
+    return dict(cpu=cpu, cores=os.cpu_count(), load=os.getloadavg()[0], jax=jax.__version__,
+                jaxlib=jaxlib.__version__, numpy=np.__version__, backend=jax.default_backend(),
+                python=platform.python_version(), commit=commit)
+
+
+def machine_line(m: dict) -> str:
+    return (f"{m['cpu']}, {m['cores']} cores (load {m['load']:.1f} at start), "
+            f"jax {m['jax']}, jaxlib {m['jaxlib']}, backend {m['backend']}, "
+            f"numpy {m['numpy']}, Python {m['python']}, commit {m['commit']}")
+
+
+def md_table(head: list[str], rows: list[list]) -> str:
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def section(title: str, command: str, table: str, notes: str = "", data=None) -> dict:
+    return dict(title=title, command=command, table=table, notes=notes, data=data)
+
+
+def print_section(s: dict) -> None:
+    print(f"\n## {s['title']}\n\n`{s['command']}`\n\n{s['table']}")
+    if s["notes"]:
+        print(f"\n{s['notes']}")
+    sys.stdout.flush()
+
+
+# ---------------------------------------------------------------------------------------------
+# Collision kernel
+
+COLLISION_SIZES = [(4096, 64), (100_000, 64), (4096, 1500)]
+COLLISION_BIG = [(1_000_000, 64), (100_000, 400)]
+
+
+def make_problem(n_seg: int, n_box: int, seed: int = 0):
+    """Random segments (length ~ N(0, 40) per axis) and boxes (1-60 units) in an 800 x 600 map,
+    float32: ``p0, p1 (S, 2)``, ``boxes (B, 4)``."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    scale = np.array([800.0, 600.0])
+    p0 = rng.uniform(0, 1, (n_seg, 2)) * scale
+    p1 = np.clip(p0 + rng.normal(0, 40, (n_seg, 2)), 0, scale)
+    lo = rng.uniform(0, 1, (n_box, 2)) * scale
+    boxes = np.concatenate([lo, lo + rng.uniform(1, 60, (n_box, 2))], 1)
+    return p0.astype(np.float32), p1.astype(np.float32), boxes.astype(np.float32)
+
+
+def numpy_slab(p0, p1, boxes, chunk: int = 2048):
+    """Branchless float32 slab test (reciprocal direction, NaN-ignoring fmin/fmax), chunked
+    over segments to stay in cache. Misses some exact touches; it is the speed baseline."""
+    import numpy as np
+
+    out = np.empty(len(p0), bool)
+    lox, loy, hix, hiy = (boxes[None, :, k] for k in range(4))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = (np.float32(1.0) / (p1 - p0)).astype(np.float32)
+        for s in range(0, len(p0), chunk):
+            ax, ay = p0[s:s + chunk, 0, None], p0[s:s + chunk, 1, None]
+            rx, ry = inv[s:s + chunk, 0, None], inv[s:s + chunk, 1, None]
+            x1, x2 = (lox - ax) * rx, (hix - ax) * rx
+            y1, y2 = (loy - ay) * ry, (hiy - ay) * ry
+            tmin = np.fmax(np.fmax(np.fmin(x1, x2), np.fmin(y1, y2)), np.float32(0))
+            tmax = np.fmin(np.fmin(np.fmax(x1, x2), np.fmax(y1, y2)), np.float32(1))
+            out[s:s + chunk] = (tmin <= tmax).any(-1)
+    return out
+
+
+def bench_collision(repeats: int = 3, big: bool = False) -> dict:
+    """Tests/s (one segment against one box) of the jitted any-hit kernel, NumPy and shapely."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import shapely
+
+    from jaxplan import collision
+
+    f = jax.jit(collision.segments_hit_any)
+    data, rows = [], []
+    for n_seg, n_box in COLLISION_SIZES + (COLLISION_BIG if big else []):
+        p0, p1, boxes = make_problem(n_seg, n_box)
+        jp0, jp1, jb = jnp.asarray(p0), jnp.asarray(p1), jnp.asarray(boxes)
+        mask = jnp.ones(n_box, bool)
+        t_jax = best_time(lambda: f(jp0, jp1, jb, mask).block_until_ready(), repeats)  # noqa: B023
+        t_np = best_time(lambda: numpy_slab(p0, p1, boxes), max(1, repeats // 2))  # noqa: B023
+        k = max(1, min(n_seg, 1_000_000 // n_box))  # shapely subsample: ~1 M tests
+        lines = shapely.linestrings(np.stack([p0[:k], p1[:k]], 1))
+        polys = shapely.box(boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3])
+        t_sh = best_time(lambda: shapely.intersects(lines[:, None], polys[None, :]).any(1),  # noqa: B023
+                         1, min_time=0.0)
+        got = np.asarray(f(jp0, jp1, jb, mask))
+        agree = float(np.mean(got == numpy_slab(p0, p1, boxes)))
+        sh = shapely.intersects(lines[:, None], polys[None, :]).any(1)
+        missed = int(np.sum(sh & ~got[:k]))  # shapely hits jaxplan calls free: must be 0
+        tests = n_seg * n_box
+        d = dict(size=f"{n_seg} x {n_box}", jax=tests / t_jax, numpy=tests / t_np,
+                 shapely=k * n_box / t_sh, agree=agree, missed=missed)
+        data.append(d)
+        rows.append([d["size"], f"{d['jax'] / 1e9:.2f} G", f"{d['numpy'] / 1e6:.0f} M",
+                     f"{d['shapely'] / 1e6:.1f} M", f"{d['jax'] / d['numpy']:.1f}x",
+                     f"{d['jax'] / d['shapely']:.0f}x", f"{agree:.5f}", missed])
+    table = md_table(["segments x boxes", "jaxplan (tests/s)", "NumPy slab", "shapely",
+                      "jaxplan / NumPy", "jaxplan / shapely", "agreement with NumPy",
+                      "shapely hits jaxplan missed"], rows)
+    main = next(d for d in data if d["size"] == "100000 x 64")
+    ok_rate = main["jax"] >= TARGETS["collision_rate"]
+    ok_sh = main["jax"] / main["shapely"] >= TARGETS["collision_vs_shapely"]
+    notes = (f"One test = one segment against one box (`collision.segments_hit_any`, jitted, "
+             f"float32). Targets at 100k x 64: >= 2 G tests/s ({_met(ok_rate)}: "
+             f"{main['jax'] / 1e9:.2f} G) and >= 40x shapely ({_met(ok_sh)}: "
+             f"{main['jax'] / main['shapely']:.0f}x). shapely (`shapely.intersects` on geometry "
+             f"arrays) runs on a subsample of ~1 M tests; the NumPy slab test is branchless "
+             f"float32 and misses some exact touches (hence agreement < 1).")
+    cmd = f"python scripts/bench.py collision --repeats {repeats}" + (" --big" if big else "")
+    return section("Collision kernel", cmd, table, notes, data)
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "missed"
+
+
+# ---------------------------------------------------------------------------------------------
+# Episodes: batched against one at a time
+
+
+def bench_episodes(scenario_name: str = "office-dynamic", planner_name: str = "multistage",
+                   batches=(16, 64), single: int = 8, seed: int = 0) -> dict:
+    """Seconds per episode one at a time (the baseline) against the default (one-trial
+    programs on every core) and vmapped batches; records are compared with the baseline's."""
+    import numpy as np
+
+    from jaxplan import world
+    from jaxplan.experiment import Runner, episode_config, run_trials
+    from jaxplan.planners import get_planner
+    from jaxplan.scenario import load_scenario
+
+    scenario = load_scenario(scenario_name)
+    planner = get_planner(planner_name, scenario.clock.dt)
+    runner = Runner(planner, episode_config(scenario))
+    wp = world.make_params(scenario)
+    params = planner.default_params()
+
+    t_c1 = runner.warm(wp, params, 1)
+    base, t = [], time.perf_counter()
+    for i in range(single):
+        base += run_trials(scenario, planner_name, 1, seed=seed, first_trial=i, batch=1,
+                           runner=runner, workers=1)
+    per_base = (time.perf_counter() - t) / single
+    data = [dict(mode="one at a time (baseline)", compile=t_c1, trials=single,
+                 per_episode=per_base, ratio=1.0, same=True)]
+
+    def measure(mode, n, batch, workers, t_c):
+        t = time.perf_counter()
+        recs = run_trials(scenario, planner_name, n, seed=seed, batch=batch, runner=runner,
+                          workers=workers)
+        per = (time.perf_counter() - t) / n
+        shared = min(n, single)
+        data.append(dict(mode=mode, compile=t_c, trials=n, per_episode=per,
+                         ratio=per_base / per, same=recs[:shared] == base[:shared],
+                         success=float(np.mean([r["success"] for r in recs]))))
+
+    cores = os.cpu_count() or 1
+    measure(f"batch 1 x {cores} threads (default)", single, 1, cores, 0.0)
+    for b in batches:
+        measure(f"batch {b} (vmapped)", b, b, 1, runner.warm(wp, params, b))
+    rows = [[d["mode"], d["trials"], f"{d['compile']:.1f}", f"{d['per_episode']:.3f}",
+             f"{d['ratio']:.2f}x", "yes" if d["same"] else "NO"] for d in data]
+    table = md_table(["mode", "trials", "compile s", "s per episode", "vs one at a time",
+                      "records equal"], rows)
+    best = max(d["ratio"] for d in data[1:])
+    notes = (f"{scenario_name}, {planner_name}, seed {seed}; wall time after compilation. "
+             f"Baseline: trials 0..{single - 1} one after another with the batch-1 program. "
+             f"Target: batched >= 50x one at a time ({_met(best >= 50)}: best {best:.2f}x). "
+             f"A vmapped while loop runs until its slowest lane is done, and every planner's "
+             f"loops are data-dependent, so the per-episode cost of a batch is set by its "
+             f"slowest trials: what a batch gains on a CPU (SIMD lanes, fewer dispatches) is "
+             f"mostly lost to that, and the cores ({os.cpu_count()} here) bound the rest.")
+    cmd = (f"python scripts/bench.py episodes --scenario {scenario_name} --planner "
+           f"{planner_name} --batches {' '.join(map(str, batches))} --single {single}")
+    return section(f"Episodes: batched vs one at a time ({planner_name}, {scenario_name})",
+                   cmd, table, notes, data)
+
+
+# ---------------------------------------------------------------------------------------------
+# Memory: peak RSS of a 1,000-trial batch, in a subprocess
+
+
+def _memory_child(scenario_name: str, planner_name: str, trials: int, ticks: int) -> None:
+    """Run ``ticks`` ticks of a ``trials``-slot batch; print peak RSS (bytes) as JSON."""
+    import jax
+
+    from jaxplan import world
+    from jaxplan.experiment import Runner, episode_config, trial_keys
+    from jaxplan.planners import get_planner
+    from jaxplan.scenario import load_scenario
+
+    # The CLI's persistent compilation cache: a rerun loads the programs instead of compiling.
+    jax.config.update("jax_compilation_cache_dir", os.environ.get(
+        "JAXPLAN_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "jaxplan", "xla")))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    scenario = load_scenario(scenario_name)
+    planner = get_planner(planner_name, scenario.clock.dt)
+    runner = Runner(planner, episode_config(scenario), chunk_ticks=ticks)
+    wp = world.make_params(scenario)
+    params = planner.default_params()
+    keys = trial_keys(0, range(trials))
+    runner.warm(wp, params, trials)  # compile first: its peak is not the batch's
+    before = _rss()
+    state = runner._init(wp, params, keys)
+    t = time.perf_counter()
+    state = jax.block_until_ready(runner._run(wp, params, state, keys))
+    wall = time.perf_counter() - t
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(json.dumps(dict(peak=peak, before=before, after=_rss(), wall=wall,
+                          ticks=int(state.tick.max()))))
+
+
+def _rss() -> int:
+    """Current resident set size of this process in bytes (0 where /proc is missing)."""
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(ln.split()[1]) * 1024 for ln in f if ln.startswith("VmRSS"))
+    except (OSError, StopIteration):
+        return 0
+
+
+def bench_memory(trials: int = 1000, ticks: int = 20,
+                 planners=("multistage", "mprrt-adv"), scenario: str = "office-dynamic") -> dict:
+    """Peak RSS of a ``trials``-slot batch running ``ticks`` ticks, against a 1-slot batch."""
+    data, rows = [], []
+    for p in planners:
+        got = {}
+        for n in (1, trials):
+            cmd = [sys.executable, __file__, "_memory-child", scenario, p, str(n), str(ticks)]
+            out = subprocess.run(cmd, capture_output=True, text=True, check=True,
+                                 env=_child_env(None))
+            got[n] = json.loads(out.stdout.strip().splitlines()[-1])
+        d = dict(planner=p, scenario=scenario, trials=trials, peak=got[trials]["peak"],
+                 base=got[1]["peak"], wall=got[trials]["wall"],
+                 grew=got[trials]["after"] - got[trials]["before"],
+                 grew1=got[1]["after"] - got[1]["before"])
+        data.append(d)
+        rows.append([p, scenario, f"{d['base'] / 2**20:.0f} MiB", f"{d['peak'] / 2**20:.0f} MiB",
+                     f"{d['peak'] / d['base']:.2f}x", f"{d['grew1'] / 2**20:.1f} MiB",
+                     f"{d['grew'] / 2**20:.1f} MiB",
+                     _met(d["peak"] <= TARGETS["memory_bytes"])])
+    table = md_table(["planner", "scenario", "peak RSS, 1 trial (baseline)",
+                      f"peak RSS, {trials} trials", "ratio", "RSS growth of the run, 1 trial",
+                      f"RSS growth of the run, {trials} trials", "<= 2 GB"], rows)
+    notes = (f"Peak resident memory (`resource.getrusage(RUSAGE_SELF).ru_maxrss`) of a fresh "
+             f"process that compiles the vmapped episode program for the batch, initialises it "
+             f"and runs {ticks} ticks of every slot (the state and the program's buffers do not "
+             f"grow with further ticks); the baseline is the same process with one slot. "
+             f"The peak includes compilation (done first); *RSS growth* is the resident memory "
+             f"the batch's state and buffers added after it (`VmRSS` before `init`, after the "
+             f"run). "
+             f"Target: <= 2 GB for a 1,000-trial batch.")
+    cmd = (f"python scripts/bench.py memory --trials {trials} --ticks {ticks} --planners "
+           f"{' '.join(planners)}")
+    return section(f"Memory: a {trials}-trial batch", cmd, table, notes, data)
+
+
+def _child_env(src: str | None) -> dict:
+    env = dict(os.environ)
+    env["JAXPLAN_CONFIG_DIR"] = env.get("JAXPLAN_CONFIG_DIR", str(ROOT / "configs"))
+    if src:
+        env["PYTHONPATH"] = os.pathsep.join([src] + [p for p in [env.get("PYTHONPATH")] if p])
+    return env
+
+
+# ---------------------------------------------------------------------------------------------
+# Profile: where a tick's time goes
+
+
+def _stages(planner_name: str, scenario, planner, ecfg, wp, params):
+    """``{stage: f(state, key) -> outputs}`` for one trial's tick, each stage fed with the
+    inputs the earlier (untimed) stages produce. ``state`` is an EpisodeState."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxplan import episode, world
+    from jaxplan import path as P
+
+    budget = jnp.asarray(ecfg.budget, jnp.int32)
+
+    def pre(s, key):
+        k = jax.random.fold_in(key, s.tick)
+        k_world, k_plan = jax.random.split(k)
+        ws = world.step(wp, s.world, k_world)
+        return ws, episode._view(wp, ws), k_plan
+
+    def world_stage(s, key):
+        return pre(s, key)[:2]
+
+    def step_stage(s, key):
+        ws, view, k_plan = pre(s, key)
+        return planner.step(params, s.planner, view, k_plan, budget)
+
+    def motion_stage(s, key):
+        ws, view, k_plan = pre(s, key)
+        path, has_plan = planner.plan(s.planner)
+        path = P.Path(path.points.at[0].set(ws.robot), path.length)
+        dist = jnp.where(has_plan, wp.robot_speed * wp.dt, 0.0)
+        moved_path, moved, checks = P.advance(path, view, dist, ecfg.motion_segments)
+        ps = planner.moved(params, s.planner, moved_path)
+        return ps, moved, checks
+
+    def tick_stage(s, key):
+        return episode.tick(planner, ecfg, wp, params, s, key)
+
+    stages = {"world step + view": world_stage}
+    if planner_name == "multistage":
+        from jaxplan.planners import multistage as M
+
+        cfg = M.MultiStageConfig(dt=scenario.clock.dt)
+
+        def ms(upto):
+            def f(s, key):
+                ws, view, k_plan = pre(s, key)
+                k_rrt, k_ls = jax.random.split(k_plan)
+                st, used, first = M._check_and_maybe_restart(cfg, params, s.planner, view)
+                if upto == 0:
+                    return st, used, first
+                st, used, first = M._rrt_stage(cfg, st, view, k_rrt, budget, used, first)
+                if upto == 1:
+                    return st, used, first
+                st, used = M._local_search(cfg, params, st, view, k_ls, budget, used, first)
+                if upto == 2:
+                    return st, used
+                return M._post_process(st, view)
+            return f
+
+        stages.update({"planner: blocked check": ms(0), "planner: + RRT stage": ms(1),
+                       "planner: + local search": ms(2), "planner: + postProcess": ms(3)})
+    else:
+        from jaxplan.planners import drrt, mprrt
+        from jaxplan.planners import replan as R
+        from jaxplan.planners import treeops as T
+
+        adv = planner_name.endswith("-adv")
+        cfg = (drrt.drrt_config(adv) if planner_name.startswith("drrt")
+               else mprrt.mprrt_config(adv))
+
+        def rp(upto):
+            def f(s, key):
+                ws, view, k_plan = pre(s, key)
+                st = s.planner
+                changed = T.changed_rows(st.prev, view.boxes)
+                cut_s, c_s = T.invalidate(st.start, view.boxes, changed, cfg.changed_chunk)
+                cut_g, c_g = T.invalidate(st.goal_tree, view.boxes, changed, cfg.changed_chunk)
+                if upto == 0:
+                    return cut_s, cut_g, c_s + c_g
+                st = R._prune(cfg, st, cut_s, cut_g)
+                if upto == 1:
+                    return st
+                allowance = jnp.maximum(budget - st.debt - c_s - c_g, 0)
+                st, grown = R._grow(cfg, params, st, view, k_plan, allowance)
+                if upto == 2:
+                    return st, grown
+                return R._plan(cfg, st)
+            return f
+
+        stages.update({"planner: invalidate": rp(0), "planner: + prune": rp(1),
+                       "planner: + regrow": rp(2), "planner: + plan": rp(3)})
+    stages.update({"planner.step (whole)": step_stage, "plan + motion + moved": motion_stage,
+                   "whole tick": tick_stage})
+    return stages
+
+
+def _snapshots(planner, ecfg, wp, params, trials: int, chunk: int, n_chunks: int, seed=0):
+    """Batched EpisodeStates of trials 0..trials-1 after ``chunk``, ``2 chunk``, ... ticks,
+    with their keys: ``[(states, keys)]`` (only chunks where some trial is still running)."""
+    import jax
+    import numpy as np
+
+    from jaxplan import episode
+    from jaxplan.experiment import trial_keys
+
+    keys = trial_keys(seed, np.arange(trials))
+    init = jax.jit(jax.vmap(lambda k: episode.init(planner, wp, params, k)))
+    run = jax.jit(jax.vmap(lambda s, k: episode.run(planner, ecfg, wp, params, s, k, chunk)))
+    state, out = init(keys), []
+    for _ in range(n_chunks):
+        state = run(state, keys)
+        if not bool(np.all(np.asarray(state.done))):
+            out.append((state, keys))
+    return out
+
+
+BRIEF_STAGES = ("world step + view", "planner.step (whole)", "plan + motion + moved",
+                "whole tick")
+ALL_MODES = ("one trial", "vmap(1)", "vmap(B)")
+ALL_STAGES = ("planner.step (whole)", "whole tick")  # what `all` profiles
+
+
+def _episodes_cpu(planner, ecfg, wp, params, trials: int, batch: int) -> dict:
+    """CPU seconds per episode of trials 0..trials-1 run one after another with the batch-1
+    program, and of trials 0..batch-1 as one vmapped batch (compilation excluded)."""
+    import numpy as np
+
+    from jaxplan.experiment import Runner, trial_keys
+
+    runner = Runner(planner, ecfg)
+    out = {}
+    for name, n, b in (("episodes, one at a time", trials, 1),
+                       (f"episodes, batch {batch}", batch, batch)):
+        runner.warm(wp, params, b)
+        ids = np.arange(n)
+        keys = trial_keys(0, ids)
+        t = time.process_time()
+        for lo in range(0, n, b):
+            runner.run(wp, params, keys[lo:lo + b], ids[lo:lo + b], batch=b, compact=False)
+        out[name] = (time.process_time() - t) / n
+    return out
+
+
+def profile(scenario_name: str = "office-dynamic", planners=("multistage", "mprrt-adv"),
+            batch: int = 16, repeats: int = 3, chunk: int = 30, n_chunks: int = 4,
+            single: int = 4, detail: bool = False, modes=ALL_MODES, episodes: int = 0,
+            stages=BRIEF_STAGES) -> dict:
+    """Per-stage CPU seconds per trial-tick: one trial per program (unbatched, ``single``
+    trials x the snapshots), the same under a 1-lane vmap (what ``Runner`` compiles for
+    batch 1) and vmapped over ``batch`` trials. ``detail``: also each planner stage
+    (cumulative), else only ``stages``. ``episodes`` > 0: also whole episodes
+    (:func:`_episodes_cpu`, in the ``vmap(B)`` column). Returns
+    ``{planner: {stage: {mode: seconds}}}``."""
+    import jax
+
+    from jaxplan import world
+    from jaxplan.experiment import episode_config
+    from jaxplan.planners import get_planner
+    from jaxplan.scenario import load_scenario
+
+    scenario = load_scenario(scenario_name)
+    ecfg = episode_config(scenario)
+    wp = world.make_params(scenario)
+    result, stages_wanted = {}, stages
+    for name in planners:
+        planner = get_planner(name, scenario.clock.dt)
+        params = planner.default_params()
+        snaps = _snapshots(planner, ecfg, wp, params, max(batch, single), chunk, n_chunks)
+        stages = _stages(name, scenario, planner, ecfg, wp, params)
+        if not detail:
+            stages = {k: v for k, v in stages.items() if k in stages_wanted}
+        ones = [(jax.tree.map(lambda a, i=i: a[i], s), k[i])
+                for s, k in snaps for i in range(single)]
+        ones1 = [(jax.tree.map(lambda a: a[None], s), k[None]) for s, k in ones]
+        bat = [(jax.tree.map(lambda a: a[:batch], s), k[:batch]) for s, k in snaps]
+        res = {}
+        for stage, f in stages.items():
+            row = {}
+            for mode, fn, inputs, lanes in (
+                    ("one trial", jax.jit(f), ones, 1),
+                    ("vmap(1)", jax.jit(jax.vmap(f)), ones1, 1),
+                    ("vmap(B)", jax.jit(jax.vmap(f)), bat, batch)):
+                if mode not in modes:
+                    continue
+                def call(fn=fn, inputs=inputs):
+                    for s, k in inputs:
+                        jax.block_until_ready(fn(s, k))
+                row[mode] = best_time(call, repeats, min_time=0.1,
+                                      clock=time.process_time) / (len(inputs) * lanes)
+            res[stage] = row
+        if episodes:
+            for k, v in _episodes_cpu(planner, ecfg, wp, params, episodes, batch).items():
+                res[k] = {"vmap(B)": v}
+        result[name] = res
+    return dict(scenario=scenario_name, batch=batch, snapshots=len(snaps), single=single,
+                result=result)
+
+
+def profile_section(prof: dict, base: dict | None = None, command: str = "") -> dict:
+    modes = list(dict.fromkeys(m for res in prof["result"].values() for row in res.values()
+                               for m in row))
+    rows = []
+    for name, res in prof["result"].items():
+        for stage, row in res.items():
+            cells = [name, stage]
+            for mode in modes:
+                if mode not in row:
+                    cells.append("")
+                    continue
+                v = row[mode]
+                cell = f"{v * 1e6:.0f}"
+                if base is not None:
+                    b = base["result"][name][stage][mode]
+                    cell = f"{b * 1e6:.0f} -> {v * 1e6:.0f} ({v / b:.2f}x)"
+                cells.append(cell)
+            rows.append(cells)
+    table = md_table(["planner", "stage"] + [f"{m.replace('B', str(prof['batch']))} (CPU us)"
+                                             for m in modes], rows)
+    b = prof["batch"]
+    notes = (f"{prof['scenario']}: CPU microseconds (`time.process_time`) per trial and tick, "
+             f"best of rounds, on episode states captured every 30 ticks of trials "
+             f"0..{b - 1} (seed 0, {prof['snapshots']} snapshots; one-trial modes use "
+             f"{prof['single']} trials of each). `+ stage` rows are cumulative (everything up "
+             f"to that stage of `planner.step`). *one trial*: an unbatched program; "
+             f"*vmap(1)*: the same under a 1-lane `vmap` (a vmapped `cond` runs both branches; "
+             f"`Runner` now runs a batch of 1 unbatched, `episode.vmap_trials`); *vmap({b})*: "
+             f"the batched program's time "
+             f"divided by {b}. `episodes` rows: CPU microseconds per whole episode (closed "
+             f"loop to the goal or the cutoff), one at a time and as one batch of {b}.")
+    if base is not None:
+        notes += " Cells: before -> after (after / before), both measured in this run."
+    return section(f"Profile: one tick by stage ({prof['scenario']})", command, table, notes,
+                   dict(after=prof, before=base))
+
+
+def profile_compare(args, src: str) -> tuple[dict, dict]:
+    """Run the profile on ``src`` (before) and on this tree (after) in alternating
+    subprocesses, ``args.rounds`` times each; keep each cell's best."""
+    cmd = [sys.executable, __file__, "profile", "--json", "--scenario", args.scenario,
+           "--batch", str(args.batch), "--repeats", str(args.repeats),
+           "--episodes", str(args.episodes), "--modes", *args.modes, "--stages", *args.stages,
+           "--planners",
+           *args.planners] + (["--detail"] if args.detail else [])
+    best: dict[str, dict] = {}
+    for _ in range(args.rounds):
+        for tag, where in (("before", src), ("after", args.src)):
+            out = subprocess.run(cmd, capture_output=True, text=True, env=_child_env(where))
+            if out.returncode:
+                raise SystemExit(f"{tag} profile failed:\n{out.stderr[-3000:]}")
+            got = json.loads(out.stdout.strip().splitlines()[-1])
+            if tag not in best:
+                best[tag] = got
+                continue
+            for name, res in got["result"].items():
+                for stage, row in res.items():
+                    for mode, v in row.items():
+                        old = best[tag]["result"][name][stage]
+                        old[mode] = min(old[mode], v)
+    return best["after"], best["before"]
+
+
+# ---------------------------------------------------------------------------------------------
+# docs/benchmarks.md
+
+
+def rrt_section(path: str) -> dict:
+    """A section from ``scripts/bench_rrt.py --json`` output: a list of row dicts, or a dict
+    with ``rows`` (and optional ``title``, ``command``, ``notes``)."""
+    got = json.loads(Path(path).read_text())
+    meta = got if isinstance(got, dict) else {}
+    rows = got.get("rows", []) if isinstance(got, dict) else got
+    if isinstance(rows, dict):
+        rows = [rows]
+    head = list(dict.fromkeys(k for r in rows for k in r))
+    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)  # noqa: E731
+    table = md_table(head, [[fmt(r.get(k, "")) for k in head] for r in rows]) if rows else ""
+    return section(meta.get("title", "RRT (scripts/bench_rrt.py)"),
+                   meta.get("command", f"python scripts/bench_rrt.py --json > {path}"),
+                   table, meta.get("notes", ""), got)
+
+
+def write_docs(sections: list[dict], mach: dict, command: str, wall: float,
+               path: Path = DOCS) -> None:
+    parts = [
+        "# Benchmarks",
+        "",
+        f"Written by `{command}` ({wall:.0f} s). Every figure stands beside a baseline "
+        "measured in the same run, and the ratios are what to compare: the machine is shared "
+        "with other jobs, so absolute figures vary from run to run.",
+        "",
+        f"**Machine:** {machine_line(mach)}.",
+    ]
+    for s in sections:
+        parts += ["", f"## {s['title']}", "", f"`{s['command']}`", "", s["table"]]
+        if s["notes"]:
+            parts += ["", s["notes"]]
+    path.write_text("\n".join(parts) + "\n")
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("collision", help="kernel throughput vs NumPy and shapely")
+    c.add_argument("--repeats", type=int, default=3)
+    c.add_argument("--big", action="store_true", help="also 1M x 64 and 100k x 400")
+    e = sub.add_parser("episodes", help="batched vs one-at-a-time episodes")
+    e.add_argument("--scenario", default="office-dynamic")
+    e.add_argument("--planner", default="multistage")
+    e.add_argument("--batches", type=int, nargs="+", default=[16, 64])
+    e.add_argument("--single", type=int, default=8, help="trials run one at a time")
+    m = sub.add_parser("memory", help="peak RSS of a large batch (subprocess)")
+    m.add_argument("--trials", type=int, default=1000)
+    m.add_argument("--ticks", type=int, default=20)
+    m.add_argument("--planners", nargs="+", default=["multistage", "mprrt-adv"])
+    p = sub.add_parser("profile", help="per-stage timings of one tick")
+    p.add_argument("--scenario", default="office-dynamic")
+    p.add_argument("--planners", nargs="+", default=["multistage", "mprrt-adv"])
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--detail", action="store_true", help="every planner stage")
+    p.add_argument("--stages", nargs="+", default=list(BRIEF_STAGES))
+    p.add_argument("--modes", nargs="+", default=list(ALL_MODES), choices=ALL_MODES)
+    p.add_argument("--episodes", type=int, default=0,
+                   help="also time this many whole episodes one at a time, and a batch")
+    p.add_argument("--baseline-src", help="folder holding an older jaxplan package: "
+                   "print before -> after for each cell")
+    p.add_argument("--src", help="with --baseline-src: the folder of the jaxplan package to "
+                   "compare (default: the one this Python imports)")
+    p.add_argument("--rounds", type=int, default=2, help="with --baseline-src: alternations")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    a = sub.add_parser("all", help="every benchmark (26 min at load 10 on 2 cores)")
+    a.add_argument("--write-docs", action="store_true", help=f"write {DOCS.relative_to(ROOT)}")
+    a.add_argument("--rrt-json", help="add scripts/bench_rrt.py --json output as a section")
+    a.add_argument("--big", action="store_true", help="bigger collision sizes")
+    ch = sub.add_parser("_memory-child")
+    ch.add_argument("scenario")
+    ch.add_argument("planner")
+    ch.add_argument("trials", type=int)
+    ch.add_argument("ticks", type=int)
+    args = ap.parse_args(argv)
+
+    if args.cmd == "_memory-child":
+        _memory_child(args.scenario, args.planner, args.trials, args.ticks)
+        return
+    t0 = time.perf_counter()
+    mach = machine()
+    if not getattr(args, "json", False):
+        print(machine_line(mach))
+    if args.cmd == "collision":
+        print_section(bench_collision(args.repeats, args.big))
+    elif args.cmd == "episodes":
+        print_section(bench_episodes(args.scenario, args.planner, args.batches, args.single))
+    elif args.cmd == "memory":
+        print_section(bench_memory(args.trials, args.ticks, args.planners))
+    elif args.cmd == "profile":
+        cmd = "python scripts/bench.py " + " ".join(sys.argv[1:] if argv is None else argv)
+        kw = dict(detail=args.detail, modes=args.modes, episodes=args.episodes,
+                  stages=args.stages)
+        if args.json:
+            print(json.dumps(profile(args.scenario, args.planners, args.batch, args.repeats,
+                                     **kw)))
+        elif args.baseline_src:
+            after, before = profile_compare(args, args.baseline_src)
+            print_section(profile_section(after, before, cmd))
+        else:
+            print_section(profile_section(
+                profile(args.scenario, args.planners, args.batch, args.repeats, **kw), None,
+                cmd))
+    elif args.cmd == "all":
+        sections = []
+        for make in (lambda: bench_collision(3, args.big),
+                     lambda: bench_episodes("office-dynamic", "multistage", (16, 64), 8),
+                     lambda: bench_memory(1000, 20, ("multistage", "mprrt-adv")),
+                     lambda: profile_section(
+                         profile("office-dynamic", ("multistage", "mprrt-adv"), 16, 2,
+                                 modes=("vmap(1)", "vmap(B)"), stages=ALL_STAGES),
+                         None, "python scripts/bench.py profile --planners multistage "
+                         "mprrt-adv --repeats 2 --modes 'vmap(1)' 'vmap(B)' --stages "
+                         "'planner.step (whole)' 'whole tick'")):
+            s = make()
+            print_section(s)
+            sections.append(s)
+        if args.rrt_json:
+            s = rrt_section(args.rrt_json)
+            print_section(s)
+            sections.append(s)
+        wall = time.perf_counter() - t0
+        print(f"\nall: {wall:.0f} s")
+        if args.write_docs:
+            cmd = "python scripts/bench.py " + " ".join(sys.argv[1:] if argv is None else argv)
+            write_docs(sections, mach, cmd, wall)
+            print(f"wrote {DOCS.relative_to(ROOT)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""scripts/bench.py's report writer, and the optimisations it measured keep results identical.
+
+* the sign-picked segment test (used for box sets of more than two scan chunks) gives the same
+  flags as the min/max one, on random, integer-grid (exact touches), axis-parallel and
+  zero-length segments, with padding;
+* ``docs/benchmarks.md`` is written from sections, with the machine line and an RRT section
+  read from ``scripts/bench_rrt.py --json`` output.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplan.collision import segment as S
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench", ROOT / "scripts" / "bench.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_signed_segment_test_matches_min_max_form():
+    rng = np.random.default_rng(0)
+    both = jax.jit(jax.vmap(lambda a, b, bs: (S.segment_hits_set(a, b, bs),
+                                              S._segment_hits_set_signed(a, b, bs)),
+                            in_axes=(0, 0, None)))
+    for grid in (False, True):
+        n_seg, n_box = 4000, 96
+        if grid:  # integer coordinates: exact touches of corners and edges
+            p0 = rng.integers(0, 20, (n_seg, 2)).astype(np.float32)
+            p1 = rng.integers(0, 20, (n_seg, 2)).astype(np.float32)
+            lo = rng.integers(0, 18, (n_box, 2))
+            boxes = np.concatenate([lo, lo + rng.integers(0, 4, (n_box, 2))], 1)
+        else:
+            p0 = rng.uniform(0, 800, (n_seg, 2)).astype(np.float32)
+            p1 = (p0 + rng.normal(0, 60, (n_seg, 2))).astype(np.float32)
+            lo = rng.uniform(0, 800, (n_box, 2))
+            boxes = np.concatenate([lo, lo + rng.uniform(0, 60, (n_box, 2))], 1)
+        p1[:200, 0] = p0[:200, 0]  # vertical
+        p1[200:400, 1] = p0[200:400, 1]  # horizontal
+        p1[400:500] = p0[400:500]  # points
+        mask = rng.uniform(size=n_box) < 0.8
+        bs = S.prepare_boxes(jnp.asarray(boxes, jnp.float32), jnp.asarray(mask))
+        a, b = both(jnp.asarray(p0), jnp.asarray(p1), bs)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        assert np.asarray(a).any()
+        # and the scan that uses it (3 chunks) agrees with the plain reduction
+        anyhit = jax.jit(jax.vmap(S.segment_hits_any_set, in_axes=(0, 0, None)))
+        np.testing.assert_array_equal(np.asarray(anyhit(jnp.asarray(p0), jnp.asarray(p1), bs)),
+                                      np.asarray(a).any(1))
+
+
+def test_docs_writer_renders_sections_and_rrt_json(tmp_path):
+    bench = _bench()
+    rrt = tmp_path / "rrt.json"
+    rrt.write_text(json.dumps({"title": "RRT growth", "command": "python scripts/bench_rrt.py",
+                               "rows": [{"batch": 16, "s": 0.25}, {"batch": 64, "s": 0.5}]}))
+    sec = bench.section("Thing", "python scripts/bench.py thing",
+                        bench.md_table(["a", "b"], [[1, "2x"]]), "a note")
+    mach = dict(cpu="CPU X", cores=2, load=1.0, jax="0", jaxlib="0", numpy="0",
+                backend="cpu", python="3", commit="abc")
+    out = tmp_path / "benchmarks.md"
+    bench.write_docs([sec, bench.rrt_section(str(rrt))], mach, "python scripts/bench.py all",
+                     12.0, out)
+    text = out.read_text()
+    for want in ("# Benchmarks", "CPU X, 2 cores", "commit abc", "## Thing",
+                 "`python scripts/bench.py thing`", "| a | b |", "| 1 | 2x |", "a note",
+                 "## RRT growth", "| batch | s |", "| 64 | 0.5 |"):
+        assert want in text, want
+    # a bare list of rows works too
+    rrt.write_text(json.dumps([{"x": 1}]))
+    assert "| x |" in bench.rrt_section(str(rrt))["table"]
+
+
+def test_vmap_trials_runs_one_trial_unbatched_with_the_same_results():
+    from jaxplan.episode import vmap_trials
+
+    def f(c, x):  # a cond and a while loop, as the planners use them
+        y = jax.lax.cond(x[0] > 0, lambda v: v * c, lambda v: v - c, x)
+        return jax.lax.while_loop(lambda v: v[1] < 10.0, lambda v: v + 1.0, y)
+
+    g = jax.jit(vmap_trials(f, (None, 0)))
+    h = jax.jit(jax.vmap(f, in_axes=(None, 0)))
+    for x in (jnp.array([[1.0, 2.0]]), jnp.array([[1.0, 2.0], [-1.0, 30.0], [0.0, 0.0]])):
+        np.testing.assert_array_equal(np.asarray(g(2.0, x)), np.asarray(h(2.0, x)))
+    one = jax.make_jaxpr(vmap_trials(f, (None, 0)))(2.0, jnp.ones((1, 2)))
+    assert "cond" in str(one)  # not turned into a select
