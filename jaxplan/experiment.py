@@ -10,9 +10,10 @@ pending trials (same compiled program). When nothing is pending and at most half
 are live, the survivors may be compacted into a batch of the next power of two (off by
 default: each new size costs a compilation of ~15 s).
 
-Measured on this project's 2-core CPU (``scripts/bench_episodes.py``), vmapped batches are
-*slower* per episode than one trial per program: the planner's loops are data-dependent and a
-vmapped loop runs every lane until its slowest one is done. The default is therefore one trial
+Measured on this project's 2-core CPU (``scripts/bench.py episodes``; figures in
+docs/benchmarks.md), vmapped batches are hardly faster per episode than one trial per program:
+the planner's loops are data-dependent and a vmapped loop runs every lane until its slowest
+one is done. The default is therefore one trial
 per program with one worker thread per core (XLA releases the GIL while a program runs); the
 vmapped path (``batch > 1``) stays for accelerators and for studies that need whole batches.
 """
@@ -38,8 +39,7 @@ from jaxplan.scenario import Scenario
 
 # Trials run at once per program. On CPU one trial per program, with one worker thread per
 # core, beats vmapped batches: a vmapped while loop runs until its slowest lane is done and
-# the planner's loops are data-dependent (scripts/bench_episodes.py: 0.11 s per episode one
-# at a time against 0.51 s at batch 16 and 0.22 s at batch 128 on office-dynamic).
+# the planner's loops are data-dependent (``scripts/bench.py episodes``, docs/benchmarks.md).
 DEFAULT_BATCH = 1
 RECORD_FIELDS = ("trial", "seed", "success", "time_s", "collision_checks", "nn_lookups",
                  "contacts", "path_length", "restarts", "waited_ticks", "motion_checks")

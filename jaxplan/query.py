@@ -1,9 +1,14 @@
-"""One-shot path queries on a static map: the bidirectional RRT, then greedy shortcutting.
+"""One-shot path queries on a static map: a bidirectional RRT, then greedy shortcutting.
+
+Two RRTs (``QueryConfig.algorithm``): ``"connect"`` (default), RRT-Connect like OMPL's
+RRTConnect (:mod:`jaxplan.connect`); ``"paper"``, the multistage planner's bidirectional RRT
+(:func:`jaxplan.rrt.grow`, unchanged).
 
 :func:`solve` answers one query (start, goal) on one :class:`jaxplan.validity.View`; it is
 pure and written for one query: ``jax.vmap`` it at the edge (:func:`solve_batch_vmap`) and
 ``jax.jit`` at the caller's boundary. Two faster batch drivers give the same per-query
-results (query ``i`` uses ``fold_in(key, i)``)::
+results (query ``i`` uses ``fold_in(key, i)``; for ``"connect"``, node coordinates may
+differ by an ulp between :func:`solve` and the batch programs, XLA rounding differently)::
 
     cfg = query.QueryConfig()
     run = jax.jit(query.solve_batch, static_argnames="cfg")
@@ -15,8 +20,9 @@ results (query ``i`` uses ``fold_in(key, i)``)::
 * :func:`solve_stream`: a fixed number of lanes, each refilled with the next query when its
   own finishes, so a large batch pays for the mean query rather than the slowest.
 
-The RRT is :mod:`jaxplan.rrt` (``birrt_init``, ``grow`` within a budget of collision checks,
-``extract_path``; the drivers run ``grow``'s loop body themselves) and the shortcutting is
+The paper's RRT is :mod:`jaxplan.rrt` (``birrt_init``, ``grow`` within a budget of collision
+checks, ``extract_path``; the drivers run ``grow``'s loop body themselves, as they run
+``connect.iteration`` for RRT-Connect) and the shortcutting is
 :func:`jaxplan.path.post_process` (the paper's Algorithm 5). Both use only conservative
 collision tests (:mod:`jaxplan.collision`), so a returned path never touches an (inflated)
 obstacle.
@@ -25,14 +31,15 @@ obstacle.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import NamedTuple
 
 import chex
 import jax
 import jax.numpy as jnp
 
+from jaxplan import connect, rrt
 from jaxplan import path as path_ops
-from jaxplan import rrt
 from jaxplan.path import Path
 from jaxplan.validity import Counters, View
 
@@ -41,8 +48,18 @@ from jaxplan.validity import Counters, View
 class QueryConfig:
     """Static configuration of a one-shot query (hashable: pass it as a static argument)."""
 
-    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)  # as multistage
+    algorithm: str = "connect"  # "connect": RRT-Connect (jaxplan.connect); "paper": rrt.grow
+    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)  # "paper", as multistage
+    connect: connect.ConnectConfig = connect.ConnectConfig()  # "connect"
     max_checks: int = 4096  # collision-check budget of the RRT (post-processing not included)
+
+    def __post_init__(self):
+        if self.algorithm not in ("connect", "paper"):
+            raise ValueError(f"algorithm must be 'connect' or 'paper', got {self.algorithm!r}")
+
+    @property
+    def path_capacity(self) -> int:
+        return self.connect.path_capacity if self.algorithm == "connect" else self.rrt.path_capacity
 
 
 class QueryResult(NamedTuple):
@@ -58,21 +75,26 @@ def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
           cfg: QueryConfig) -> QueryResult:
     """One query from ``start (2,)`` to ``goal (2,)`` on the static ``view``.
 
-    The RRT grows for at most ``cfg.max_checks`` collision checks (``rrt.grow``: it stops when
-    the trees connect, when a tree fills up or when the budget is spent); a successful path is
-    then shortcut by ``post_process``. On failure both paths are the start alone (length 1)
-    and no shortcutting check is made. The counters add both stages' work.
+    The RRT (``cfg.algorithm``) grows for at most ``cfg.max_checks`` collision checks (it stops
+    when the trees connect, when a tree fills up or when the budget is spent); a successful
+    path is then shortcut by ``post_process``. On failure both paths are the start alone
+    (length 1) and no shortcutting check is made. The counters add both stages' work.
     """
     chex.assert_shape([start, goal], (2,))
     dtype = view.bounds.dtype
     start = jnp.asarray(start, dtype)
     goal = jnp.asarray(goal, dtype)
-    state = rrt.birrt_init(start, goal, cfg.rrt)
-    state, grown = rrt.grow(state, view, key, jnp.int32(cfg.max_checks), cfg.rrt)
-    raw, ok = rrt.extract_path(state, cfg.rrt)
+    if cfg.algorithm == "connect":
+        st = connect.grow(start, goal, view, key, cfg.connect, cfg.max_checks)
+        raw, ok = connect.extract(st, cfg.connect)
+        grown = Counters(st.checks, st.nn)
+    else:
+        state = rrt.birrt_init(start, goal, cfg.rrt)
+        state, grown = rrt.grow(state, view, key, jnp.int32(cfg.max_checks), cfg.rrt)
+        raw, ok = rrt.extract_path(state, cfg.rrt)
     short, shortcut_checks = path_ops.post_process(raw, view)
     counters = grown.add(checks=shortcut_checks)
-    chex.assert_shape(raw.points, (cfg.rrt.path_capacity, 2))
+    chex.assert_shape(raw.points, (cfg.path_capacity, 2))
     return QueryResult(raw, short, ok, counters)
 
 
@@ -123,46 +145,6 @@ def lane_finish(lane: Lane, view: View, cfg: QueryConfig) -> QueryResult:
     return QueryResult(raw, short, ok, lane.counters.add(checks=shortcut_checks))
 
 
-def solve_batch(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
-                cfg: QueryConfig) -> QueryResult:
-    """:func:`solve` over ``starts, goals (Q, 2)``; query ``i`` uses ``fold_in(key, i)``.
-
-    Every field of the result gains a leading axis of size ``Q``; query ``i``'s result equals
-    ``solve(starts[i], goals[i], view, fold_in(key, i), cfg)`` and does not depend on ``Q``.
-    The RRT loop runs at the batch level (``while any lane is active: vmap(lane_step)``)
-    rather than as a vmapped ``while_loop``, so the trees are updated in place; a batch
-    still runs as many iterations as its slowest query.
-    """
-    chex.assert_rank([starts, goals], 2)
-    chex.assert_equal_shape([starts, goals])
-    chex.assert_axis_dimension(starts, 1, 2)
-    dtype = view.bounds.dtype
-    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(starts.shape[0]))
-    lanes = jax.vmap(lane_init, in_axes=(0, 0, 0, None))(
-        starts.astype(dtype), goals.astype(dtype), keys, cfg)
-    lanes = jax.lax.while_loop(
-        lambda ln: jnp.any(jax.vmap(lane_active, in_axes=(0, None))(ln, cfg)),
-        lambda ln: jax.vmap(lane_step, in_axes=(0, None, None))(ln, view, cfg), lanes)
-    return jax.vmap(lane_finish, in_axes=(0, None, None))(lanes, view, cfg)
-
-
-def solve_batch_vmap(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
-                     cfg: QueryConfig) -> QueryResult:
-    """:func:`solve_batch` as a plain ``vmap`` of :func:`solve` (same results; slower)."""
-    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(starts.shape[0]))
-    return jax.vmap(solve, in_axes=(0, 0, None, 0, None))(starts, goals, view, keys, cfg)
-
-
-class _Stream(NamedTuple):
-    lanes: Lane  # (L, ...) queries in flight
-    qid: chex.Array  # (L,) int32 query of each lane, -1 once the queries have run out
-    next: chex.Array  # () int32 next query to hand out
-    raw: Path  # (Q, P, 2) / (Q,) raw paths of the finished queries
-    ok: chex.Array  # (Q,) bool
-    checks: chex.Array  # (Q,) int32 RRT checks
-    nn: chex.Array  # (Q,) int32 RRT nearest-neighbour lookups
-
-
 def _reset(lane: Lane, start: chex.Array, goal: chex.Array, key: chex.Array, do: chex.Array,
            cfg: QueryConfig) -> Lane:
     """``lane_init(start, goal, key)`` where ``do``, else ``lane``; O(1) (rows past ``count``
@@ -184,6 +166,92 @@ def _reset(lane: Lane, start: chex.Array, goal: chex.Array, key: chex.Array, do:
                     w(jax.random.key_data(key), jax.random.key_data(lane.key))))
 
 
+class _Ops(NamedTuple):
+    """One algorithm's lane functions, for one lane (the drivers vmap them)."""
+
+    init: Callable  # (start, goal, key) -> lane
+    active: Callable  # lane -> () bool
+    step: Callable  # (lane, view, gate | None) -> lane
+    reset: Callable  # (lane, start, goal, key, do) -> lane: init where do
+    extract: Callable  # (lane, done) -> (raw Path, ok); nothing walked unless done
+    counters: Callable  # lane -> Counters of the RRT
+
+
+def _ops(cfg: QueryConfig) -> _Ops:
+    if cfg.algorithm == "connect":
+        cc, mc = cfg.connect, cfg.max_checks
+
+        def c_extract(st: connect.State, done: chex.Array) -> tuple[Path, chex.Array]:
+            return connect.extract(st._replace(connected=st.connected & done,
+                                               bridge=jnp.where(done, st.bridge, -1)), cc)
+
+        return _Ops(lambda s, g, k: connect.init(s, g, k, cc),
+                    lambda st: connect.active(st, cc, mc),
+                    lambda st, view, gate: connect.iteration(st, view, cc, mc, gate),
+                    lambda st, s, g, k, do: connect.reset(st, s, g, k, do, cc),
+                    c_extract, lambda st: Counters(st.checks, st.nn))
+
+    def p_extract(lane: Lane, done: chex.Array) -> tuple[Path, chex.Array]:
+        # Lanes not done get bridge -1: their branch walks make no step.
+        t = lane.tree
+        masked = rrt.BiRRT(t.start, t.goal, t.connected & done, jnp.where(done, t.bridge, -1))
+        return rrt.extract_path(masked, cfg.rrt)
+
+    return _Ops(lambda s, g, k: lane_init(s, g, k, cfg), lambda ln: lane_active(ln, cfg),
+                lambda ln, view, gate: lane_step(ln, view, cfg, gate),
+                lambda ln, s, g, k, do: _reset(ln, s, g, k, do, cfg),
+                p_extract, lambda ln: ln.counters)
+
+
+def _keys(key: chex.Array, q: int) -> chex.Array:
+    return jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(q))
+
+
+def solve_batch(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
+                cfg: QueryConfig) -> QueryResult:
+    """:func:`solve` over ``starts, goals (Q, 2)``; query ``i`` uses ``fold_in(key, i)``.
+
+    Every field of the result gains a leading axis of size ``Q``; query ``i``'s result equals
+    ``solve(starts[i], goals[i], view, fold_in(key, i), cfg)`` and does not depend on ``Q``.
+    The RRT loop runs at the batch level (``while any lane is active: vmap(step)``)
+    rather than as a vmapped ``while_loop``, so the trees are updated in place; a batch
+    still runs as many iterations as its slowest query.
+    """
+    chex.assert_rank([starts, goals], 2)
+    chex.assert_equal_shape([starts, goals])
+    chex.assert_axis_dimension(starts, 1, 2)
+    dtype, ops = view.bounds.dtype, _ops(cfg)
+    lanes = jax.vmap(ops.init)(starts.astype(dtype), goals.astype(dtype),
+                               _keys(key, starts.shape[0]))
+    lanes = jax.lax.while_loop(
+        lambda ln: jnp.any(jax.vmap(ops.active)(ln)),
+        lambda ln: jax.vmap(ops.step, in_axes=(0, None, None))(ln, view, None), lanes)
+
+    def finish(ln):
+        raw, ok = ops.extract(ln, jnp.ones((), bool))
+        short, shortcut_checks = path_ops.post_process(raw, view)
+        return QueryResult(raw, short, ok, ops.counters(ln).add(checks=shortcut_checks))
+
+    return jax.vmap(finish)(lanes)
+
+
+def solve_batch_vmap(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
+                     cfg: QueryConfig) -> QueryResult:
+    """:func:`solve_batch` as a plain ``vmap`` of :func:`solve` (same results; slower)."""
+    return jax.vmap(solve, in_axes=(0, 0, None, 0, None))(starts, goals, view,
+                                                          _keys(key, starts.shape[0]), cfg)
+
+
+class _Stream(NamedTuple):
+    lanes: Lane | connect.State  # (L, ...) queries in flight
+    qid: chex.Array  # (L,) int32 query of each lane, -1 once the queries have run out
+    next: chex.Array  # () int32 next query to hand out
+    raw: Path  # (Q, P, 2) / (Q,) raw paths of the finished queries
+    ok: chex.Array  # (Q,) bool
+    checks: chex.Array  # (Q,) int32 RRT checks
+    nn: chex.Array  # (Q,) int32 RRT nearest-neighbour lookups
+
+
 def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
                  cfg: QueryConfig, lanes: int = 256) -> QueryResult:
     """:func:`solve_batch` with ``lanes`` queries in flight, refilled as queries finish.
@@ -197,47 +265,32 @@ def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Ar
     chex.assert_rank([starts, goals], 2)
     chex.assert_equal_shape([starts, goals])
     chex.assert_axis_dimension(starts, 1, 2)
-    q, dtype, cap = starts.shape[0], view.bounds.dtype, cfg.rrt.path_capacity
+    q, dtype, cap, ops = starts.shape[0], view.bounds.dtype, cfg.path_capacity, _ops(cfg)
     nl = min(lanes, q)
     starts, goals = starts.astype(dtype), goals.astype(dtype)
-    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(q))
-    qid0 = jnp.arange(nl, dtype=jnp.int32)
+    keys = _keys(key, q)
     init = _Stream(
-        lanes=jax.vmap(lane_init, in_axes=(0, 0, 0, None))(starts[:nl], goals[:nl], keys[:nl],
-                                                           cfg),
-        qid=qid0, next=jnp.asarray(nl, jnp.int32),
+        lanes=jax.vmap(ops.init)(starts[:nl], goals[:nl], keys[:nl]),
+        qid=jnp.arange(nl, dtype=jnp.int32), next=jnp.asarray(nl, jnp.int32),
         raw=Path(jnp.zeros((q, cap, 2), dtype), jnp.ones((q,), jnp.int32)),
         ok=jnp.zeros((q,), bool), checks=jnp.zeros((q,), jnp.int32),
         nn=jnp.zeros((q,), jnp.int32))
-    active = jax.vmap(lane_active, in_axes=(0, None))
+    active = jax.vmap(ops.active)
 
-    def extract(tree: rrt.BiRRT, done: chex.Array) -> tuple[Path, chex.Array]:
-        # Lanes not done get bridge -1: their branch walks make no step.
-        masked = rrt.BiRRT(tree.start, tree.goal, tree.connected & done,
-                           jnp.where(done[:, None], tree.bridge, -1))
-        return jax.vmap(rrt.extract_path, in_axes=(0, None))(masked, cfg.rrt)
+    def harvest(st: _Stream, done: chex.Array) -> _Stream:
+        """Store the paths of the ``done (L,)`` lanes and hand them new queries.
 
-    def skip(tree: rrt.BiRRT, done: chex.Array) -> tuple[Path, chex.Array]:
-        return (Path(jnp.zeros((nl, cap, 2), dtype), jnp.ones((nl,), jnp.int32)),
-                jnp.zeros((nl,), bool))
-
-    def harvest(st: _Stream, done: chex.Array, go: chex.Array) -> _Stream:
-        """Store the paths of the ``done (L,)`` lanes and hand them new queries, if ``go``.
-
-        Only the path extraction (a vmapped while loop) sits under the ``cond``; the trees and
-        the output buffers are updated by O(1)-per-lane scatters outside it, so XLA keeps them
-        in place (a ``cond`` would copy them on every step).
+        Runs once per quorum of finished lanes (the outer loop), never per RRT iteration;
+        everything is O(1)-per-lane scatters, so XLA keeps the buffers in place.
         """
-        done = done & go
-        raw, ok = jax.lax.cond(go, extract, skip, st.lanes.tree, done)
+        raw, ok = jax.vmap(ops.extract)(st.lanes, done)
         at = jnp.where(done, st.qid, q)  # q: dropped
         rank = jnp.cumsum(done.astype(jnp.int32)) - 1
         new = jnp.where(done, st.next + rank, -1)
         new = jnp.where(new < q, new, -1)
         take = jnp.clip(new, 0, q - 1)
-        lanes_ = jax.vmap(_reset, in_axes=(0, 0, 0, 0, 0, None))(
-            st.lanes, starts[take], goals[take], keys[take], new >= 0, cfg)
-        c = st.lanes.counters
+        c = jax.vmap(ops.counters)(st.lanes)
+        lanes_ = jax.vmap(ops.reset)(st.lanes, starts[take], goals[take], keys[take], new >= 0)
         return _Stream(
             lanes=lanes_, qid=jnp.where(done, new, st.qid),
             next=st.next + jnp.sum(done.astype(jnp.int32)),
@@ -247,23 +300,28 @@ def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Ar
             checks=st.checks.at[at].set(c.checks, mode="drop"),
             nn=st.nn.at[at].set(c.nn, mode="drop"))
 
-    # Harvesting costs as much as tens of RRT iterations (the branch walks): it waits until an
-    # eighth of the lanes are done (the finished ones idle meanwhile), or every busy lane is.
+    # Harvesting costs as much as tens of RRT iterations (the branch walks): the inner loop
+    # iterates until an eighth of the lanes are done (the finished ones idle meanwhile), or
+    # every busy lane is; the outer loop harvests.
     quorum = max(1, nl // 8)
 
-    def body(st: _Stream) -> _Stream:
-        busy = st.qid >= 0
-        lanes_ = jax.vmap(lane_step, in_axes=(0, None, None, 0))(st.lanes, view, cfg, busy)
-        st = st._replace(lanes=lanes_)
-        done = busy & ~active(lanes_, cfg)
-        n_done = jnp.sum(done.astype(jnp.int32))
-        go = (n_done >= quorum) | ((n_done > 0) & (n_done == jnp.sum(busy.astype(jnp.int32))))
-        return harvest(st, done, go)
+    def finished(lanes_, busy):
+        return busy & ~active(lanes_)
 
-    # A lane can be finished before its first step (start == goal): harvest once up front.
-    first = ~active(init.lanes, cfg)
-    st = harvest(init, first, jnp.any(first))
-    st = jax.lax.while_loop(lambda s: jnp.any(s.qid >= 0), body, st)
+    def iterate(st: _Stream) -> _Stream:
+        busy = st.qid >= 0
+        n_busy = jnp.sum(busy.astype(jnp.int32))
+
+        def more(lanes_):
+            n_done = jnp.sum(finished(lanes_, busy).astype(jnp.int32))
+            return (n_done < quorum) & (n_done < n_busy)
+
+        lanes_ = jax.lax.while_loop(
+            more, lambda ln: jax.vmap(ops.step, in_axes=(0, None, 0))(ln, view, busy), st.lanes)
+        st = st._replace(lanes=lanes_)
+        return harvest(st, finished(lanes_, busy))
+
+    st = jax.lax.while_loop(lambda s: jnp.any(s.qid >= 0), iterate, init)
     short, shortcut_checks = jax.vmap(path_ops.post_process, in_axes=(0, None))(st.raw, view)
     return QueryResult(st.raw, short, st.ok, Counters(st.checks + shortcut_checks, st.nn))
 

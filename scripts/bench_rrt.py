@@ -1,21 +1,25 @@
-"""One-shot RRT queries per second: jaxplan's batched bidirectional RRT against OMPL's RRTConnect.
+"""One-shot RRT queries per second: jaxplan's batched bidirectional RRTs against OMPL's RRTConnect.
 
     python scripts/bench_rrt.py [--maps office 800] [--batches 1 64 1024 4096] [--solves 64]
-                                [--seed 0] [--no-ompl] [--json OUT]
+                                [--algorithms connect paper] [--seed 0] [--no-ompl] [--json OUT]
 
 Both tools solve the same problem: the scenario's start and goal (``<map>-dynamic`` without
 its movers), and the map's static boxes plus the four border boxes of
 ``jaxplan.world.border_boxes``, all inflated by the robot's half-size (the planner's view),
 rounded once to float32 (jaxplan's dtype) so both tools see bit-identical geometry.
 
-jaxplan: ``jaxplan.query.solve_batch`` (bidirectional RRT within a budget of collision checks,
-then greedy shortcutting), jitted per batch size; the compile is timed on its own
-(``lower().compile()``, persistent cache off), then (after one untimed call for batches
-below 1024) batch ``B`` is called ``max(1, ceil(solves / B))`` times (call ``r`` with key
-``fold_in(key(seed), r)``) and plans/s is queries / wall time (plan and shortcut both
-included). Batches up to ``--lanes`` run as one vmapped batch loop (``query.solve_batch``:
-it pays for its slowest query); larger ones as ``--lanes`` lanes refilled with new queries
-as theirs finish (``query.solve_stream``). Same results either way.
+jaxplan, two rows per batch size: ``algorithm="connect"`` (``jaxplan.connect``: RRT-Connect
+like OMPL's, range 0.2 x the map's diagonal unless ``--connect-range``, no goal bias, one
+pool of ``--connect-capacity`` nodes for both trees) and ``algorithm="paper"``
+(``jaxplan.rrt.grow``: the paper's bidirectional RRT, 1,024 nodes per tree), each within a
+budget of collision checks and then greedy shortcutting (``jaxplan.query``), jitted per batch
+size; the compile is timed on its own (``lower().compile()``, persistent cache off), then
+(after one untimed call for batches below 1024) batch ``B`` is called
+``max(1, ceil(solves / B))`` times (call ``r`` with key ``fold_in(key(seed), r)``) and
+plans/s is queries / wall time (plan and shortcut both included). Batches up to the lane
+count (``--lanes``, ``--connect-lanes``) run as one vmapped batch loop
+(``query.solve_batch``: it pays for its slowest query); larger ones as that many lanes
+refilled with new queries as theirs finish (``query.solve_stream``). Same results either way.
 
 OMPL (``pip install 'jaxplan[bench]'``): RealVectorStateSpace(2) on the map's rectangle,
 RRTConnect with its default range, a Python ``StateValidityChecker`` (point in no box) and
@@ -37,6 +41,7 @@ machine only those are meaningful.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import math
@@ -169,13 +174,13 @@ def bench_jaxplan(pb: dict, batches: list[int], solves: int, seed: int, cfg, lan
                                                             strict=True)]
         short = [np.asarray(p[:n], np.float64)
                  for p, n in zip(out.short.points, out.short.length, strict=True)]
-        tool = f"jaxplan ({lanes} lanes, refilled)" if bsz > lanes else "jaxplan"
+        tool = f"jaxplan {cfg.algorithm}" + (f" ({lanes} lanes, refilled)" if bsz > lanes else "")
         row = {"tool": tool, "batch": bsz, "plans_per_s": reps * bsz / wall,
                "compile_s": compile_s, "wall_s": wall,
                "checks": float(np.mean(out.counters.checks)),
                **quality(raw, short, ok, pb["boxes"])}
         rows.append(row)
-        print(f"  jaxplan {pb['name']} batch {bsz}: {row['plans_per_s']:.0f} plans/s, "
+        print(f"  {tool} {pb['name']} batch {bsz}: {row['plans_per_s']:.0f} plans/s, "
               f"compile {compile_s:.1f} s, success {row['success']:.3f}", file=sys.stderr)
     return rows
 
@@ -359,10 +364,19 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-ompl", action="store_true", help="skip OMPL")
     ap.add_argument("--ompl-timeout", type=float, default=1.0, help="seconds per OMPL solve")
-    ap.add_argument("--capacity", type=int, default=None, help="jaxplan tree capacity")
+    ap.add_argument("--algorithms", nargs="+", default=["connect", "paper"],
+                    choices=["connect", "paper"], help="jaxplan query algorithms")
+    ap.add_argument("--capacity", type=int, default=None, help="paper: nodes per tree")
+    ap.add_argument("--connect-capacity", type=int, default=None,
+                    help="connect: nodes in both trees")
     ap.add_argument("--max-checks", type=int, default=None, help="jaxplan check budget")
     ap.add_argument("--lanes", type=int, default=256,
-                    help="batches larger than this run as refilled lanes (query.solve_stream)")
+                    help="paper: batches larger than this run as refilled lanes "
+                         "(query.solve_stream)")
+    ap.add_argument("--connect-lanes", type=int, default=64, help="connect: the same")
+    ap.add_argument("--connect-range", type=float, default=None,
+                    help="connect: EXTEND step as a fraction of the map's diagonal "
+                         "(default 0.2, OMPL's)")
     ap.add_argument("--json", metavar="OUT", help="write the figures as JSON")
     args = ap.parse_args()
 
@@ -379,14 +393,21 @@ def main() -> None:
     import jax
 
     jax.config.update("jax_enable_compilation_cache", False)
-    from jaxplan import query, rrt
+    from jaxplan import connect, query, rrt
 
     d = query.QueryConfig()
-    cfg = query.QueryConfig(
+    cfgs = {alg: (query.QueryConfig(
+        algorithm=alg,
         rrt=rrt.RRTConfig(capacity=args.capacity or d.rrt.capacity,
                           path_capacity=d.rrt.path_capacity),
-        max_checks=args.max_checks or d.max_checks)
-    print(f"jaxplan {cfg}", file=sys.stderr)
+        connect=connect.ConnectConfig(
+            capacity=args.connect_capacity or d.connect.capacity,
+            range_fraction=args.connect_range or d.connect.range_fraction,
+            path_capacity=d.connect.path_capacity),
+        max_checks=args.max_checks or d.max_checks),
+        args.connect_lanes if alg == "connect" else args.lanes) for alg in args.algorithms}
+    for cfg, _ in cfgs.values():
+        print(f"jaxplan {cfg}", file=sys.stderr)
     results = {}
     rng = np.random.default_rng(args.seed)
     for name in args.maps:
@@ -397,7 +418,8 @@ def main() -> None:
             print(f"  {name}: segment test us/call {cost} -> {tests}", file=sys.stderr)
             rows.append(bench_ompl(pb, args.solves, args.seed, True, args.ompl_timeout, tests))
             rows.append(bench_ompl(pb, args.solves, args.seed, False, args.ompl_timeout, tests))
-        rows += bench_jaxplan(pb, args.batches, args.solves, args.seed, cfg, args.lanes)
+        for cfg, lanes in cfgs.values():
+            rows += bench_jaxplan(pb, args.batches, args.solves, args.seed, cfg, lanes)
         results[name] = {"problem": {k: v.tolist() if isinstance(v, np.ndarray) else v
                                      for k, v in pb.items()}, "rows": rows}
     print(table(results))
@@ -407,9 +429,8 @@ def main() -> None:
     if args.json:
         meta = {"cpus": os.cpu_count(), "jax": jax.__version__, "seed": args.seed,
                 "solves": args.solves, "batches": args.batches,
-                "lanes": args.lanes, "jaxplan_config": {"capacity": cfg.rrt.capacity,
-                                   "path_capacity": cfg.rrt.path_capacity,
-                                   "max_checks": cfg.max_checks}}
+                "jaxplan_config": {alg: {**dataclasses.asdict(cfg), "lanes": lanes}
+                                   for alg, (cfg, lanes) in cfgs.items()}}
         for res in results.values():
             res["problem"].pop("boxes")
         with open(args.json, "w") as f:

@@ -1,5 +1,6 @@
-"""One-shot queries (jaxplan.query): paths free under a float64 recheck, ends, batch
-determinism (single query, batch loop and refilled lanes agree per query), clean failure."""
+"""One-shot queries (jaxplan.query), both algorithms (the paper's RRT and RRT-Connect): paths
+free under a float64 recheck, ends, batch determinism (single query, batch loop and refilled
+lanes agree per query), clean failure."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import query, rrt, validity
+from jaxplan import connect, query, rrt, validity
 
 _SPEC = importlib.util.spec_from_file_location(
     "bench_rrt", pathlib.Path(__file__).parents[1] / "scripts" / "bench_rrt.py")
@@ -20,7 +21,10 @@ bench = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(bench)
 
 # Small budget: enough for most queries on both maps, and fast to run.
-CFG = query.QueryConfig(rrt.RRTConfig(capacity=256, path_capacity=128), max_checks=1024)
+CFG = query.QueryConfig(algorithm="paper", rrt=rrt.RRTConfig(capacity=256, path_capacity=128),
+                        max_checks=1024)
+CFG_C = query.QueryConfig(algorithm="connect", connect=connect.ConnectConfig(capacity=256),
+                          max_checks=1024)
 Q = 8
 
 
@@ -143,3 +147,69 @@ def test_blocked_goal_fails_cleanly():
     np.testing.assert_array_equal(out.raw.points[:, 0], s)
     assert np.all(out.counters.checks <= CFG.max_checks)
     assert np.all(np.isfinite(out.short.points))
+
+
+# ----------------------------------------------------------------------------------------------
+# RRT-Connect (algorithm="connect"): refilled lanes for every batch (one program per test run).
+
+
+@functools.cache
+def _run_c(name, blocked=False):
+    pb = _problem(name)
+    s, g = _ends(pb)
+    out = _stream(s, g, _view(pb, blocked), jax.random.key(3), CFG_C, lanes=3)
+    return jax.tree_util.tree_map(np.asarray, out)
+
+
+@pytest.mark.parametrize("name", ["office", "800"])
+def test_connect_paths_are_free_under_float64_recheck(name):
+    pb = _problem(name)
+    out = _run_c(name)
+    assert out.success.any()  # the small budget solves some queries on both maps
+    for p in (out.raw, out.short):
+        ok_paths = [pts for pts, k in zip(_paths(p), out.success, strict=True) if k]
+        assert not bench.paths_clip(ok_paths, pb["boxes"]).any()
+        for pts in ok_paths:
+            np.testing.assert_array_equal(pts[0], pb["start"])
+            np.testing.assert_array_equal(pts[-1], pb["goal"])
+            assert np.all((pts >= 0) & (pts <= pb["bounds"]))
+            # Consecutive points differ (no duplicated nodes on the path).
+            assert np.all(np.any(np.diff(pts, axis=0) != 0, axis=1))
+    raw_len, short_len = bench.lengths(_paths(out.raw)), bench.lengths(_paths(out.short))
+    assert np.all(short_len <= raw_len + 1e-3)
+    assert np.all(out.raw.length[~out.success] == 1)
+    assert np.all(out.counters.checks <= CFG_C.max_checks + CFG_C.path_capacity)
+
+
+def test_connect_batch_equals_per_query_results():
+    # Same trees, counters and path lengths; the interpolated node coordinates may differ by
+    # an ulp between the one-query and the batch programs (XLA's rounding choices differ).
+    pb = _problem("office")
+    out = _run_c("office")
+    key = jax.random.key(3)
+    for i in (0, 6):
+        one = _one(jnp.asarray(pb["start"], jnp.float32), jnp.asarray(pb["goal"], jnp.float32),
+                   _view(pb), jax.random.fold_in(key, i), CFG_C)
+        for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(out),
+                        strict=True):
+            if np.issubdtype(b.dtype, np.floating):
+                np.testing.assert_allclose(np.asarray(a), b[i], rtol=4e-7, atol=0)
+            else:
+                np.testing.assert_array_equal(np.asarray(a), b[i])
+    assert len({int(n) for n in out.counters.nn}) > 1  # the keys differ per query
+
+
+def test_connect_blocked_goal_fails_cleanly():
+    pb = _problem("office")
+    s, _ = _ends(pb)
+    out = _run_c("office", blocked=True)
+    assert not out.success.any()
+    assert np.all(out.raw.length == 1) and np.all(out.short.length == 1)
+    np.testing.assert_array_equal(out.raw.points[:, 0], s)
+    assert np.all(out.counters.checks <= CFG_C.max_checks)
+    assert np.all(np.isfinite(out.short.points))
+
+
+def test_connect_config_is_checked():
+    with pytest.raises(ValueError, match="algorithm"):
+        query.QueryConfig(algorithm="rrt*")

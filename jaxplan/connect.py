@@ -1,0 +1,257 @@
+"""RRT-Connect (Kuffner & LaValle, ICRA 2000) for one-shot queries, like OMPL's RRTConnect.
+
+Two trees, rooted at the start (tree 0) and at the goal (tree 1). Iteration ``i`` uses
+``fold_in(key, i)`` and tree ``A = i % 2`` (the trees swap every iteration, as in OMPL):
+
+1. sample ``q`` uniformly in the map's rectangle (with probability ``goal_bias`` the root of
+   tree B instead; OMPL's RRTConnect has no goal bias, hence the default 0);
+2. EXTEND A toward ``q``: from A's nearest node a step of at most ``range`` toward ``q``; one
+   exact segment test; blocked means TRAPPED (no node), as OMPL's ``growTree``;
+3. if A advanced to ``q_new``: CONNECT B toward ``q_new``. OMPL repeats range-limited EXTENDs
+   until one is blocked or reaches ``q_new``; here one first-contact test of the whole segment
+   from B's nearest node gives the same outcome: REACHED (the trees share ``q_new``), or the
+   last of OMPL's ``range`` steps before the contact is added as one node (OMPL's chain of
+   collinear intermediate nodes is skipped; nothing is added when not even one step fits).
+
+The path is A's branch to the shared node then B's (``rrt.extract_path``), shortcut by the
+caller. ``range`` defaults to OMPL's: 0.2 x the diagonal of the map's rectangle.
+
+All functions are for one query (vmap at the edge). The state keeps both trees in one pool
+of ``cfg.capacity`` rows (struct of arrays: x, y, parent, tree membership), so the trees share
+the room (the goal tree is often much smaller), the nearest node of one tree is one masked
+integer min reduction over the pool (:func:`nearest_in`: no argmin, no second pass), and
+nodes are added with one-element scatters (no select over whole trees). Measured on office
+at 256 lanes (``vmap(iteration)``, same run): 4.5-5.1 us per lane-iteration with two
+per-tree buffers of 256 rows and a two-pass nearest search, 1.8 us with the pool of 512.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxplan import collision, rrt
+from jaxplan.collision import segment as seg
+from jaxplan.path import Path
+from jaxplan.validity import View
+
+
+@dataclasses.dataclass(frozen=True)
+class ConnectConfig:
+    """Static configuration of RRT-Connect (hashable)."""
+
+    capacity: int = 512  # nodes in both trees together (one pool)
+    goal_bias: float = 0.0  # probability the sample is tree B's root (OMPL: none)
+    range_fraction: float = 0.2  # EXTEND step = this x the map's diagonal (OMPL's default)
+    path_capacity: int = 128  # capacity of the extracted raw path
+
+
+class State(NamedTuple):
+    """Both trees of one query in one pool of ``M = cfg.capacity`` rows: row 0 is the start
+    (tree 0's root), row 1 the goal (tree 1's root), later rows are added in order."""
+
+    x: chex.Array  # (M,) node x; unused rows are stale
+    y: chex.Array  # (M,) node y
+    parent: chex.Array  # (M,) int32 parent row, -1 for the roots
+    tree: chex.Array  # (M,) bool: the row belongs to tree 1 (the goal tree)
+    count: chex.Array  # () int32 rows in use (>= 2)
+    connected: chex.Array  # () bool
+    bridge: chex.Array  # (2,) int32 rows of the shared node in tree 0 and tree 1 (-1 until then)
+    checks: chex.Array  # () int32 collision checks so far
+    nn: chex.Array  # () int32 nearest-neighbour lookups so far
+    i: chex.Array  # () int32 iterations done
+    key: chex.Array  # the query's key
+
+
+def _roots(start: chex.Array, goal: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """``(bridge (2,), connected ())`` of two fresh trees: rows (0, 1) when start == goal."""
+    same = jnp.all(start == goal)
+    return jnp.where(same, jnp.array([0, 1], jnp.int32), jnp.full((2,), -1, jnp.int32)), same
+
+
+def init(start: chex.Array, goal: chex.Array, key: chex.Array, cfg: ConnectConfig) -> State:
+    """One-node trees at ``start (2,)`` and ``goal (2,)`` (connected when they coincide)."""
+    chex.assert_shape([start, goal], (2,))
+    m = cfg.capacity
+    if m < 4:
+        raise ValueError(f"capacity must be >= 4, got {m}")
+    goal = jnp.asarray(goal, start.dtype)
+    bridge, same = _roots(start, goal)
+    row = jnp.arange(m)
+    z = jnp.zeros((), jnp.int32)
+    return State(jnp.where(row == 1, goal[0], start[0]), jnp.where(row == 1, goal[1], start[1]),
+                 jnp.full((m,), -1, jnp.int32), row == 1, jnp.full((), 2, jnp.int32), same,
+                 bridge, z, z, z, key)
+
+
+def reset(st: State, start: chex.Array, goal: chex.Array, key: chex.Array, do: chex.Array,
+          cfg: ConnectConfig) -> State:
+    """``init(start, goal, key)`` where ``do`` (traced bool), else ``st``; O(1) writes (rows
+    past ``count`` are left stale: nothing reads them)."""
+    m = cfg.capacity
+    at = jnp.where(do, jnp.array([0, 1]), m)  # m: dropped
+    goal = jnp.asarray(goal, start.dtype)
+    bridge, same = _roots(start, goal)
+    w = lambda a, b: jnp.where(do, a, b)  # noqa: E731
+    kd = w(jax.random.key_data(key), jax.random.key_data(st.key))
+    z = jnp.zeros((), jnp.int32)
+    return State(st.x.at[at].set(jnp.stack([start[0], goal[0]]), mode="drop"),
+                 st.y.at[at].set(jnp.stack([start[1], goal[1]]), mode="drop"),
+                 st.parent.at[at].set(-1, mode="drop"),
+                 st.tree.at[at].set(jnp.array([False, True]), mode="drop"),
+                 w(2, st.count).astype(jnp.int32), w(same, st.connected), w(bridge, st.bridge),
+                 w(z, st.checks), w(z, st.nn), w(z, st.i), jax.random.wrap_key_data(kd))
+
+
+def active(st: State, cfg: ConnectConfig, max_checks: int) -> chex.Array:
+    """``()`` bool: not connected, room for two more nodes, budget for one more iteration."""
+    return (~st.connected & (st.count + 2 <= cfg.capacity) & (st.checks + 2 <= max_checks)
+            & (st.i < max_checks))
+
+
+def nearest_in(st: State, in_b: chex.Array, q: chex.Array) -> chex.Array:
+    """Row ``() int32`` of the node of tree ``in_b`` (() bool: tree 1) nearest to ``q (2,)``.
+
+    One masked min reduction over the pool: the squared distance's bits (non-negative
+    floats order as their int32 bits) with the low ``ceil(log2 M)`` bits replaced by the row,
+    so the minimum also names its row (no argmin, no second pass). Distances that differ
+    only in those low bits (relative 2^-(23 - log2 M)) tie, and the lowest row wins.
+    """
+    m = st.x.shape[0]
+    bits = max(1, (m - 1).bit_length())
+    row = jnp.arange(m, dtype=jnp.int32)
+    d2 = jnp.square(st.x - q[0]) + jnp.square(st.y - q[1])
+    key = (jax.lax.bitcast_convert_type(d2, jnp.int32) >> bits << bits) | row
+    key = jnp.where((row < st.count) & (st.tree == in_b), key, jnp.iinfo(jnp.int32).max)
+    return jnp.min(key) & ((1 << bits) - 1)
+
+
+def segment_free(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
+    """``()`` bool: one exact-or-conservative check of ``a -> b (2,)`` (EXTEND's test)."""
+    return ~collision.segment_hits_any_set(a, b, view.boxes)
+
+
+def contact(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
+    """``()`` fraction of ``a -> b`` before the first contact (CONNECT's test)."""
+    return first_contact(a, b, view.boxes)
+
+
+def first_contact(p0: chex.Array, p1: chex.Array, bs: collision.BoxSet) -> chex.Array:
+    """``()`` fraction of ``p0 -> p1`` before its first contact with ``bs`` (1 when free).
+
+    ``collision.segment_first_contact_set``'s ``t`` (the same conservative hit flags; for more
+    than 64 boxes through the sign-selected form, same flags, faster on long sets), with one
+    min reduction instead of an argmin and a gather, and the two divisions per box replaced
+    by products with the direction's reciprocals: one more rounding, far inside the 8-ulp
+    rounding-down of ``t``. Measured on map 800 (404 boxes), 64 lanes, same run: 3.45 us per
+    lane-iteration with the argmin form, 2.5 with the min, 2.2-2.3 with both changes.
+    """
+    hit_set = seg._segment_hits_set_signed if bs.lox.shape[0] > 64 else seg.segment_hits_set
+    hits = hit_set(p0, p1, bs)
+    d = p1 - p0
+    near_x = jnp.where(d[0] > 0, bs.lox, bs.hix)
+    near_y = jnp.where(d[1] > 0, bs.loy, bs.hiy)
+    rx = 1.0 / jnp.where(d[0] == 0, 1.0, d[0])
+    ry = 1.0 / jnp.where(d[1] == 0, 1.0, d[1])
+    tx = jnp.where(d[0] == 0, -1.0, (near_x - p0[0]) * rx)
+    ty = jnp.where(d[1] == 0, -1.0, (near_y - p0[1]) * ry)
+    t = jnp.maximum(tx, ty)
+    eps = jnp.finfo(t.dtype).eps
+    t = jnp.clip(t - 8.0 * eps * (1.0 + jnp.abs(t)), 0.0, 1.0)
+    return jnp.minimum(jnp.min(jnp.where(hits, t, 2.0)), 1.0).astype(p0.dtype)
+
+
+def step_range(view: View, cfg: ConnectConfig) -> chex.Array:
+    """``()`` the EXTEND step: ``range_fraction`` x the diagonal of the map's rectangle."""
+    return cfg.range_fraction * jnp.sqrt(jnp.sum(jnp.square(view.bounds)))
+
+
+def iteration(st: State, view: View, cfg: ConnectConfig, max_checks: int,
+              gate: chex.Array | None = None) -> State:
+    """One RRT-Connect iteration (module docstring); a no-op once inactive or unless ``gate``.
+
+    Trees are written only where a node is added (one-element scatters), so batch loops
+    over lanes can gate iterations for free.
+    """
+    m = cfg.capacity
+    live = active(st, cfg, max_checks)
+    if gate is not None:
+        live = live & gate
+    dtype = st.x.dtype
+    a_is1 = st.i % 2 == 1  # tree A is tree 1 (the goal tree) on odd iterations
+    rng = step_range(view, cfg).astype(dtype)
+
+    k_bias, k_uni = jax.random.split(jax.random.fold_in(st.key, st.i))
+    q = jax.random.uniform(k_uni, (2,), dtype) * view.bounds
+    root_b = jnp.where(a_is1, jnp.stack([st.x[0], st.y[0]]), jnp.stack([st.x[1], st.y[1]]))
+    q = jnp.where(jax.random.uniform(k_bias, ()) < cfg.goal_bias, root_b, q)
+
+    # EXTEND A toward q (at most one range step; blocked: trapped).
+    ia = nearest_in(st, a_is1, q)
+    pa = jnp.stack([st.x[ia], st.y[ia]])
+    d = q - pa
+    dist = jnp.sqrt(jnp.sum(jnp.square(d)))
+    scale = jnp.minimum(1.0, rng / jnp.where(dist > 0, dist, 1.0))
+    qa = jnp.where(dist <= rng, q, jnp.clip(pa + scale * d, 0.0, view.bounds))
+    test_a = live & (dist > 0)
+    add_a = test_a & segment_free(view, pa, qa)
+
+    # CONNECT B toward qa: one first-contact test of the whole segment.
+    ib = nearest_in(st, ~a_is1, qa)
+    pb = jnp.stack([st.x[ib], st.y[ib]])
+    e = qa - pb
+    ln = jnp.sqrt(jnp.sum(jnp.square(e)))
+    t = contact(view, pb, qa)
+    reached = t >= 1.0
+    # Blocked: OMPL's last whole range step before the contact (backed off by a few ulps).
+    margin = 64.0 * jnp.finfo(dtype).eps * (jnp.max(view.bounds) + ln)
+    steps = jnp.floor(jnp.maximum(t * ln - margin, 0.0) / rng)
+    s = jnp.where(reached, 1.0, jnp.minimum(steps * rng / jnp.where(ln > 0, ln, 1.0), 1.0))
+    qb = jnp.where(reached, qa, pb + s * e)
+    add_b = add_a & (ln > 0) & (reached | (steps >= 1))
+
+    # Writes: A's node at row count, B's after it (row m: dropped). Room for both: active.
+    row_a = st.count
+    row_b = st.count + add_a.astype(jnp.int32)
+    at = jnp.stack([jnp.where(add_a, row_a, m), jnp.where(add_b, row_b, m)])
+    x = st.x.at[at].set(jnp.stack([qa[0], qb[0]]), mode="drop")
+    y = st.y.at[at].set(jnp.stack([qa[1], qb[1]]), mode="drop")
+    parent = st.parent.at[at].set(jnp.stack([ia, ib]), mode="drop")
+    tree = st.tree.at[at].set(jnp.stack([a_is1, ~a_is1]), mode="drop")
+    count = row_b + add_b.astype(jnp.int32)
+
+    met = add_a & reached
+    shared_b = jnp.where(ln > 0, row_b, ib)  # qa coincides with B's nearest node: no new node
+    bridge = jnp.where(a_is1, jnp.stack([shared_b, row_a]), jnp.stack([row_a, shared_b]))
+    bridge = jnp.where(met, bridge, st.bridge)
+    checks = st.checks + test_a.astype(jnp.int32) + (add_a & (ln > 0)).astype(jnp.int32)
+    nn = st.nn + live.astype(jnp.int32) + add_a.astype(jnp.int32)
+    return State(x, y, parent, tree, count, st.connected | met, bridge.astype(jnp.int32),
+                 checks, nn, st.i + live.astype(jnp.int32), st.key)
+
+
+def as_birrt(st: State) -> rrt.BiRRT:
+    """The trees as :class:`jaxplan.rrt.BiRRT` (for ``rrt.extract_path``): both views hold
+    the whole pool (parents are pool rows); the goal tree's node 0 is set to the goal."""
+    nodes = jnp.stack([st.x, st.y], -1)
+    return rrt.BiRRT(rrt.Tree(nodes, st.parent, st.count),
+                     rrt.Tree(nodes.at[0].set(nodes[1]), st.parent, st.count),
+                     st.connected, st.bridge)
+
+
+def extract(st: State, cfg: ConnectConfig) -> tuple[Path, chex.Array]:
+    """``(path (P, 2), ok)``: start -> shared node -> goal, or the start alone on failure."""
+    return rrt.extract_path(as_birrt(st), rrt.RRTConfig(path_capacity=cfg.path_capacity))
+
+
+def grow(start: chex.Array, goal: chex.Array, view: View, key: chex.Array, cfg: ConnectConfig,
+         max_checks: int) -> State:
+    """Iterate :func:`iteration` from :func:`init` until inactive (one query)."""
+    chex.assert_shape([start, goal], (2,))
+    st = init(start, goal, key, cfg)
+    return jax.lax.while_loop(lambda s: active(s, cfg, max_checks),
+                              lambda s: iteration(s, view, cfg, max_checks), st)
