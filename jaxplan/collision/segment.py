@@ -74,16 +74,15 @@ def prepare_boxes(boxes: chex.Array, mask: chex.Array | None = None) -> BoxSet:
     return BoxSet(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1], mag)
 
 
-def segment_hits_set(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
-    """Per-box hit flags ``(B,)`` of one segment ``p0, p1: (2,)`` against a prepared set."""
-    chex.assert_shape([p0, p1], (2,))
-    # Separating axes x and y: exact comparisons of the bounding boxes.
+def _axes(p0: chex.Array, p1: chex.Array, bs: BoxSet):
+    """What both forms of the hit test share: the bounding-box flags ``(B,)`` (separating axes
+    x and y, exact comparisons) and the segment's normal axis. With ``u = d / |d|_max`` the
+    line function is ``f(x, y) = ux * y - uy * x - k``; a box lies on one side iff its four
+    corners share a strict sign (max over corners < 0 or min over corners > 0), up to ``tol``.
+    Returns ``(hit, u, k, tol)``."""
     smin = jnp.minimum(p0, p1)
     smax = jnp.maximum(p0, p1)
     hit = (smin[0] <= bs.hix) & (smax[0] >= bs.lox) & (smin[1] <= bs.hiy) & (smax[1] >= bs.loy)
-    # Separating axis: the segment's normal. With u = d / |d|_max the line function is
-    # f(x, y) = ux * y - uy * x - k; the box lies on one side iff its four corners share a
-    # strict sign, i.e. max over corners < 0 or min over corners > 0.
     d = p1 - p0
     m = jnp.max(jnp.abs(d))
     u = d / jnp.where(m > 0, m, 1.0)
@@ -91,6 +90,13 @@ def segment_hits_set(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
     seg_mag = jnp.maximum(jnp.max(jnp.abs(p0)), jnp.max(jnp.abs(p1)))
     eps = jnp.finfo(p0.dtype).eps
     tol = _ERR_ULPS * eps * (seg_mag + bs.mag) + 4.0 * jnp.finfo(p0.dtype).tiny
+    return hit, u, k, tol
+
+
+def segment_hits_set(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
+    """Per-box hit flags ``(B,)`` of one segment ``p0, p1: (2,)`` against a prepared set."""
+    chex.assert_shape([p0, p1], (2,))
+    hit, u, k, tol = _axes(p0, p1, bs)
     a, b = u[0] * bs.loy, u[0] * bs.hiy
     c, e = u[1] * bs.lox, u[1] * bs.hix
     f_max = jnp.maximum(a, b) - jnp.minimum(c, e)
@@ -108,16 +114,7 @@ def _segment_hits_set_signed(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex
     per-segment condition; faster on CPU for long box sets (``scripts/bench.py collision``),
     slower for a scan of one or two chunks.
     """
-    smin = jnp.minimum(p0, p1)
-    smax = jnp.maximum(p0, p1)
-    hit = (smin[0] <= bs.hix) & (smax[0] >= bs.lox) & (smin[1] <= bs.hiy) & (smax[1] >= bs.loy)
-    d = p1 - p0
-    m = jnp.max(jnp.abs(d))
-    u = d / jnp.where(m > 0, m, 1.0)
-    k = u[0] * p0[1] - u[1] * p0[0]
-    seg_mag = jnp.maximum(jnp.max(jnp.abs(p0)), jnp.max(jnp.abs(p1)))
-    eps = jnp.finfo(p0.dtype).eps
-    tol = _ERR_ULPS * eps * (seg_mag + bs.mag) + 4.0 * jnp.finfo(p0.dtype).tiny
+    hit, u, k, tol = _axes(p0, p1, bs)
     px, py = u[0] >= 0, u[1] >= 0
     f_max = u[0] * jnp.where(px, bs.hiy, bs.loy) - u[1] * jnp.where(py, bs.lox, bs.hix)
     f_min = u[0] * jnp.where(px, bs.loy, bs.hiy) - u[1] * jnp.where(py, bs.hix, bs.lox)
