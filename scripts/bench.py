@@ -625,6 +625,8 @@ def rrt_section(path: str) -> dict:
     """A section from ``scripts/bench_rrt.py --json`` output: a list of row dicts, or a dict
     with ``rows`` (and optional ``title``, ``command``, ``notes``)."""
     got = json.loads(Path(path).read_text())
+    if isinstance(got, dict) and "maps" in got:  # bench_rrt.py's own format
+        return _rrt_maps_section(path, got)
     meta = got if isinstance(got, dict) else {}
     rows = got.get("rows", []) if isinstance(got, dict) else got
     if isinstance(rows, dict):
@@ -635,6 +637,34 @@ def rrt_section(path: str) -> dict:
     return section(meta.get("title", "RRT (scripts/bench_rrt.py)"),
                    meta.get("command", f"python scripts/bench_rrt.py --json > {path}"),
                    table, meta.get("notes", ""), got)
+
+
+RRT_COLUMNS = ("map", "tool", "batch", "plans/s", "vs OMPL (exact MV)", "success",
+               "raw length", "short length", "clip raw / short", "checks/plan")
+
+
+def _rrt_maps_section(path: str, got: dict) -> dict:
+    """``bench_rrt.py --json``'s ``{"meta", "maps": {map: {"problem", "rows"}}}``: one table,
+    every plans/s beside OMPL's with its exact Python motion validator on the same map."""
+    rows = []
+    for name, m in got["maps"].items():
+        base = next((r["plans_per_s"] for r in m["rows"] if "exact" in r["tool"]), None)
+        for r in m["rows"]:
+            ratio = f"{r['plans_per_s'] / base:.1f}x" if base else "-"
+            rows.append([name, r["tool"], str(r["batch"]), f"{r['plans_per_s']:.0f}", ratio,
+                         f"{r['success']:.3f}", f"{r['raw_length']:.0f}",
+                         f"{r['short_length']:.0f}",
+                         f"{r['clip_raw']:.2f} / {r['clip_short']:.2f}",
+                         f"{r['checks']:.0f}"])
+    notes = ("Same start, goal and inflated float32 boxes for both tools; jaxplan's plans/s "
+             "include shortcutting (`path.post_process`), OMPL's only `solve()`; clip = the "
+             "fraction of returned paths that meet an obstacle under an exact float64 recheck "
+             "(closed boxes, no tolerance). Targets: >= 10x OMPL at batch 1024, goal 13,000 "
+             "plans/s. Configuration: " + json.dumps(got.get("meta", {}).get("jaxplan_config",
+                                                                              "")))
+    return section("RRT queries against OMPL (scripts/bench_rrt.py)",
+                   f"python scripts/bench_rrt.py --json {path}",
+                   md_table(list(RRT_COLUMNS), rows), notes, got)
 
 
 def write_docs(sections: list[dict], mach: dict, command: str, wall: float,
