@@ -86,7 +86,7 @@ class Runner:
         t = time.perf_counter()
         keys = trial_keys(0, np.arange(batch))
         if self.per_slot_params:  # any rows will do: nothing runs
-            params = _rows(params, np.zeros(batch, int))
+            params = take_rows(params, np.zeros(batch, int))
         state = self._init(wp, params, keys)
         state = state._replace(done=jnp.ones_like(state.done))  # every slot finished: no work
         jax.block_until_ready(self._run(wp, params, state, keys))
@@ -133,7 +133,7 @@ class Runner:
             init, run = self._per_device(placement.mesh)
         slot_keys = keys[:size] if placement is None else jax.device_put(keys[:size], placement)
         every = params
-        params = _rows(every, slot_pos) if self.per_slot_params else every
+        params = take_rows(every, slot_pos) if self.per_slot_params else every
         pending = list(range(size, n))
         state = init(wp, params, slot_keys)
         out = {} if out is None else out
@@ -157,7 +157,7 @@ class Runner:
                 slot_pos[free] = take
                 slot_keys = slot_keys.at[free].set(keys[np.asarray(take)])
                 if self.per_slot_params:
-                    params = _rows(every, slot_pos)
+                    params = take_rows(every, slot_pos)
                 fresh = init(wp, params, slot_keys)
                 refill = np.zeros(size, bool)
                 refill[free] = True
@@ -172,7 +172,7 @@ class Runner:
                 state = jax.tree.map(lambda a, take=take: a[take], state)
                 slot_keys, slot_ids, slot_pos = slot_keys[take], slot_ids[take], slot_pos[take]
                 if self.per_slot_params:
-                    params = _rows(every, slot_pos)
+                    params = take_rows(every, slot_pos)
                 live = np.concatenate([np.ones(n_live, bool), np.zeros(len(pad), bool)])
         return out
 
@@ -189,7 +189,7 @@ def _placement(devices, size: int):
     return jax.sharding.SingleDeviceSharding(devices[0])
 
 
-def _rows(tree, rows: np.ndarray):
+def take_rows(tree, rows: np.ndarray):
     """Rows ``rows`` of every leaf of a batched pytree."""
     return jax.tree.map(lambda a: jnp.asarray(a)[rows], tree)
 
@@ -274,9 +274,9 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
                                                                        strict=True)]:
                     f.result()
     except KeyboardInterrupt:
-        raise Interrupted([_record(i, seed, records[int(i)]) for i in ids
+        raise Interrupted([trial_record(i, seed, records[int(i)]) for i in ids
                            if int(i) in records]) from None
-    return [_record(i, seed, records[int(i)]) for i in ids]
+    return [trial_record(i, seed, records[int(i)]) for i in ids]
 
 
 class Interrupted(KeyboardInterrupt):
@@ -287,7 +287,7 @@ class Interrupted(KeyboardInterrupt):
         self.records = records
 
 
-def _record(trial: int, seed: int, r: dict) -> dict:
+def trial_record(trial: int, seed: int, r: dict) -> dict:
     return dict(trial=int(trial), seed=int(seed), success=bool(r["success"]),
                 time_s=float(r["time_s"]), collision_checks=int(r["collision_checks"]),
                 nn_lookups=int(r["nn_lookups"]), contacts=int(r["contacts"]),

@@ -77,9 +77,16 @@ def _paths(p):
 
 @pytest.mark.parametrize("name", ["office", "800"])
 def test_paths_are_free_under_float64_recheck_and_join_start_to_goal(name):
-    pb = _problem(name)
     out = _run(name)
     assert out.success.any()  # the budget solves some queries on both maps
+    _assert_free_joined_paths(out, _problem(name))
+    assert np.all(out.short.length <= out.raw.length)
+
+
+def _assert_free_joined_paths(out, pb, distinct: bool = False) -> None:
+    """Successful raw and short paths: free under the float64 recheck, start to goal, inside
+    the map (``distinct``: no two consecutive points equal); shortcutting never lengthens;
+    a failed query returns the start alone."""
     for p in (out.raw, out.short):
         ok_paths = [pts for pts, k in zip(_paths(p), out.success, strict=True) if k]
         assert not bench.paths_clip(ok_paths, pb["boxes"]).any()
@@ -87,10 +94,10 @@ def test_paths_are_free_under_float64_recheck_and_join_start_to_goal(name):
             np.testing.assert_array_equal(pts[0], pb["start"])
             np.testing.assert_array_equal(pts[-1], pb["goal"])
             assert np.all((pts >= 0) & (pts <= pb["bounds"]))
+            if distinct:
+                assert np.all(np.any(np.diff(pts, axis=0) != 0, axis=1))
     raw_len, short_len = bench.lengths(_paths(out.raw)), bench.lengths(_paths(out.short))
-    assert np.all(short_len <= raw_len + 1e-3)  # shortcutting never lengthens
-    assert np.all(out.short.length <= out.raw.length)
-    # Failed queries: the start alone.
+    assert np.all(short_len <= raw_len + 1e-3)
     assert np.all(out.raw.length[~out.success] == 1)
 
 
@@ -163,21 +170,9 @@ def _run_c(name, blocked=False):
 
 @pytest.mark.parametrize("name", ["office", "800"])
 def test_connect_paths_are_free_under_float64_recheck(name):
-    pb = _problem(name)
     out = _run_c(name)
     assert out.success.any()  # the small budget solves some queries on both maps
-    for p in (out.raw, out.short):
-        ok_paths = [pts for pts, k in zip(_paths(p), out.success, strict=True) if k]
-        assert not bench.paths_clip(ok_paths, pb["boxes"]).any()
-        for pts in ok_paths:
-            np.testing.assert_array_equal(pts[0], pb["start"])
-            np.testing.assert_array_equal(pts[-1], pb["goal"])
-            assert np.all((pts >= 0) & (pts <= pb["bounds"]))
-            # Consecutive points differ (no duplicated nodes on the path).
-            assert np.all(np.any(np.diff(pts, axis=0) != 0, axis=1))
-    raw_len, short_len = bench.lengths(_paths(out.raw)), bench.lengths(_paths(out.short))
-    assert np.all(short_len <= raw_len + 1e-3)
-    assert np.all(out.raw.length[~out.success] == 1)
+    _assert_free_joined_paths(out, _problem(name), distinct=True)
     assert np.all(out.counters.checks <= CFG_C.max_checks + CFG_C.path_capacity)
 
 

@@ -164,7 +164,7 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
         values = spec.values if traced else spec.values[:1]
         every = stacked_params(spec.planner, spec.param if traced else None, values,
                                spec.trials)
-        params = experiment._rows(every, rows if traced else np.zeros(len(rows), int))
+        params = experiment.take_rows(every, rows if traced else np.zeros(len(rows), int))
         runner.run(wp, params, keys, rows, report, batch=min(batch, len(rows)), compact=False,
                    out=done)
     else:
@@ -183,7 +183,7 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
         _threads(one, len(rows), workers)
     for i in rows:  # raw results -> trial records
         if int(i) in done and "trial" not in done[int(i)]:
-            done[int(i)] = experiment._record(items[i][1], spec.seed, done[int(i)])
+            done[int(i)] = experiment.trial_record(items[i][1], spec.seed, done[int(i)])
 
 
 def _threads(fn, n: int, workers: int | None) -> None:
@@ -208,7 +208,7 @@ def records_by_value(spec: SweepSpec, done: dict[int, dict]) -> list[list[dict]]
     items = spec.items()
     def rec(i):
         r = done[i]
-        return r if "trial" in r else experiment._record(items[i][1], spec.seed, r)
+        return r if "trial" in r else experiment.trial_record(items[i][1], spec.seed, r)
     return [[rec(v * spec.trials + t) for t in range(spec.trials)]
             for v in range(len(spec.values))]
 
