@@ -3,6 +3,8 @@
 * the sign-picked segment test (used for box sets of more than two scan chunks) gives the same
   flags as the min/max one, on random, integer-grid (exact touches), axis-parallel and
   zero-length segments, with padding;
+* the one-division direction in ``segment._axes`` equals ``d / max(|dx|, |dy|)`` bit for bit
+  (ties, zeros and signed zeros included), in float32 and float64;
 * ``docs/benchmarks.md`` is written from sections, with the machine line and an RRT section
   read from ``scripts/bench_rrt.py --json`` output.
 """
@@ -16,6 +18,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxplan.collision import segment as S
 
@@ -27,6 +30,30 @@ def _bench():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_one_division_direction_equals_two_divisions(dtype):
+    rng = np.random.default_rng(1)
+    n = 20000
+    d = rng.normal(0, 50, (n, 2))
+    d[:2000, 1] = d[:2000, 0]  # |dx| == |dy|
+    d[2000:3000, 1] = -d[2000:3000, 0]
+    d[3000:4000, 0] = 0.0  # vertical
+    d[4000:5000, 1] = -0.0  # horizontal, negative zero
+    d[5000:5100] = 0.0  # points
+    d[5100:5200] = -0.0
+    d[5200:6000] *= 1e-30  # tiny
+    d[6000:7000] *= 1e30 if dtype == np.float64 else 1e3
+    p0 = rng.uniform(-800, 800, (n, 2)).astype(dtype)
+    p1 = (p0 + d).astype(dtype)
+    bs = S.prepare_boxes(jnp.zeros((1, 4), dtype))
+    with jax.enable_x64(dtype == np.float64):
+        got = jax.jit(jax.vmap(lambda a, b: S._axes(a, b, bs)[1:3]))(p0, p1)
+    dd = (p1 - p0).astype(dtype)
+    m = np.max(np.abs(dd), 1, keepdims=True)
+    want = dd / np.where(m > 0, m, dtype(1))
+    np.testing.assert_array_equal(np.stack([np.asarray(g) for g in got], 1), want)
 
 
 def test_signed_segment_test_matches_min_max_form():

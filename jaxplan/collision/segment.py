@@ -79,26 +79,38 @@ def _axes(p0: chex.Array, p1: chex.Array, bs: BoxSet):
     x and y, exact comparisons) and the segment's normal axis. With ``u = d / |d|_max`` the
     line function is ``f(x, y) = ux * y - uy * x - k``; a box lies on one side iff its four
     corners share a strict sign (max over corners < 0 or min over corners > 0), up to ``tol``.
-    Returns ``(hit, u, k, tol)``."""
-    smin = jnp.minimum(p0, p1)
-    smax = jnp.maximum(p0, p1)
-    hit = (smin[0] <= bs.hix) & (smax[0] >= bs.lox) & (smin[1] <= bs.hiy) & (smax[1] >= bs.loy)
-    d = p1 - p0
-    m = jnp.max(jnp.abs(d))
-    u = d / jnp.where(m > 0, m, 1.0)
-    k = u[0] * p0[1] - u[1] * p0[0]
-    seg_mag = jnp.maximum(jnp.max(jnp.abs(p0)), jnp.max(jnp.abs(p1)))
+    Returns ``(hit, ux, uy, k, tol)``.
+
+    Written on the scalar coordinates, not on ``(2,)`` vectors: under ``vmap`` over segments
+    every per-segment quantity is then an elementwise op on ``(S,)`` columns, which XLA fuses
+    into one pass, where reductions over the ``(S, 2)`` axis cost a pass each (1.5x on the
+    whole kernel at 100k x 64, ``scripts/bench.py collision``). The values are the same."""
+    x0, y0, x1, y1 = p0[0], p0[1], p1[0], p1[1]
+    hit = ((jnp.minimum(x0, x1) <= bs.hix) & (jnp.maximum(x0, x1) >= bs.lox)
+           & (jnp.minimum(y0, y1) <= bs.hiy) & (jnp.maximum(y0, y1) >= bs.loy))
+    dx, dy = x1 - x0, y1 - y0
+    # u = d / max(|dx|, |dy|) with one division: the larger component's quotient is exactly
+    # sign(d) (and 0 for a point, where m = 1), so only the other one is divided.
+    ax, ay = jnp.abs(dx), jnp.abs(dy)
+    xmaj = ax >= ay
+    m = jnp.maximum(ax, ay)
+    r = jnp.where(xmaj, dy, dx) / jnp.where(m > 0, m, 1.0)
+    ux = jnp.where(xmaj, jnp.sign(dx), r)
+    uy = jnp.where(xmaj, r, jnp.sign(dy))
+    k = ux * y0 - uy * x0
+    seg_mag = jnp.maximum(jnp.maximum(jnp.abs(x0), jnp.abs(y0)),
+                          jnp.maximum(jnp.abs(x1), jnp.abs(y1)))
     eps = jnp.finfo(p0.dtype).eps
     tol = _ERR_ULPS * eps * (seg_mag + bs.mag) + 4.0 * jnp.finfo(p0.dtype).tiny
-    return hit, u, k, tol
+    return hit, ux, uy, k, tol
 
 
 def segment_hits_set(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
     """Per-box hit flags ``(B,)`` of one segment ``p0, p1: (2,)`` against a prepared set."""
     chex.assert_shape([p0, p1], (2,))
-    hit, u, k, tol = _axes(p0, p1, bs)
-    a, b = u[0] * bs.loy, u[0] * bs.hiy
-    c, e = u[1] * bs.lox, u[1] * bs.hix
+    hit, ux, uy, k, tol = _axes(p0, p1, bs)
+    a, b = ux * bs.loy, ux * bs.hiy
+    c, e = uy * bs.lox, uy * bs.hix
     f_max = jnp.maximum(a, b) - jnp.minimum(c, e)
     f_min = jnp.minimum(a, b) - jnp.maximum(c, e)
     return hit & (f_max >= k - tol) & (f_min <= k + tol)
@@ -114,10 +126,10 @@ def _segment_hits_set_signed(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex
     per-segment condition; faster on CPU for long box sets (``scripts/bench.py collision``),
     slower for a scan of one or two chunks.
     """
-    hit, u, k, tol = _axes(p0, p1, bs)
-    px, py = u[0] >= 0, u[1] >= 0
-    f_max = u[0] * jnp.where(px, bs.hiy, bs.loy) - u[1] * jnp.where(py, bs.lox, bs.hix)
-    f_min = u[0] * jnp.where(px, bs.loy, bs.hiy) - u[1] * jnp.where(py, bs.hix, bs.lox)
+    hit, ux, uy, k, tol = _axes(p0, p1, bs)
+    px, py = ux >= 0, uy >= 0
+    f_max = ux * jnp.where(px, bs.hiy, bs.loy) - uy * jnp.where(py, bs.lox, bs.hix)
+    f_min = ux * jnp.where(px, bs.loy, bs.hiy) - uy * jnp.where(py, bs.hix, bs.lox)
     return hit & (f_max >= k - tol) & (f_min <= k + tol)
 
 
