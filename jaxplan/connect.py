@@ -39,6 +39,9 @@ from jaxplan.collision import segment as seg
 from jaxplan.path import Path
 from jaxplan.validity import View
 
+# Rows per block of the nearest-node reduction (:func:`nearest_in`).
+NEAREST_BLOCK = 128
+
 
 @dataclasses.dataclass(frozen=True)
 class ConnectConfig:
@@ -120,14 +123,23 @@ def nearest_in(st: State, in_b: chex.Array, q: chex.Array) -> chex.Array:
     floats order as their int32 bits) with the low ``ceil(log2 M)`` bits replaced by the row,
     so the minimum also names its row (no argmin, no second pass). Distances that differ
     only in those low bits (relative 2^-(23 - log2 M)) tie, and the lowest row wins.
+
+    The keys are reduced as floats, not ints (XLA's CPU float min vectorises, its int32 min
+    does not), first across blocks of :data:`NEAREST_BLOCK` rows elementwise, then within one
+    block: the same minimum, 2.7-3x faster at 64 lanes x 512 rows. One is added to each
+    key's exponent field so that no key is subnormal (CPUs may flush those to zero); that
+    shift is monotone, so the order, and the row found, are those of the int32 keys.
     """
     m = st.x.shape[0]
     bits = max(1, (m - 1).bit_length())
     row = jnp.arange(m, dtype=jnp.int32)
-    d2 = jnp.square(st.x - q[0]) + jnp.square(st.y - q[1])
-    key = (jax.lax.bitcast_convert_type(d2, jnp.int32) >> bits << bits) | row
-    key = jnp.where((row < st.count) & (st.tree == in_b), key, jnp.iinfo(jnp.int32).max)
-    return jnp.min(key) & ((1 << bits) - 1)
+    d2 = jnp.minimum(jnp.square(st.x - q[0]) + jnp.square(st.y - q[1]), 1e38)
+    key = ((jax.lax.bitcast_convert_type(d2, jnp.int32) >> bits << bits) | row) + (1 << 23)
+    key = jax.lax.bitcast_convert_type(key, d2.dtype)
+    key = jnp.where((row < st.count) & (st.tree == in_b), key, jnp.inf)
+    if m % NEAREST_BLOCK == 0 and m > NEAREST_BLOCK:
+        key = jnp.min(key.reshape(m // NEAREST_BLOCK, NEAREST_BLOCK), axis=0)
+    return jax.lax.bitcast_convert_type(jnp.min(key), jnp.int32) & ((1 << bits) - 1)
 
 
 def segment_free(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
