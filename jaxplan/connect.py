@@ -16,13 +16,15 @@ Two trees, rooted at the start (tree 0) and at the goal (tree 1). Iteration ``i`
 The path is A's branch to the shared node then B's (``rrt.extract_path``), shortcut by the
 caller. ``range`` defaults to OMPL's: 0.2 x the diagonal of the map's rectangle.
 
-All functions are for one query (vmap at the edge). The state keeps both trees in one pool
-of ``cfg.capacity`` rows (struct of arrays: x, y, parent, tree membership), so the trees share
-the room (the goal tree is often much smaller), the nearest node of one tree is one masked
-integer min reduction over the pool (:func:`nearest_in`: no argmin, no second pass), and
-nodes are added with one-element scatters (no select over whole trees). Measured on office
-at 256 lanes (``vmap(iteration)``, same run): 4.5-5.1 us per lane-iteration with two
-per-tree buffers of 256 rows and a two-pass nearest search, 1.8 us with the pool of 512.
+All functions are for one query (vmap at the edge). The state keeps each tree in its own
+``cfg.capacity`` rows (struct of arrays ``x, y, parent`` of shape ``(2, M)``: row ``t`` of the
+leading axis is tree ``t``), and rows a tree does not use hold the coordinate :data:`FAR`, so
+the nearest node of one tree is one min reduction over that tree's rows with no mask
+(:func:`nearest_in`: no argmin, no second pass), and nodes are added with one-element
+scatters (no select over whole trees). Measured on office at 64 lanes (same run), us per
+lane-iteration: 3.1 with one shared 512-row pool and an int32 min, 1.7 with float keys,
+(this layout: see ``docs/benchmarks.md``). Coordinates must stay below ``1e17`` in magnitude
+(``FAR``'s squared distance must exceed every real one).
 """
 
 from __future__ import annotations
@@ -41,27 +43,29 @@ from jaxplan.validity import View
 
 # Rows per block of the nearest-node reduction (:func:`nearest_in`).
 NEAREST_BLOCK = 128
+# Coordinate of the rows a tree does not use (squared distance ~1e36: never the nearest).
+FAR = 1e18
 
 
 @dataclasses.dataclass(frozen=True)
 class ConnectConfig:
     """Static configuration of RRT-Connect (hashable)."""
 
-    capacity: int = 512  # nodes in both trees together (one pool)
+    capacity: int = 512  # nodes per tree
     goal_bias: float = 0.0  # probability the sample is tree B's root (OMPL: none)
     range_fraction: float = 0.2  # EXTEND step = this x the map's diagonal (OMPL's default)
     path_capacity: int = 128  # capacity of the extracted raw path
 
 
 class State(NamedTuple):
-    """Both trees of one query in one pool of ``M = cfg.capacity`` rows: row 0 is the start
-    (tree 0's root), row 1 the goal (tree 1's root), later rows are added in order."""
+    """Both trees of one query, ``M = cfg.capacity`` rows each: tree 0 is rooted at the start,
+    tree 1 at the goal (row 0 of each), later rows are added in order; rows past a tree's
+    count hold :data:`FAR`."""
 
-    x: chex.Array  # (M,) node x; unused rows are stale
-    y: chex.Array  # (M,) node y
-    parent: chex.Array  # (M,) int32 parent row, -1 for the roots
-    tree: chex.Array  # (M,) bool: the row belongs to tree 1 (the goal tree)
-    count: chex.Array  # () int32 rows in use (>= 2)
+    x: chex.Array  # (2, M) node x per tree; FAR past the count
+    y: chex.Array  # (2, M) node y
+    parent: chex.Array  # (2, M) int32 parent row in the same tree, -1 for the roots
+    count: chex.Array  # (2,) int32 rows in use per tree (>= 1)
     connected: chex.Array  # () bool
     bridge: chex.Array  # (2,) int32 rows of the shared node in tree 0 and tree 1 (-1 until then)
     checks: chex.Array  # () int32 collision checks so far
@@ -71,58 +75,65 @@ class State(NamedTuple):
 
 
 def _roots(start: chex.Array, goal: chex.Array) -> tuple[chex.Array, chex.Array]:
-    """``(bridge (2,), connected ())`` of two fresh trees: rows (0, 1) when start == goal."""
+    """``(bridge (2,), connected ())`` of two fresh trees: rows (0, 0) when start == goal."""
     same = jnp.all(start == goal)
-    return jnp.where(same, jnp.array([0, 1], jnp.int32), jnp.full((2,), -1, jnp.int32)), same
+    return jnp.where(same, jnp.zeros((2,), jnp.int32), jnp.full((2,), -1, jnp.int32)), same
+
+
+def _fresh(start: chex.Array, goal: chex.Array, m: int) -> tuple[chex.Array, chex.Array]:
+    """``(x, y)`` of two one-node trees: ``(2, M)``, the roots in row 0, FAR elsewhere."""
+    first = jnp.arange(m) == 0
+    far = jnp.asarray(FAR, start.dtype)
+    x = jnp.where(first, jnp.stack([start[0], goal[0]])[:, None], far)
+    y = jnp.where(first, jnp.stack([start[1], goal[1]])[:, None], far)
+    return x, y
 
 
 def init(start: chex.Array, goal: chex.Array, key: chex.Array, cfg: ConnectConfig) -> State:
     """One-node trees at ``start (2,)`` and ``goal (2,)`` (connected when they coincide)."""
     chex.assert_shape([start, goal], (2,))
     m = cfg.capacity
-    if m < 4:
-        raise ValueError(f"capacity must be >= 4, got {m}")
+    if m < 2:
+        raise ValueError(f"capacity must be >= 2, got {m}")
     goal = jnp.asarray(goal, start.dtype)
     bridge, same = _roots(start, goal)
-    row = jnp.arange(m)
+    x, y = _fresh(start, goal, m)
     z = jnp.zeros((), jnp.int32)
-    return State(jnp.where(row == 1, goal[0], start[0]), jnp.where(row == 1, goal[1], start[1]),
-                 jnp.full((m,), -1, jnp.int32), row == 1, jnp.full((), 2, jnp.int32), same,
+    return State(x, y, jnp.full((2, m), -1, jnp.int32), jnp.ones((2,), jnp.int32), same,
                  bridge, z, z, z, key)
 
 
 def reset(st: State, start: chex.Array, goal: chex.Array, key: chex.Array, do: chex.Array,
           cfg: ConnectConfig) -> State:
-    """``init(start, goal, key)`` where ``do`` (traced bool), else ``st``; O(1) writes (rows
-    past ``count`` are left stale: nothing reads them)."""
-    m = cfg.capacity
-    at = jnp.where(do, jnp.array([0, 1]), m)  # m: dropped
+    """``init(start, goal, key)`` where ``do`` (traced bool), else ``st``. Rewrites the
+    coordinates of both trees (``FAR`` past the roots); parents past the counts are stale
+    (nothing reads them)."""
     goal = jnp.asarray(goal, start.dtype)
     bridge, same = _roots(start, goal)
+    x, y = _fresh(start, goal, cfg.capacity)
     w = lambda a, b: jnp.where(do, a, b)  # noqa: E731
     kd = w(jax.random.key_data(key), jax.random.key_data(st.key))
     z = jnp.zeros((), jnp.int32)
-    return State(st.x.at[at].set(jnp.stack([start[0], goal[0]]), mode="drop"),
-                 st.y.at[at].set(jnp.stack([start[1], goal[1]]), mode="drop"),
-                 st.parent.at[at].set(-1, mode="drop"),
-                 st.tree.at[at].set(jnp.array([False, True]), mode="drop"),
-                 w(2, st.count).astype(jnp.int32), w(same, st.connected), w(bridge, st.bridge),
-                 w(z, st.checks), w(z, st.nn), w(z, st.i), jax.random.wrap_key_data(kd))
+    return State(w(x, st.x), w(y, st.y), st.parent, w(1, st.count).astype(jnp.int32),
+                 w(same, st.connected), w(bridge, st.bridge), w(z, st.checks), w(z, st.nn),
+                 w(z, st.i), jax.random.wrap_key_data(kd))
 
 
 def active(st: State, cfg: ConnectConfig, max_checks: int) -> chex.Array:
-    """``()`` bool: not connected, room for two more nodes, budget for one more iteration."""
-    return (~st.connected & (st.count + 2 <= cfg.capacity) & (st.checks + 2 <= max_checks)
+    """``()`` bool: not connected, room for one more node in each tree, budget for one more
+    iteration."""
+    return (~st.connected & jnp.all(st.count < cfg.capacity) & (st.checks + 2 <= max_checks)
             & (st.i < max_checks))
 
 
-def nearest_in(st: State, in_b: chex.Array, q: chex.Array) -> chex.Array:
-    """Row ``() int32`` of the node of tree ``in_b`` (() bool: tree 1) nearest to ``q (2,)``.
+def nearest_in(st: State, t: chex.Array, q: chex.Array) -> chex.Array:
+    """Row ``() int32`` of the node of tree ``t`` (() int32 or bool) nearest to ``q (2,)``.
 
-    One masked min reduction over the pool: the squared distance's bits (non-negative
+    One min reduction over the tree's rows: the squared distance's bits (non-negative
     floats order as their int32 bits) with the low ``ceil(log2 M)`` bits replaced by the row,
     so the minimum also names its row (no argmin, no second pass). Distances that differ
-    only in those low bits (relative 2^-(23 - log2 M)) tie, and the lowest row wins.
+    only in those low bits (relative 2^-(23 - log2 M)) tie, and the lowest row wins. Unused
+    rows hold :data:`FAR`, so no mask is needed.
 
     The keys are reduced as floats, not ints (XLA's CPU float min vectorises, its int32 min
     does not), first across blocks of :data:`NEAREST_BLOCK` rows elementwise, then within one
@@ -130,16 +141,19 @@ def nearest_in(st: State, in_b: chex.Array, q: chex.Array) -> chex.Array:
     key's exponent field so that no key is subnormal (CPUs may flush those to zero); that
     shift is monotone, so the order, and the row found, are those of the int32 keys.
     """
-    m = st.x.shape[0]
+    m = st.x.shape[1]
     bits = max(1, (m - 1).bit_length())
-    row = jnp.arange(m, dtype=jnp.int32)
-    d2 = jnp.minimum(jnp.square(st.x - q[0]) + jnp.square(st.y - q[1]), 1e38)
-    key = ((jax.lax.bitcast_convert_type(d2, jnp.int32) >> bits << bits) | row) + (1 << 23)
+    t = jnp.asarray(t, jnp.int32)
+    xs = jax.lax.dynamic_index_in_dim(st.x, t, 0, keepdims=False)
+    ys = jax.lax.dynamic_index_in_dim(st.y, t, 0, keepdims=False)
+    d2 = jnp.square(xs - q[0]) + jnp.square(ys - q[1])
+    low = (1 << bits) - 1
+    key = ((jax.lax.bitcast_convert_type(d2, jnp.int32) & ~low)
+           + (jnp.arange(m, dtype=jnp.int32) + (1 << 23)))
     key = jax.lax.bitcast_convert_type(key, d2.dtype)
-    key = jnp.where((row < st.count) & (st.tree == in_b), key, jnp.inf)
     if m % NEAREST_BLOCK == 0 and m > NEAREST_BLOCK:
         key = jnp.min(key.reshape(m // NEAREST_BLOCK, NEAREST_BLOCK), axis=0)
-    return jax.lax.bitcast_convert_type(jnp.min(key), jnp.int32) & ((1 << bits) - 1)
+    return jax.lax.bitcast_convert_type(jnp.min(key), jnp.int32) & low
 
 
 def segment_free(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
@@ -195,16 +209,21 @@ def iteration(st: State, view: View, cfg: ConnectConfig, max_checks: int,
         live = live & gate
     dtype = st.x.dtype
     a_is1 = st.i % 2 == 1  # tree A is tree 1 (the goal tree) on odd iterations
+    ta = a_is1.astype(jnp.int32)
+    tb = 1 - ta
     rng = step_range(view, cfg).astype(dtype)
+
+    def node(t, row):
+        return jnp.stack([st.x[t, row], st.y[t, row]])
 
     k_bias, k_uni = jax.random.split(jax.random.fold_in(st.key, st.i))
     q = jax.random.uniform(k_uni, (2,), dtype) * view.bounds
-    root_b = jnp.where(a_is1, jnp.stack([st.x[0], st.y[0]]), jnp.stack([st.x[1], st.y[1]]))
-    q = jnp.where(jax.random.uniform(k_bias, ()) < cfg.goal_bias, root_b, q)
+    if cfg.goal_bias > 0:  # else the draw could never be below it: skip it (same result)
+        q = jnp.where(jax.random.uniform(k_bias, ()) < cfg.goal_bias, node(tb, 0), q)
 
     # EXTEND A toward q (at most one range step; blocked: trapped).
-    ia = nearest_in(st, a_is1, q)
-    pa = jnp.stack([st.x[ia], st.y[ia]])
+    ia = nearest_in(st, ta, q)
+    pa = node(ta, ia)
     d = q - pa
     dist = jnp.sqrt(jnp.sum(jnp.square(d)))
     scale = jnp.minimum(1.0, rng / jnp.where(dist > 0, dist, 1.0))
@@ -213,8 +232,8 @@ def iteration(st: State, view: View, cfg: ConnectConfig, max_checks: int,
     add_a = test_a & segment_free(view, pa, qa)
 
     # CONNECT B toward qa: one first-contact test of the whole segment.
-    ib = nearest_in(st, ~a_is1, qa)
-    pb = jnp.stack([st.x[ib], st.y[ib]])
+    ib = nearest_in(st, tb, qa)
+    pb = node(tb, ib)
     e = qa - pb
     ln = jnp.sqrt(jnp.sum(jnp.square(e)))
     t = contact(view, pb, qa)
@@ -226,15 +245,14 @@ def iteration(st: State, view: View, cfg: ConnectConfig, max_checks: int,
     qb = jnp.where(reached, qa, pb + s * e)
     add_b = add_a & (ln > 0) & (reached | (steps >= 1))
 
-    # Writes: A's node at row count, B's after it (row m: dropped). Room for both: active.
-    row_a = st.count
-    row_b = st.count + add_a.astype(jnp.int32)
-    at = jnp.stack([jnp.where(add_a, row_a, m), jnp.where(add_b, row_b, m)])
-    x = st.x.at[at].set(jnp.stack([qa[0], qb[0]]), mode="drop")
-    y = st.y.at[at].set(jnp.stack([qa[1], qb[1]]), mode="drop")
-    parent = st.parent.at[at].set(jnp.stack([ia, ib]), mode="drop")
-    tree = st.tree.at[at].set(jnp.stack([a_is1, ~a_is1]), mode="drop")
-    count = row_b + add_b.astype(jnp.int32)
+    # Writes: A's node at tree A's next row, B's at tree B's (row m: dropped). Room: active.
+    row_a, row_b = st.count[ta], st.count[tb]
+    trees = jnp.stack([ta, tb])
+    rows = jnp.stack([jnp.where(add_a, row_a, m), jnp.where(add_b, row_b, m)])
+    x = st.x.at[trees, rows].set(jnp.stack([qa[0], qb[0]]), mode="drop")
+    y = st.y.at[trees, rows].set(jnp.stack([qa[1], qb[1]]), mode="drop")
+    parent = st.parent.at[trees, rows].set(jnp.stack([ia, ib]), mode="drop")
+    count = st.count + jnp.where(jnp.arange(2) == ta, add_a, add_b).astype(jnp.int32)
 
     met = add_a & reached
     shared_b = jnp.where(ln > 0, row_b, ib)  # qa coincides with B's nearest node: no new node
@@ -242,17 +260,16 @@ def iteration(st: State, view: View, cfg: ConnectConfig, max_checks: int,
     bridge = jnp.where(met, bridge, st.bridge)
     checks = st.checks + test_a.astype(jnp.int32) + (add_a & (ln > 0)).astype(jnp.int32)
     nn = st.nn + live.astype(jnp.int32) + add_a.astype(jnp.int32)
-    return State(x, y, parent, tree, count, st.connected | met, bridge.astype(jnp.int32),
+    return State(x, y, parent, count, st.connected | met, bridge.astype(jnp.int32),
                  checks, nn, st.i + live.astype(jnp.int32), st.key)
 
 
 def as_birrt(st: State) -> rrt.BiRRT:
-    """The trees as :class:`jaxplan.rrt.BiRRT` (for ``rrt.extract_path``): both views hold
-    the whole pool (parents are pool rows); the goal tree's node 0 is set to the goal."""
-    nodes = jnp.stack([st.x, st.y], -1)
-    return rrt.BiRRT(rrt.Tree(nodes, st.parent, st.count),
-                     rrt.Tree(nodes.at[0].set(nodes[1]), st.parent, st.count),
-                     st.connected, st.bridge)
+    """The trees as :class:`jaxplan.rrt.BiRRT` (for ``rrt.extract_path``)."""
+    def tree(t):
+        return rrt.Tree(jnp.stack([st.x[t], st.y[t]], -1), st.parent[t], st.count[t])
+
+    return rrt.BiRRT(tree(0), tree(1), st.connected, st.bridge)
 
 
 def extract(st: State, cfg: ConnectConfig) -> tuple[Path, chex.Array]:
