@@ -21,10 +21,19 @@ All functions are for one query (vmap at the edge). The state keeps each tree in
 leading axis is tree ``t``), and rows a tree does not use hold the coordinate :data:`FAR`, so
 the nearest node of one tree is one min reduction over that tree's rows with no mask
 (:func:`nearest_in`: no argmin, no second pass), and nodes are added with one-element
-scatters (no select over whole trees). Measured on office at 64 lanes (same run), us per
-lane-iteration: 3.1 with one shared 512-row pool and an int32 min, 1.7 with float keys,
-(this layout: see ``docs/benchmarks.md``). Coordinates must stay below ``1e17`` in magnitude
-(``FAR``'s squared distance must exceed every real one).
+scatters (no select over whole trees). Each tree holds up to ``cfg.capacity`` nodes (a query
+stops when either is full). Coordinates must stay below ``1e17`` in magnitude (``FAR``'s
+squared distance must exceed every real one).
+
+Measured (office, 64 lanes; the machine is noisy, so only same-run ratios): one shared
+512-row pool with an int32 min reduction, 3.1 us per lane-iteration; the same pool with the
+float keys of :func:`nearest_in`, 1.7 us (1.17x / 1.24x plans/s at batch 1024 on office /
+800); this layout, about the same speed, but queries no longer fail because the two trees
+together filled the pool (success 0.934 -> 0.937 on office, 0.957 -> 0.978 on 800 with the
+default budget; the queries that succeeded before are unchanged). Tried and dropped, no gain
+in plans/s: drawing the samples of 8-32 iterations at once (JAX's threefry is a rolled
+loop on CPU, and replacing it by arithmetic made an iteration 1.3-1.6x cheaper in an
+ablation, but a pre-drawn buffer did not pay off in the batch drivers).
 """
 
 from __future__ import annotations

@@ -208,3 +208,33 @@ def test_connect_blocked_goal_fails_cleanly():
 def test_connect_config_is_checked():
     with pytest.raises(ValueError, match="algorithm"):
         query.QueryConfig(algorithm="rrt*")
+
+
+def test_connect_nearest_is_the_closest_node_of_the_tree():
+    # Against brute force in float64: the row found is a used row of the asked tree, its
+    # distance is the smallest up to the key's truncation (relative 2^-14 in squared
+    # distance, plus float32 rounding), exact duplicates resolve to the lowest row, and the
+    # FAR padding of unused rows is never found.
+    rng = np.random.default_rng(5)
+    m = 256
+    st = connect.init(jnp.zeros(2), jnp.ones(2), jax.random.key(0), connect.ConnectConfig(m))
+    counts = np.array([200, 37])
+    x = np.full((2, m), connect.FAR, np.float32)
+    y = np.full((2, m), connect.FAR, np.float32)
+    for t in range(2):
+        x[t, :counts[t]] = rng.uniform(0, 800, counts[t])
+        y[t, :counts[t]] = rng.uniform(0, 600, counts[t])
+    x[0, 150], y[0, 150] = x[0, 20], y[0, 20]  # an exact duplicate of row 20
+    st = st._replace(x=jnp.asarray(x), y=jnp.asarray(y), count=jnp.asarray(counts, jnp.int32))
+    qs = np.concatenate([rng.uniform(0, 800, (300, 2)),
+                         np.stack([x[0, [20, 3]], y[0, [20, 3]]], 1),
+                         np.stack([x[1, [0, 36]], y[1, [0, 36]]], 1)]).astype(np.float32)
+    near = jax.jit(jax.vmap(connect.nearest_in, in_axes=(None, None, 0)))
+    for t in range(2):
+        rows = np.asarray(near(st, jnp.int32(t), jnp.asarray(qs)))
+        assert np.all(rows < counts[t])
+        d2 = ((x[t, None, :counts[t]].astype(np.float64) - qs[:, :1]) ** 2
+              + (y[t, None, :counts[t]].astype(np.float64) - qs[:, 1:]) ** 2)
+        got = d2[np.arange(len(qs)), rows]
+        assert np.all(got <= d2.min(1) * (1 + 2.0 ** -13) + 1e-9)
+    assert int(near(st, jnp.int32(0), jnp.asarray(qs[300:301]))[0]) == 20  # not 150
