@@ -18,12 +18,11 @@ caller. ``range`` defaults to OMPL's: 0.2 x the diagonal of the map's rectangle.
 
 All functions are for one query (vmap at the edge). The state keeps each tree in its own
 ``cfg.capacity`` rows (struct of arrays ``x, y, parent`` of shape ``(2, M)``: row ``t`` of the
-leading axis is tree ``t``), and rows a tree does not use hold the coordinate :data:`FAR`, so
-the nearest node of one tree is one min reduction over that tree's rows with no mask
-(:func:`nearest_in`: no argmin, no second pass), and nodes are added with one-element
-scatters (no select over whole trees). Each tree holds up to ``cfg.capacity`` nodes (a query
-stops when either is full). Coordinates must stay below ``1e17`` in magnitude (``FAR``'s
-squared distance must exceed every real one).
+leading axis is tree ``t``), so the nearest node of one tree is one min reduction over that
+tree's rows, masked by its count only (:func:`nearest_in`: no argmin, no second pass), and
+nodes are added with one-element scatters (no select over whole trees). Each tree holds up
+to ``cfg.capacity`` nodes; when one is full before the trees connect, both start afresh
+(``cfg.restart``, default) or the query stops.
 
 Measured (office, 64 lanes; the machine is noisy, so only same-run ratios): one shared
 512-row pool with an int32 min reduction, 3.1 us per lane-iteration; the same pool with the
@@ -52,8 +51,6 @@ from jaxplan.validity import View
 
 # Rows per block of the nearest-node reduction (:func:`nearest_in`).
 NEAREST_BLOCK = 128
-# Coordinate of the rows a tree does not use (squared distance ~1e36: never the nearest).
-FAR = 1e18
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,14 +61,19 @@ class ConnectConfig:
     goal_bias: float = 0.0  # probability the sample is tree B's root (OMPL: none)
     range_fraction: float = 0.2  # EXTEND step = this x the map's diagonal (OMPL's default)
     path_capacity: int = 128  # capacity of the extracted raw path
+    # When a tree fills up before the trees connect: start both afresh (the counters and the
+    # iteration count go on, so the samples do too) instead of stopping. OMPL's trees grow
+    # without a bound; with fixed-size trees a restart is the way to keep searching, and it
+    # also cuts RRT's heavy-tailed run times (Wedge & Branicky 2008).
+    restart: bool = True
 
 
 class State(NamedTuple):
     """Both trees of one query, ``M = cfg.capacity`` rows each: tree 0 is rooted at the start,
     tree 1 at the goal (row 0 of each), later rows are added in order; rows past a tree's
-    count hold :data:`FAR`."""
+    count are stale (masked)."""
 
-    x: chex.Array  # (2, M) node x per tree; FAR past the count
+    x: chex.Array  # (2, M) node x per tree; rows past the count are stale
     y: chex.Array  # (2, M) node y
     parent: chex.Array  # (2, M) int32 parent row in the same tree, -1 for the roots
     count: chex.Array  # (2,) int32 rows in use per tree (>= 1)
@@ -81,21 +83,13 @@ class State(NamedTuple):
     nn: chex.Array  # () int32 nearest-neighbour lookups so far
     i: chex.Array  # () int32 iterations done
     key: chex.Array  # the query's key
+    restarts: chex.Array  # () int32 times the trees were started afresh (cfg.restart)
 
 
 def _roots(start: chex.Array, goal: chex.Array) -> tuple[chex.Array, chex.Array]:
     """``(bridge (2,), connected ())`` of two fresh trees: rows (0, 0) when start == goal."""
     same = jnp.all(start == goal)
     return jnp.where(same, jnp.zeros((2,), jnp.int32), jnp.full((2,), -1, jnp.int32)), same
-
-
-def _fresh(start: chex.Array, goal: chex.Array, m: int) -> tuple[chex.Array, chex.Array]:
-    """``(x, y)`` of two one-node trees: ``(2, M)``, the roots in row 0, FAR elsewhere."""
-    first = jnp.arange(m) == 0
-    far = jnp.asarray(FAR, start.dtype)
-    x = jnp.where(first, jnp.stack([start[0], goal[0]])[:, None], far)
-    y = jnp.where(first, jnp.stack([start[1], goal[1]])[:, None], far)
-    return x, y
 
 
 def init(start: chex.Array, goal: chex.Array, key: chex.Array, cfg: ConnectConfig) -> State:
@@ -106,26 +100,28 @@ def init(start: chex.Array, goal: chex.Array, key: chex.Array, cfg: ConnectConfi
         raise ValueError(f"capacity must be >= 2, got {m}")
     goal = jnp.asarray(goal, start.dtype)
     bridge, same = _roots(start, goal)
-    x, y = _fresh(start, goal, m)
+    first = jnp.arange(m) == 0
+    x = jnp.where(first, jnp.stack([start[0], goal[0]])[:, None], 0.0).astype(start.dtype)
+    y = jnp.where(first, jnp.stack([start[1], goal[1]])[:, None], 0.0).astype(start.dtype)
     z = jnp.zeros((), jnp.int32)
     return State(x, y, jnp.full((2, m), -1, jnp.int32), jnp.ones((2,), jnp.int32), same,
-                 bridge, z, z, z, key)
+                 bridge, z, z, z, key, z)
 
 
 def reset(st: State, start: chex.Array, goal: chex.Array, key: chex.Array, do: chex.Array,
           cfg: ConnectConfig) -> State:
-    """``init(start, goal, key)`` where ``do`` (traced bool), else ``st``. Rewrites the
-    coordinates of both trees (``FAR`` past the roots); parents past the counts are stale
-    (nothing reads them)."""
+    """``init(start, goal, key)`` where ``do`` (traced bool), else ``st``; O(1) writes (rows
+    past the counts are left stale: they are masked)."""
     goal = jnp.asarray(goal, start.dtype)
     bridge, same = _roots(start, goal)
-    x, y = _fresh(start, goal, cfg.capacity)
     w = lambda a, b: jnp.where(do, a, b)  # noqa: E731
     kd = w(jax.random.key_data(key), jax.random.key_data(st.key))
     z = jnp.zeros((), jnp.int32)
-    return State(w(x, st.x), w(y, st.y), st.parent, w(1, st.count).astype(jnp.int32),
-                 w(same, st.connected), w(bridge, st.bridge), w(z, st.checks), w(z, st.nn),
-                 w(z, st.i), jax.random.wrap_key_data(kd))
+    return State(st.x.at[:, 0].set(w(jnp.stack([start[0], goal[0]]), st.x[:, 0])),
+                 st.y.at[:, 0].set(w(jnp.stack([start[1], goal[1]]), st.y[:, 0])),
+                 st.parent, w(1, st.count).astype(jnp.int32), w(same, st.connected),
+                 w(bridge, st.bridge), w(z, st.checks), w(z, st.nn), w(z, st.i),
+                 jax.random.wrap_key_data(kd), w(z, st.restarts))
 
 
 def active(st: State, cfg: ConnectConfig, max_checks: int) -> chex.Array:
@@ -141,8 +137,8 @@ def nearest_in(st: State, t: chex.Array, q: chex.Array) -> chex.Array:
     One min reduction over the tree's rows: the squared distance's bits (non-negative
     floats order as their int32 bits) with the low ``ceil(log2 M)`` bits replaced by the row,
     so the minimum also names its row (no argmin, no second pass). Distances that differ
-    only in those low bits (relative 2^-(23 - log2 M)) tie, and the lowest row wins. Unused
-    rows hold :data:`FAR`, so no mask is needed.
+    only in those low bits (relative 2^-(23 - log2 M)) tie, and the lowest row wins. Rows
+    past the tree's count are masked (after a restart they hold the old trees' nodes).
 
     The keys are reduced as floats, not ints (XLA's CPU float min vectorises, its int32 min
     does not), first across blocks of :data:`NEAREST_BLOCK` rows elementwise, then within one
@@ -157,9 +153,10 @@ def nearest_in(st: State, t: chex.Array, q: chex.Array) -> chex.Array:
     ys = jax.lax.dynamic_index_in_dim(st.y, t, 0, keepdims=False)
     d2 = jnp.square(xs - q[0]) + jnp.square(ys - q[1])
     low = (1 << bits) - 1
-    key = ((jax.lax.bitcast_convert_type(d2, jnp.int32) & ~low)
-           + (jnp.arange(m, dtype=jnp.int32) + (1 << 23)))
+    row = jnp.arange(m, dtype=jnp.int32)
+    key = (jax.lax.bitcast_convert_type(d2, jnp.int32) & ~low) + (row + (1 << 23))
     key = jax.lax.bitcast_convert_type(key, d2.dtype)
+    key = jnp.where(row < st.count[t], key, jnp.inf)  # rows left from before a restart
     if m % NEAREST_BLOCK == 0 and m > NEAREST_BLOCK:
         key = jnp.min(key.reshape(m // NEAREST_BLOCK, NEAREST_BLOCK), axis=0)
     return jax.lax.bitcast_convert_type(jnp.min(key), jnp.int32) & low
@@ -269,8 +266,13 @@ def iteration(st: State, view: View, cfg: ConnectConfig, max_checks: int,
     bridge = jnp.where(met, bridge, st.bridge)
     checks = st.checks + test_a.astype(jnp.int32) + (add_a & (ln > 0)).astype(jnp.int32)
     nn = st.nn + live.astype(jnp.int32) + add_a.astype(jnp.int32)
-    return State(x, y, parent, count, st.connected | met, bridge.astype(jnp.int32),
-                 checks, nn, st.i + live.astype(jnp.int32), st.key)
+    connected = st.connected | met
+    restart = jnp.zeros((), bool)
+    if cfg.restart:  # O(1): the trees' old rows are masked by the counts
+        restart = ~connected & jnp.any(count >= m)
+        count = jnp.where(restart, 1, count)
+    return State(x, y, parent, count, connected, bridge.astype(jnp.int32), checks, nn,
+                 st.i + live.astype(jnp.int32), st.key, st.restarts + restart.astype(jnp.int32))
 
 
 def as_birrt(st: State) -> rrt.BiRRT:

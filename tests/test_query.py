@@ -213,14 +213,14 @@ def test_connect_config_is_checked():
 def test_connect_nearest_is_the_closest_node_of_the_tree():
     # Against brute force in float64: the row found is a used row of the asked tree, its
     # distance is the smallest up to the key's truncation (relative 2^-14 in squared
-    # distance, plus float32 rounding), exact duplicates resolve to the lowest row, and the
-    # FAR padding of unused rows is never found.
+    # distance, plus float32 rounding), exact duplicates resolve to the lowest row, and rows
+    # past the count (stale, here nearer than any used row) are never found.
     rng = np.random.default_rng(5)
     m = 256
     st = connect.init(jnp.zeros(2), jnp.ones(2), jax.random.key(0), connect.ConnectConfig(m))
     counts = np.array([200, 37])
-    x = np.full((2, m), connect.FAR, np.float32)
-    y = np.full((2, m), connect.FAR, np.float32)
+    x = np.full((2, m), 400.0, np.float32)  # stale rows: in the middle of the map
+    y = np.full((2, m), 300.0, np.float32)
     for t in range(2):
         x[t, :counts[t]] = rng.uniform(0, 800, counts[t])
         y[t, :counts[t]] = rng.uniform(0, 600, counts[t])
@@ -238,3 +238,30 @@ def test_connect_nearest_is_the_closest_node_of_the_tree():
         got = d2[np.arange(len(qs)), rows]
         assert np.all(got <= d2.min(1) * (1 + 2.0 ** -13) + 1e-9)
     assert int(near(st, jnp.int32(0), jnp.asarray(qs[300:301]))[0]) == 20  # not 150
+
+
+def test_connect_restarts_when_a_tree_fills_up():
+    # Trees of 24 nodes rarely connect on office: without restarts most queries stop when a
+    # tree is full; with them the same queries keep searching within the budget, more of
+    # them succeed, and their paths are free. The first attempt is the same either way, so a
+    # query that succeeded without restarts (never filled a tree) gives the same result.
+    pb = _problem("office")
+    s, g = _ends(pb, 16)
+    view = _view(pb)
+    cfg = lambda r: query.QueryConfig(  # noqa: E731
+        algorithm="connect", connect=connect.ConnectConfig(capacity=24, restart=r),
+        max_checks=1024)
+    out = {r: jax.tree_util.tree_map(np.asarray, _stream(s, g, view, jax.random.key(1),
+                                                         cfg(r), lanes=4))
+           for r in (False, True)}
+    assert out[True].success.sum() > out[False].success.sum()
+    both = out[False].success
+    np.testing.assert_array_equal(out[True].raw.points[both], out[False].raw.points[both])
+    np.testing.assert_array_equal(out[True].counters.checks[both],
+                                  out[False].counters.checks[both])
+    _assert_free_joined_paths(out[True], pb)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(1), i))(jnp.arange(16))
+    st = jax.jit(jax.vmap(lambda k: connect.grow(s[0], g[0], view, k, cfg(True).connect,
+                                                 1024)))(keys)
+    np.testing.assert_array_equal(np.asarray(st.connected), out[True].success)
+    assert np.any((np.asarray(st.restarts) > 0) & np.asarray(st.connected))
