@@ -9,10 +9,11 @@ its movers), and the map's static boxes plus the four border boxes of
 rounded once to float32 (jaxplan's dtype) so both tools see bit-identical geometry.
 
 jaxplan, two rows per batch size: ``algorithm="connect"`` (``jaxplan.connect``: RRT-Connect
-like OMPL's, range 0.2 x the map's diagonal unless ``--connect-range``, no goal bias, one
-pool of ``--connect-capacity`` nodes for both trees) and ``algorithm="paper"``
-(``jaxplan.rrt.grow``: the paper's bidirectional RRT, 1,024 nodes per tree), each within a
-budget of collision checks and then greedy shortcutting (``jaxplan.query``), jitted per batch
+like OMPL's, range 0.2 x the map's diagonal unless ``--connect-range``, no goal bias,
+``--connect-capacity`` nodes per tree, both trees restarted when one fills up) and
+``algorithm="paper"`` (``jaxplan.rrt.grow``: the paper's bidirectional RRT, 1,024 nodes per
+tree), each within a budget of collision checks and then greedy shortcutting
+(``jaxplan.query``), jitted per batch
 size; the compile is timed on its own (``lower().compile()``, persistent cache off), then
 (after one untimed call for batches below 1024) batch ``B`` is called
 ``max(1, ceil(solves / B))`` times (call ``r`` with key ``fold_in(key(seed), r)``) and
@@ -368,7 +369,7 @@ def main() -> None:
                     choices=["connect", "paper"], help="jaxplan query algorithms")
     ap.add_argument("--capacity", type=int, default=None, help="paper: nodes per tree")
     ap.add_argument("--connect-capacity", type=int, default=None,
-                    help="connect: nodes in both trees")
+                    help="connect: nodes per tree")
     ap.add_argument("--max-checks", type=int, default=None, help="jaxplan check budget")
     ap.add_argument("--lanes", type=int, default=256,
                     help="paper: batches larger than this run as refilled lanes "
