@@ -583,6 +583,17 @@ def test_forest_select_replaces_the_oldest_saved_subtrees():
         assert not np.asarray(keep)[small[0], small[1]]
 
 
+@pytest.mark.parametrize("eligible", [0, 3, 25, 400])
+def test_forest_largest_keys_equal_top_k(eligible):
+    # select's replacement for lax.top_k: the same values in the same (descending) order,
+    # -1 where fewer keys are eligible (the table's slot order depends on it).
+    rng = np.random.default_rng(eligible)
+    key = np.full(2048, -1, np.int32)
+    key[rng.permutation(2048)[:eligible]] = rng.permutation(10**6)[:eligible]
+    got = jax.jit(lambda k: F._largest(k, 25))(jnp.asarray(key))
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(jax.lax.top_k(key, 25)[0]))
+
+
 def test_forest_select_drops_saved_subtrees_cut_below_min_nodes():
     # A saved subtree cut below min_nodes is dropped (its nodes are not kept); a new piece
     # (cut off a saved subtree, say) gets age now, an intact saved one keeps its age.

@@ -46,20 +46,42 @@ def select(forest: Forest, up: chex.Array, in_use: chex.Array, now: chex.Array,
     size = jax.vmap(lambda u, m: jax.ops.segment_sum(m.astype(jnp.int32), u, n))(up, in_use)
     is_root = in_use & (up == idx[None]) & (idx[None] > 0)
     eligible = is_root & (size >= min_nodes)
-    saved = (forest.tree[None, None, :] == jnp.arange(t)[:, None, None]) & (
-        forest.root[None, None, :] == idx[None, :, None])  # (T, N, F)
-    age = jnp.where(jnp.any(saved, -1), jnp.max(jnp.where(saved, forest.age, -1), -1), now)
+    # The saved subtrees' ages at their roots (one scatter of the F rows, empty rows dropped).
+    at_t, at_r = _rows(forest, t)
+    saved = jnp.zeros((t, n), bool).at[at_t, at_r].set(True, mode="drop")
+    saved_age = jnp.full((t, n), -1, forest.age.dtype).at[at_t, at_r].max(forest.age,
+                                                                          mode="drop")
+    age = jnp.where(saved, saved_age, now)
     flat = jnp.arange(t * n).reshape(t, n)
     key = jnp.where(eligible, age * (t * n) + (t * n - 1 - flat), -1).reshape(-1)
-    val, pos = jax.lax.top_k(key, f)
+    val = _largest(key, f)
+    pos = jnp.where(val >= 0, t * n - 1 - val % (t * n), 0)  # the flat index is in the key
     ok = val >= 0
     table = Forest(jnp.where(ok, pos // n, -1).astype(jnp.int32),
                    jnp.where(ok, pos % n, -1).astype(jnp.int32),
                    jnp.where(ok, val // (t * n), -1).astype(jnp.int32))
-    chosen = jnp.any((table.tree[None, None, :] == jnp.arange(t)[:, None, None])
-                     & (table.root[None, None, :] == idx[None, :, None]), -1)  # (T, N)
+    chosen = jnp.zeros((t, n), bool).at[_rows(table, t)].set(True, mode="drop")  # (T, N)
     keep = in_use & ((up == 0) | jnp.take_along_axis(chosen, up, axis=1))
     return table, keep
+
+
+def _largest(key: chex.Array, k: int) -> chex.Array:
+    """The ``k`` largest of the distinct-or-negative int32 ``key (M,)``, descending (-1 where
+    fewer than ``k`` are >= 0): ``lax.top_k``'s values, by ``k`` rounds of a max reduction
+    (XLA's CPU top_k sorts all ``M``: 0.5 ms at M = 2048, k = 25)."""
+    def body(i, c):
+        key, out = c
+        m = jnp.max(key)
+        return jnp.where(key == m, -1, key), out.at[i].set(m)
+
+    return jax.lax.fori_loop(0, k, body, (key, jnp.full((k,), -1, key.dtype)), unroll=True)[1]
+
+
+def _rows(forest: Forest, t: int) -> tuple[chex.Array, chex.Array]:
+    """``(tree, root)`` scatter indices of the table's rows; empty rows point past the trees
+    (row ``t``), so ``mode="drop"`` scatters skip them."""
+    ok = forest.tree >= 0
+    return jnp.where(ok, forest.tree, t), jnp.where(ok, forest.root, 0)
 
 
 def remap(forest: Forest, remaps: chex.Array) -> Forest:
