@@ -38,6 +38,7 @@ TARGETS = {
     "collision_vs_shapely": 40.0,
     "batched_vs_single": 50.0,
     "memory_bytes": 2 * 1024 ** 3,
+    "rrt_vs_ompl": 10.0,  # plans/s at batch 1024 against OMPL with the exact Python validator
 }
 
 
@@ -640,26 +641,35 @@ def rrt_section(path: str) -> dict:
 
 
 RRT_COLUMNS = ("map", "tool", "batch", "plans/s", "vs OMPL (exact MV)", "success",
-               "raw length", "short length", "clip raw / short", "checks/plan")
+               "solved/s vs OMPL", "raw length", "short length", "clip raw / short",
+               "checks/plan")
 
 
 def _rrt_maps_section(path: str, got: dict) -> dict:
     """``bench_rrt.py --json``'s ``{"meta", "maps": {map: {"problem", "rows"}}}``: one table,
     every plans/s beside OMPL's with its exact Python motion validator on the same map."""
-    rows = []
+    rows, verdicts = [], []
     for name, m in got["maps"].items():
-        base = next((r["plans_per_s"] for r in m["rows"] if "exact" in r["tool"]), None)
+        exact = next((r for r in m["rows"] if "exact" in r["tool"]), None)
+        base = exact["plans_per_s"] if exact else None
+        solved = exact["plans_per_s"] * exact["success"] if exact else None
         for r in m["rows"]:
             ratio = f"{r['plans_per_s'] / base:.1f}x" if base else "-"
+            s_ratio = f"{r['plans_per_s'] * r['success'] / solved:.1f}x" if solved else "-"
+            if base and r["batch"] == 1024 and r["tool"].startswith("jaxplan"):
+                x = r["plans_per_s"] / base
+                verdicts.append(f"{name}, {r['tool'].split(' (')[0]}: {x:.1f}x "
+                                f"({_met(x >= TARGETS['rrt_vs_ompl'])})")
             rows.append([name, r["tool"], str(r["batch"]), f"{r['plans_per_s']:.0f}", ratio,
-                         f"{r['success']:.3f}", f"{r['raw_length']:.0f}",
+                         f"{r['success']:.3f}", s_ratio, f"{r['raw_length']:.0f}",
                          f"{r['short_length']:.0f}",
                          f"{r['clip_raw']:.2f} / {r['clip_short']:.2f}",
                          f"{r['checks']:.0f}"])
     notes = ("Same start, goal and inflated float32 boxes for both tools; jaxplan's plans/s "
              "include shortcutting (`path.post_process`), OMPL's only `solve()`; clip = the "
              "fraction of returned paths that meet an obstacle under an exact float64 recheck "
-             "(closed boxes, no tolerance). Targets: >= 10x OMPL at batch 1024, goal 13,000 "
+             "(closed boxes, no tolerance); solved/s = plans/s x success, against OMPL's. "
+             "Targets: >= 10x OMPL at batch 1024 (" + "; ".join(verdicts) + "), goal 13,000 "
              "plans/s. Configuration: " + json.dumps(got.get("meta", {}).get("jaxplan_config",
                                                                               "")))
     return section("RRT queries against OMPL (scripts/bench_rrt.py)",
