@@ -38,7 +38,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import connect, rrt
+from jaxplan import connect, fastrng, rrt
 from jaxplan import path as path_ops
 from jaxplan.path import Path
 from jaxplan.validity import Counters, View
@@ -132,7 +132,7 @@ def lane_step(lane: Lane, view: View, cfg: QueryConfig, gate: chex.Array | None 
     live = lane_active(lane, cfg)
     if gate is not None:
         live = live & gate
-    tree, d = rrt.birrt_iteration(lane.tree, view, jax.random.fold_in(lane.key, lane.i),
+    tree, d = rrt.birrt_iteration(lane.tree, view, fastrng.fold_in(lane.key, lane.i),
                                   cfg.rrt, live)
     return Lane(tree, lane.counters.add(d.checks, d.nn), lane.i + live.astype(jnp.int32),
                 lane.key)

@@ -34,7 +34,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, rrt, validity
+from jaxplan import collision, fastrng, rrt, validity
 from jaxplan.path import Path
 from jaxplan.planners import forest as F
 from jaxplan.planners import treeops as T
@@ -244,8 +244,8 @@ def _cache_trimmed(cfg, state, trees, removed):
 
 def _sample(cfg, params, state, view, key, start, gtree, forest):
     """``(q (2,), slot ())``: the next sample and, for a forest root, its slot (else -1)."""
-    ku, kq, kw, kj, kf = jax.random.split(key, 5)
-    u = jax.random.uniform(ku, ())
+    ku, kq, kw, kj, kf = fastrng.split(key, 5)
+    u = fastrng.uniform(ku, ())
     q = validity.sample_free_space(kq, view).astype(start.nodes.dtype)
     gb = params.goal_bias
     wb = params.waypoint_bias * (state.cache_n > 0) if cfg.waypoints else 0.0
@@ -253,11 +253,11 @@ def _sample(cfg, params, state, view, key, start, gtree, forest):
     slot = jnp.full((), -1, jnp.int32)
     if cfg.waypoints:
         c = state.cache[jax.random.randint(kw, (), 0, jnp.maximum(state.cache_n, 1))]
-        near = c + jax.random.uniform(kj, (2,), minval=-1.0, maxval=1.0) * params.waypoint_radius
+        near = c + fastrng.uniform(kj, (2,), minval=-1.0, maxval=1.0) * params.waypoint_radius
         q = jnp.where((u >= gb) & (u < gb + wb), jnp.clip(near, 0.0, view.bounds), q)
     if cfg.forest_size:
         used = forest.tree >= 0
-        s = jnp.argmax(jnp.where(used, jax.random.uniform(kf, used.shape), -1.0))
+        s = jnp.argmax(jnp.where(used, fastrng.uniform(kf, used.shape), -1.0))
         r = jnp.clip(forest.root[s], 0)
         root = jnp.where(forest.tree[s] == 0, start.nodes[r], gtree.nodes[r])
         pick = (u >= gb + wb) & (u < gb + wb + params.forest_bias) & jnp.any(used)
@@ -302,7 +302,7 @@ def _grow(cfg, params, state, view, key, allowance):
 
     def body(c):
         start, up_s, gtree, up_g, forest, met, bridge, cnt, i = c
-        q, slot = _sample(cfg, params, state, view, jax.random.fold_in(key, i), start, gtree,
+        q, slot = _sample(cfg, params, state, view, fastrng.fold_in(key, i), start, gtree,
                           forest)
         cs, cg = start.count, gtree.count
         start, st_s, i_s, c1 = rrt.extend(start, view, q, cfg.rrt, up_s == 0)

@@ -1,0 +1,109 @@
+"""``jax.random``'s threefry draws, bit for bit, as straight-line code for hot loops on CPU.
+
+JAX lowers its threefry hash to a *rolled* 5-trip loop on CPU (to keep compile times down),
+so every ``fold_in``, ``split`` and ``uniform`` inside a loop body is a nested loop of its own,
+whose per-trip overhead dwarfs the hash (measured in :mod:`jaxplan.connect`: RRT-Connect
+iterations spend a third of their time in three such loops). The functions here compute the
+same values with the 20 rounds unrolled into elementwise ``uint32`` arithmetic, which XLA
+fuses with its neighbours:
+
+* :func:`fold_in` equals ``jax.random.fold_in(key, i)``;
+* :func:`split` equals ``jax.random.split(key, n)``;
+* :func:`uniform` equals ``jax.random.uniform(key, shape, float32, minval, maxval)``.
+
+Where it is used, and why only there (same-run A/B, office-dynamic or the query benchmark,
+records and results equal in every case): RRT-Connect's iteration (:mod:`jaxplan.connect`,
+1.07-1.15x plans/s at 64 lanes) and the replanning baselines' growth loop
+(:mod:`jaxplan.planners.replan`: DRRT-noadv 1.13x, MP-RRT-adv 1.04-1.10x per episode, one at
+a time). Not in the multistage planner, its RRT or the world step: there, one trial at a time,
+the unrolled hash made episodes 0.85x as fast (XLA then emits it as many small unfused
+kernels on scalars, which cost more than the rolled loop).
+
+They implement the default threefry scheme of the installed JAX (``jax_threefry_partitionable``
+True, JAX >= 0.5), checked by ``tests/test_fastrng.py`` against ``jax.random`` itself; under
+any other configuration (the flag off, another PRNG, a non-float32 dtype) they call
+``jax.random``, so they are never wrong, only sometimes not faster. Keys are typed JAX keys.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+_PARITY = 0x1BD11BDA
+
+
+def _rotl(v: chex.Array, r: int) -> chex.Array:
+    return (v << jnp.uint32(r)) | (v >> jnp.uint32(32 - r))
+
+
+def threefry2x32(k1: chex.Array, k2: chex.Array, x1: chex.Array, x2: chex.Array
+                 ) -> tuple[chex.Array, chex.Array]:
+    """The Threefry-2x32 hash (20 rounds, Salmon et al. 2011) of the counter words
+    ``(x1, x2)`` under the key words ``(k1, k2)``, elementwise over broadcast ``uint32``
+    arrays: what JAX's ``threefry2x32`` primitive computes."""
+    ks = (k1, k2, k1 ^ k2 ^ jnp.uint32(_PARITY))
+    x1, x2 = x1 + ks[0], x2 + ks[1]
+    for j in range(5):
+        for r in _ROTATIONS[j % 2]:
+            x1 = x1 + x2
+            x2 = x1 ^ _rotl(x2, r)
+        x1 = x1 + ks[(j + 1) % 3]
+        x2 = x2 + ks[(j + 2) % 3] + jnp.uint32(j + 1)
+    return x1, x2
+
+
+def _supported(key: chex.Array) -> bool:
+    return (jax.config.jax_threefry_partitionable
+            and jax.random.key_impl(key) == "threefry2x32" and key.shape == ())
+
+
+def _words(key: chex.Array) -> tuple[chex.Array, chex.Array]:
+    d = jax.random.key_data(key)
+    return d[0], d[1]
+
+
+def _wrap(k1: chex.Array, k2: chex.Array) -> chex.Array:
+    return jax.random.wrap_key_data(jnp.stack([k1, k2], -1), impl="threefry2x32")
+
+
+def fold_in(key: chex.Array, i: chex.Array) -> chex.Array:
+    """``jax.random.fold_in(key, i)`` for a scalar typed key and a 32-bit integer ``i``."""
+    if not _supported(key):
+        return jax.random.fold_in(key, i)
+    k1, k2 = _words(key)
+    return _wrap(*threefry2x32(k1, k2, jnp.uint32(0), jnp.asarray(i, dtype=jnp.uint32)))
+
+
+def _counters(n: int) -> chex.Array:
+    if n >= 2 ** 32:
+        raise ValueError(f"at most 2^32 - 1 draws per call, got {n}")
+    return jnp.arange(n, dtype=jnp.uint32)
+
+
+def split(key: chex.Array, num: int = 2) -> chex.Array:
+    """``jax.random.split(key, num)``: ``(num,)`` typed keys."""
+    if not _supported(key):
+        return jax.random.split(key, num)
+    k1, k2 = _words(key)
+    return _wrap(*threefry2x32(k1, k2, jnp.uint32(0), _counters(num)))
+
+
+def uniform(key: chex.Array, shape: tuple[int, ...] = (), dtype=jnp.float32,
+            minval: float | chex.Array = 0.0, maxval: float | chex.Array = 1.0) -> chex.Array:
+    """``jax.random.uniform(key, shape, dtype, minval, maxval)`` (float32)."""
+    shape = tuple(shape)
+    if not _supported(key) or jnp.dtype(dtype) != jnp.float32:
+        return jax.random.uniform(key, shape, dtype, minval, maxval)
+    n = 1
+    for d in shape:
+        n *= d
+    k1, k2 = _words(key)
+    b1, b2 = threefry2x32(k1, k2, jnp.uint32(0), _counters(n))
+    bits = (b1 ^ b2) >> jnp.uint32(32 - 23) | jnp.uint32(0x3F800000)
+    floats = jax.lax.bitcast_convert_type(bits, jnp.float32) - jnp.float32(1.0)
+    lo = jnp.asarray(minval, jnp.float32)
+    hi = jnp.asarray(maxval, jnp.float32)
+    return jnp.maximum(lo, (floats * (hi - lo) + lo).reshape(shape))
