@@ -29,10 +29,16 @@ Measured (office, 64 lanes; the machine is noisy, so only same-run ratios): one 
 float keys of :func:`nearest_in`, 1.7 us (1.17x / 1.24x plans/s at batch 1024 on office /
 800); this layout, about the same speed, but queries no longer fail because the two trees
 together filled the pool (success 0.934 -> 0.937 on office, 0.957 -> 0.978 on 800 with the
-default budget; the queries that succeeded before are unchanged). Tried and dropped, no gain
-in plans/s: drawing the samples of 8-32 iterations at once (JAX's threefry is a rolled
-loop on CPU, and replacing it by arithmetic made an iteration 1.3-1.6x cheaper in an
-ablation, but a pre-drawn buffer did not pay off in the batch drivers).
+default budget; the queries that succeeded before are unchanged); restarts when a tree fills
+up: success 0.986 on office, 0.982 on 800, 0.88-0.93x plans/s. The capacity is also the
+restart threshold, and the best one depends on the map (batch 1024, 64 lanes, consecutive
+runs):
+office 986 / 1425 / 1550 / 1638 plans/s at 512 / 256 / 128 / 64 nodes per tree (success
+0.986-0.994, smaller trees are scanned faster and cut the heavy tail), but map 800 needs
+big trees (success 0.982 / 0.971 / 0.931 / 0.887 at 512 / 384 / 192 / 128): the default,
+512, is for the harder map. The samples are drawn with :mod:`jaxplan.fastrng` (jax.random's
+values, unrolled: 1.07-1.15x plans/s). Tried and dropped, no gain in plans/s: drawing the
+samples of 8-32 iterations at once into a buffer carried by the lanes.
 """
 
 from __future__ import annotations
