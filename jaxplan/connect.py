@@ -32,11 +32,11 @@ together filled the pool (success 0.934 -> 0.937 on office, 0.957 -> 0.978 on 80
 default budget; the queries that succeeded before are unchanged); restarts when a tree fills
 up: success 0.986 on office, 0.982 on 800, 0.88-0.93x plans/s. The capacity is also the
 restart threshold, and the best one depends on the map (batch 1024, 64 lanes, consecutive
-runs):
-office 986 / 1425 / 1550 / 1638 plans/s at 512 / 256 / 128 / 64 nodes per tree (success
-0.986-0.994, smaller trees are scanned faster and cut the heavy tail), but map 800 needs
-big trees (success 0.982 / 0.971 / 0.931 / 0.887 at 512 / 384 / 192 / 128): the default,
-512, is for the harder map. The samples are drawn with :mod:`jaxplan.fastrng` (jax.random's
+runs): office gives 986 / 1425 / 1550 / 1638 plans/s at 512 / 256 / 128 / 64 nodes per tree
+(success 0.986-0.994; smaller trees are mostly scanned faster: a schedule restarting at 64
+or 128 nodes, doubling, with 512-row scans, gave no gain), but map 800 needs big trees
+(success 0.982 / 0.971 / 0.931 / 0.887 at 512 / 384 / 192 / 128): the default, 512, is for
+the harder map. The samples are drawn with :mod:`jaxplan.fastrng` (jax.random's
 values, unrolled: 1.07-1.15x plans/s). Tried and dropped, no gain in plans/s: drawing the
 samples of 8-32 iterations at once into a buffer carried by the lanes.
 """
