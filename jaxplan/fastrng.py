@@ -27,6 +27,8 @@ any other configuration (the flag off, another PRNG, a non-float32 dtype) they c
 
 from __future__ import annotations
 
+import math
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -97,11 +99,8 @@ def uniform(key: chex.Array, shape: tuple[int, ...] = (), dtype=jnp.float32,
     shape = tuple(shape)
     if not _supported(key) or jnp.dtype(dtype) != jnp.float32:
         return jax.random.uniform(key, shape, dtype, minval, maxval)
-    n = 1
-    for d in shape:
-        n *= d
     k1, k2 = _words(key)
-    b1, b2 = threefry2x32(k1, k2, jnp.uint32(0), _counters(n))
+    b1, b2 = threefry2x32(k1, k2, jnp.uint32(0), _counters(math.prod(shape)))
     bits = (b1 ^ b2) >> jnp.uint32(32 - 23) | jnp.uint32(0x3F800000)
     floats = jax.lax.bitcast_convert_type(bits, jnp.float32) - jnp.float32(1.0)
     lo = jnp.asarray(minval, jnp.float32)
