@@ -203,13 +203,16 @@ def _ops(cfg: QueryConfig) -> _Ops:
                 p_extract, lambda ln: ln.counters)
 
 
-def _keys(key: chex.Array, q: int) -> chex.Array:
-    return jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(q))
+def _keys(key: chex.Array, q: int, first: int | chex.Array = 0) -> chex.Array:
+    """``(q,)`` keys of queries ``first .. first + q - 1``: ``fold_in(key, i)``."""
+    ids = jnp.asarray(first, jnp.uint32) + jnp.arange(q, dtype=jnp.uint32)
+    return jax.vmap(lambda i: jax.random.fold_in(key, i))(ids)
 
 
 def solve_batch(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
-                cfg: QueryConfig) -> QueryResult:
-    """:func:`solve` over ``starts, goals (Q, 2)``; query ``i`` uses ``fold_in(key, i)``.
+                cfg: QueryConfig, first: int | chex.Array = 0) -> QueryResult:
+    """:func:`solve` over ``starts, goals (Q, 2)``; query ``i`` uses ``fold_in(key, first + i)``
+    (``first``, traced: the batch's offset in a larger one, see :mod:`jaxplan.query_runner`).
 
     Every field of the result gains a leading axis of size ``Q``; query ``i``'s result equals
     ``solve(starts[i], goals[i], view, fold_in(key, i), cfg)`` and does not depend on ``Q``.
@@ -222,7 +225,7 @@ def solve_batch(starts: chex.Array, goals: chex.Array, view: View, key: chex.Arr
     chex.assert_axis_dimension(starts, 1, 2)
     dtype, ops = view.bounds.dtype, _ops(cfg)
     lanes = jax.vmap(ops.init)(starts.astype(dtype), goals.astype(dtype),
-                               _keys(key, starts.shape[0]))
+                               _keys(key, starts.shape[0], first))
     lanes = jax.lax.while_loop(
         lambda ln: jnp.any(jax.vmap(ops.active)(ln)),
         lambda ln: jax.vmap(ops.step, in_axes=(0, None, None))(ln, view, None), lanes)
@@ -236,10 +239,10 @@ def solve_batch(starts: chex.Array, goals: chex.Array, view: View, key: chex.Arr
 
 
 def solve_batch_vmap(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
-                     cfg: QueryConfig) -> QueryResult:
+                     cfg: QueryConfig, first: int | chex.Array = 0) -> QueryResult:
     """:func:`solve_batch` as a plain ``vmap`` of :func:`solve` (same results; slower)."""
-    return jax.vmap(solve, in_axes=(0, 0, None, 0, None))(starts, goals, view,
-                                                          _keys(key, starts.shape[0]), cfg)
+    return jax.vmap(solve, in_axes=(0, 0, None, 0, None))(
+        starts, goals, view, _keys(key, starts.shape[0], first), cfg)
 
 
 class _Stream(NamedTuple):
@@ -253,10 +256,10 @@ class _Stream(NamedTuple):
 
 
 def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
-                 cfg: QueryConfig, lanes: int = 256) -> QueryResult:
+                 cfg: QueryConfig, lanes: int = 256, first: int | chex.Array = 0) -> QueryResult:
     """:func:`solve_batch` with ``lanes`` queries in flight, refilled as queries finish.
 
-    Same results as :func:`solve_batch` (query ``i`` uses ``fold_in(key, i)``, outputs in
+    Same results as :func:`solve_batch` (query ``i`` uses ``fold_in(key, first + i)``, outputs in
     query order), but a lane whose query has finished takes the next unstarted query, so
     ``Q`` queries cost about ``Q / lanes`` times the *mean* query's iterations instead of the
     slowest's. The raw paths are extracted when an eighth of the lanes have finished (a
@@ -268,7 +271,7 @@ def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Ar
     q, dtype, cap, ops = starts.shape[0], view.bounds.dtype, cfg.path_capacity, _ops(cfg)
     nl = min(lanes, q)
     starts, goals = starts.astype(dtype), goals.astype(dtype)
-    keys = _keys(key, q)
+    keys = _keys(key, q, first)
     init = _Stream(
         lanes=jax.vmap(ops.init)(starts[:nl], goals[:nl], keys[:nl]),
         qid=jnp.arange(nl, dtype=jnp.int32), next=jnp.asarray(nl, jnp.int32),

@@ -640,9 +640,9 @@ def rrt_section(path: str) -> dict:
                    table, meta.get("notes", ""), got)
 
 
-RRT_COLUMNS = ("map", "tool", "batch", "plans/s", "vs OMPL (exact MV)", "success",
-               "solved/s vs OMPL", "raw length", "short length", "clip raw / short",
-               "checks/plan")
+RRT_COLUMNS = ("map", "tool", "batch", "plans/s", "vs OMPL (exact MV)",
+               "vs OMPL on every core", "success", "solved/s vs OMPL", "raw length",
+               "short length", "clip raw / short", "checks/plan")
 
 
 def _rrt_maps_section(path: str, got: dict) -> dict:
@@ -650,18 +650,23 @@ def _rrt_maps_section(path: str, got: dict) -> dict:
     every plans/s beside OMPL's with its exact Python motion validator on the same map."""
     rows, verdicts = [], []
     for name, m in got["maps"].items():
-        exact = next((r for r in m["rows"] if "exact" in r["tool"]), None)
-        base = exact["plans_per_s"] if exact else None
-        solved = exact["plans_per_s"] * exact["success"] if exact else None
+        exact = [r for r in m["rows"] if "exact" in r["tool"]]
+        one = next((r for r in exact if r.get("workers", 1) == 1), None)
+        every = next((r for r in exact if r.get("workers", 1) > 1), None)
+        base = one["plans_per_s"] if one else None
+        solved = one["plans_per_s"] * one["success"] if one else None
         for r in m["rows"]:
             ratio = f"{r['plans_per_s'] / base:.1f}x" if base else "-"
+            r_all = f"{r['plans_per_s'] / every['plans_per_s']:.1f}x" if every else "-"
             s_ratio = f"{r['plans_per_s'] * r['success'] / solved:.1f}x" if solved else "-"
             if base and r["batch"] == 1024 and r["tool"].startswith("jaxplan"):
                 x = r["plans_per_s"] / base
+                also = (f"; {r['plans_per_s'] / every['plans_per_s']:.1f}x OMPL on "
+                        f"{every['workers']} processes" if every else "")
                 verdicts.append(f"{name}, {r['tool'].split(' (')[0]}: {x:.1f}x "
-                                f"({_met(x >= TARGETS['rrt_vs_ompl'])})")
+                                f"({_met(x >= TARGETS['rrt_vs_ompl'])}{also})")
             rows.append([name, r["tool"], str(r["batch"]), f"{r['plans_per_s']:.0f}", ratio,
-                         f"{r['success']:.3f}", s_ratio, f"{r['raw_length']:.0f}",
+                         r_all, f"{r['success']:.3f}", s_ratio, f"{r['raw_length']:.0f}",
                          f"{r['short_length']:.0f}",
                          f"{r['clip_raw']:.2f} / {r['clip_short']:.2f}",
                          f"{r['checks']:.0f}"])
@@ -669,6 +674,11 @@ def _rrt_maps_section(path: str, got: dict) -> dict:
              "include shortcutting (`path.post_process`), OMPL's only `solve()`; clip = the "
              "fraction of returned paths that meet an obstacle under an exact float64 recheck "
              "(closed boxes, no tolerance); solved/s = plans/s x success, against OMPL's. "
+             "jaxplan's rows with threads split the batch into one contiguous chunk per thread "
+             "(`jaxplan.query_runner`, the same per-query results); *OMPL on every core* is "
+             "the exact-validator run in that many processes at once (the sum of their "
+             "plans/s). The target is against OMPL in one process, as the issue states it; "
+             "the every-core column is the like-for-like use of the machine. "
              "Targets: >= 10x OMPL at batch 1024 (" + "; ".join(verdicts) + "), goal 13,000 "
              "plans/s. Configuration: " + json.dumps(got.get("meta", {}).get("jaxplan_config",
                                                                               "")))

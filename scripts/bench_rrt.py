@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import json
 import math
 import os
@@ -136,12 +135,12 @@ def quality(raw: list[np.ndarray], short: list[np.ndarray], ok: np.ndarray,
 # jaxplan
 
 
-def bench_jaxplan(pb: dict, batches: list[int], solves: int, seed: int, cfg, lanes: int
-                  ) -> list[dict]:
+def bench_jaxplan(pb: dict, batches: list[int], solves: int, seed: int, cfg, lanes: int,
+                  workers: int) -> list[dict]:
     import jax
     import jax.numpy as jnp
 
-    from jaxplan import query, validity
+    from jaxplan import query_runner, validity
 
     boxes = jnp.asarray(pb["boxes"], jnp.float32)
     view = validity.make_view(boxes, jnp.ones(len(boxes), bool),
@@ -149,35 +148,29 @@ def bench_jaxplan(pb: dict, batches: list[int], solves: int, seed: int, cfg, lan
     base = jax.random.key(seed)
     rows = []
     for bsz in batches:
-        if bsz > lanes:  # refilled lanes: the batch pays for the mean query, not the slowest
-            fn = jax.jit(functools.partial(query.solve_stream, lanes=lanes),
-                         static_argnames="cfg")
-        else:
-            fn = jax.jit(query.solve_batch, static_argnames="cfg")
-        starts = jnp.broadcast_to(jnp.asarray(pb["start"], jnp.float32), (bsz, 2))
-        goals = jnp.broadcast_to(jnp.asarray(pb["goal"], jnp.float32), (bsz, 2))
+        starts = np.broadcast_to(np.asarray(pb["start"], np.float32), (bsz, 2))
+        goals = np.broadcast_to(np.asarray(pb["goal"], np.float32), (bsz, 2))
         t0 = time.perf_counter()
-        compiled = fn.lower(starts, goals, view, base, cfg=cfg).compile()
+        run = query_runner.QueryRunner(cfg, view, bsz, lanes=lanes, workers=workers)
         compile_s = time.perf_counter() - t0
         if bsz < 1024:  # one untimed call (for large batches it would double the run time)
-            jax.block_until_ready(compiled(starts, goals, view, jax.random.fold_in(base, 10**6)))
+            run(starts, goals, view, jax.random.fold_in(base, 10**6))
         reps = max(1, math.ceil(solves / bsz))
-        outs = []
         t0 = time.perf_counter()
-        for r in range(reps):
-            outs.append(jax.block_until_ready(compiled(starts, goals, view,
-                                                       jax.random.fold_in(base, r))))
+        outs = [run(starts, goals, view, jax.random.fold_in(base, r)) for r in range(reps)]
         wall = time.perf_counter() - t0
-        out = jax.tree_util.tree_map(lambda *x: np.concatenate([np.asarray(v) for v in x]),
-                                     *outs)
+        out = jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
         ok = out.success
         raw = [np.asarray(p[:n], np.float64) for p, n in zip(out.raw.points, out.raw.length,
                                                             strict=True)]
         short = [np.asarray(p[:n], np.float64)
                  for p, n in zip(out.short.points, out.short.length, strict=True)]
-        tool = f"jaxplan {cfg.algorithm}" + (f" ({lanes} lanes, refilled)" if bsz > lanes else "")
+        how = [f"{lanes} lanes, refilled"] if run.streamed else []
+        if run.workers > 1:
+            how.append(f"{run.workers} threads")
+        tool = f"jaxplan {cfg.algorithm}" + (f" ({', '.join(how)})" if how else "")
         row = {"tool": tool, "batch": bsz, "plans_per_s": reps * bsz / wall,
-               "compile_s": compile_s, "wall_s": wall,
+               "compile_s": compile_s, "wall_s": wall, "workers": run.workers,
                "checks": float(np.mean(out.counters.checks)),
                **quality(raw, short, ok, pb["boxes"])}
         rows.append(row)
@@ -327,6 +320,44 @@ def bench_ompl(pb: dict, solves: int, seed: int, exact: bool, timeout: float,
     return row
 
 
+def _ompl_worker(pb: dict, solves: int, seed: int, timeout: float, tests: str, barrier,
+                 results) -> None:
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LOG_WARN)
+    ou.RNG.setSeed(seed)
+    barrier.wait()  # every process starts solving at once
+    results.put(bench_ompl(pb, solves, seed, True, timeout, tests))
+
+
+def bench_ompl_procs(pb: dict, solves: int, seed: int, timeout: float, tests: str,
+                     procs: int) -> dict:
+    """The exact-validator run in ``procs`` processes at once (OMPL on every core).
+
+    Each process solves ``solves`` queries with its own OMPL seed; plans/s is the sum of the
+    processes' rates (each over its own ``solve()`` time, as in the one-process row), the
+    quality figures are their means.
+    """
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")  # no fork of a process that runs XLA's threads
+    barrier, results = ctx.Barrier(procs), ctx.Queue()
+    workers = [ctx.Process(target=_ompl_worker, args=(pb, solves, seed + 1 + k, timeout, tests,
+                                                      barrier, results)) for k in range(procs)]
+    for w in workers:
+        w.start()
+    got = [results.get() for _ in workers]
+    for w in workers:
+        w.join()
+    row = {k: (float(np.mean([g[k] for g in got])) if isinstance(v, float) else v)
+           for k, v in got[0].items()}
+    row.update(tool=f"{got[0]['tool']}, {procs} processes", workers=procs,
+               plans_per_s=float(sum(g["plans_per_s"] for g in got)),
+               solves=int(sum(g["solves"] for g in got)))
+    print(f"  {row['tool']} {pb['name']}: {row['plans_per_s']:.0f} plans/s", file=sys.stderr)
+    return row
+
+
 # --------------------------------------------------------------------------------------------
 # Report
 
@@ -335,20 +366,29 @@ def _fmt(v, spec):
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
+def ompl_refs(rows: list[dict]) -> tuple[dict | None, dict | None]:
+    """The OMPL exact-validator rows: one process (the baseline), every core (or None)."""
+    exact = [r for r in rows if r["tool"].startswith("OMPL") and "exact" in r["tool"]]
+    one = next((r for r in exact if r.get("workers", 1) == 1), None)
+    return one, next((r for r in exact if r.get("workers", 1) > 1), None)
+
+
 def table(results: dict) -> str:
     lines = []
     for name, res in results.items():
-        ref = next((r for r in res["rows"] if r["tool"].startswith("OMPL") and "exact" in
-                    r["tool"]), None)
+        ref, ref_all = ompl_refs(res["rows"])
         lines += [f"\nmap `{name}` ({len(res['problem']['boxes'])} inflated boxes, start "
                   f"{tuple(res['problem']['start'])}, goal {tuple(res['problem']['goal'])})\n",
-                  "| tool | batch | plans/s | ratio vs OMPL (exact MV) | success | raw length | "
-                  "short length | clip (raw / short) | checks/plan | compile s |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                  "| tool | batch | plans/s | ratio vs OMPL (exact MV) | the same, OMPL on every "
+                  "core | success | raw length | short length | clip (raw / short) | "
+                  "checks/plan | compile s |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in res["rows"]:
             ratio = r["plans_per_s"] / ref["plans_per_s"] if ref else float("nan")
+            ratio_all = r["plans_per_s"] / ref_all["plans_per_s"] if ref_all else float("nan")
             lines.append(
                 f"| {r['tool']} | {r['batch']} | {r['plans_per_s']:,.0f} | {_fmt(ratio, '.1f')} | "
+                f"{_fmt(ratio_all, '.1f')} | "
                 f"{r['success']:.3f} ({r['solves']}) | {_fmt(r['raw_length'], '.1f')} | "
                 f"{_fmt(r['short_length'], '.1f')} | {_fmt(r['clip_raw'], '.2f')} / "
                 f"{_fmt(r['clip_short'], '.2f')} | {r['checks']:,.0f} | "
@@ -378,8 +418,21 @@ def main() -> None:
     ap.add_argument("--connect-range", type=float, default=None,
                     help="connect: EXTEND step as a fraction of the map's diagonal "
                          "(default 0.2, OMPL's)")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="jaxplan: threads, each running a contiguous chunk of the batch "
+                         "(jaxplan.query_runner; default: one per core)")
+    ap.add_argument("--ompl-procs", type=int, default=None,
+                    help="OMPL: also run the exact-validator solves in this many processes at "
+                         "once (default: one per core; 1: skip)")
     ap.add_argument("--json", metavar="OUT", help="write the figures as JSON")
     args = ap.parse_args()
+    from jaxplan.query_runner import default_workers
+
+    for flag in ("workers", "ompl_procs"):
+        v = getattr(args, flag)
+        if v is not None and v < 1:
+            ap.error(f"--{flag.replace('_', '-')} must be >= 1, got {v}")
+        setattr(args, flag, v or default_workers())
 
     if not args.no_ompl:
         try:
@@ -418,9 +471,13 @@ def main() -> None:
             tests, cost = _calibrate(pb, rng)
             print(f"  {name}: segment test us/call {cost} -> {tests}", file=sys.stderr)
             rows.append(bench_ompl(pb, args.solves, args.seed, True, args.ompl_timeout, tests))
+            if args.ompl_procs > 1:
+                rows.append(bench_ompl_procs(pb, args.solves, args.seed, args.ompl_timeout,
+                                             tests, args.ompl_procs))
             rows.append(bench_ompl(pb, args.solves, args.seed, False, args.ompl_timeout, tests))
         for cfg, lanes in cfgs.values():
-            rows += bench_jaxplan(pb, args.batches, args.solves, args.seed, cfg, lanes)
+            rows += bench_jaxplan(pb, args.batches, args.solves, args.seed, cfg, lanes,
+                                  args.workers)
         results[name] = {"problem": {k: v.tolist() if isinstance(v, np.ndarray) else v
                                      for k, v in pb.items()}, "rows": rows}
     print(table(results))
@@ -429,6 +486,7 @@ def main() -> None:
           "solve(); clip = exact float64 recheck, closed boxes, no tolerance")
     if args.json:
         meta = {"cpus": os.cpu_count(), "jax": jax.__version__, "seed": args.seed,
+                "workers": args.workers, "ompl_procs": args.ompl_procs,
                 "solves": args.solves, "batches": args.batches,
                 "jaxplan_config": {alg: {**dataclasses.asdict(cfg), "lanes": lanes}
                                    for alg, (cfg, lanes) in cfgs.items()}}

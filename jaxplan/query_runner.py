@@ -1,0 +1,123 @@
+"""Large batches of one-shot queries on every core: contiguous chunks on worker threads.
+
+One compiled program of :mod:`jaxplan.query` (``solve_stream`` with ``lanes`` refilled lanes,
+or ``solve_batch`` for chunks of at most ``lanes`` queries) runs each chunk; the chunks run on
+``workers`` threads (XLA releases the GIL while a program runs). Chunk ``j`` holds queries
+``j * chunk ..`` and passes that offset as the program's traced ``first``, so query ``i``
+still uses ``fold_in(key, i)``: its result does not depend on the worker count or the
+chunking (``tests/test_query_runner.py``). The last chunk is padded with copies of its last
+query; their results are dropped.
+
+Why threads: one such program on this project's 2-core CPU keeps both cores busy (XLA's
+thread pool) but does about one core's work. Measured on office (RRT-Connect, 64 lanes,
+batch 1024, CPU seconds / wall seconds 1.96 in every case): 1031 / 941 plans/s as it is,
+1246 / 1233 pinned to one core (``taskset -c 0``), and 1967 / 1785 as two programs of 512
+queries on two threads (map 800: 445 / 439 against 843 / 820). ``scripts/bench_rrt.py``
+measures it against OMPL in one process and on every core.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplan import query
+from jaxplan.validity import View
+
+# XLA:CPU options the chunk program is compiled with (CPU backend only). ``fast_min_max``:
+# min/max without NaN handling (these programs see no NaN; a NaN coordinate is invalid
+# input); ``prefer_vector_width``: 512-bit vectors where the CPU has AVX-512 (LLVM keeps
+# to the widest legal width elsewhere). Both leave the results bit for bit equal
+# (``tests/test_query_runner.py``); measured on office / 800 (RRT-Connect, 64 lanes, batch
+# 1024, the default compile and this one alternating in one process): 950 / 964 -> 1174 /
+# 1147 and 471 / 470 -> 555 / 545 plans/s, 1.16-1.24x (each option alone: 1.07-1.15x).
+CPU_OPTIONS = {"xla_cpu_enable_fast_min_max": True, "xla_cpu_prefer_vector_width": 512}
+
+
+def default_workers() -> int:
+    """One worker per core this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class QueryRunner:
+    """A compiled chunk program and the threads that run it (one view shape, one ``cfg``).
+
+    ``queries`` sets the chunk: ``ceil(queries / workers)`` (so a batch of that size keeps
+    every worker busy once); any batch size can be run afterwards with the same program.
+    ``compiler_options`` (XLA debug options; default :data:`CPU_OPTIONS` on CPU, none
+    elsewhere) go to the chunk program's compile.
+    """
+
+    def __init__(self, cfg: query.QueryConfig, view: View, queries: int, *, lanes: int = 64,
+                 workers: int | None = None, compiler_options: dict | None = None):
+        if queries < 1:
+            raise ValueError(f"queries must be >= 1, got {queries}")
+        if lanes < 1:
+            raise ValueError(f"lanes must be >= 1, got {lanes}")
+        if workers is not None and workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.cfg, self.lanes = cfg, lanes
+        self.workers = min(workers or default_workers(), queries)
+        self.chunk = -(-queries // self.workers)
+        if self.chunk > lanes:  # refilled lanes: a chunk pays for its mean query
+            fn = functools.partial(query.solve_stream, lanes=lanes)
+        else:
+            fn = query.solve_batch
+        self.streamed = self.chunk > lanes
+        dtype = view.bounds.dtype
+        ends = jax.ShapeDtypeStruct((self.chunk, 2), dtype)
+        if compiler_options is None:
+            compiler_options = CPU_OPTIONS if jax.default_backend() == "cpu" else {}
+        self._program = jax.jit(fn, static_argnames="cfg").lower(
+            ends, ends, view, jax.random.key(0), cfg=cfg, first=jnp.int32(0)).compile(
+                compiler_options)
+
+    def _chunk(self, starts: np.ndarray, goals: np.ndarray, view: View, key: chex.Array,
+               lo: int) -> query.QueryResult:
+        n = min(self.chunk, len(starts) - lo)
+        pad = lambda a: np.concatenate([a[lo:lo + n], np.repeat(a[lo + n - 1:lo + n],  # noqa: E731
+                                                                self.chunk - n, axis=0)])
+        out = self._program(pad(starts), pad(goals), view, key, first=jnp.int32(lo))
+        return jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], out)
+
+    def __call__(self, starts: chex.Array, goals: chex.Array, view: View, key: chex.Array
+                 ) -> query.QueryResult:
+        """``query.solve`` over ``starts, goals (Q, 2)``, query ``i`` with ``fold_in(key, i)``;
+        NumPy arrays with a leading axis ``Q``, in query order."""
+        dtype = np.dtype(view.bounds.dtype)
+        starts, goals = np.asarray(starts, dtype), np.asarray(goals, dtype)
+        if starts.ndim != 2 or starts.shape[1] != 2 or goals.shape != starts.shape:
+            raise ValueError(f"starts and goals must both be (Q, 2), got {starts.shape} and "
+                             f"{goals.shape}")
+        if len(starts) == 0:
+            raise ValueError("no queries")
+        los = range(0, len(starts), self.chunk)
+        if self.workers == 1 or len(los) == 1:
+            parts = [self._chunk(starts, goals, view, key, lo) for lo in los]
+        else:
+            with ThreadPoolExecutor(self.workers) as ex:  # XLA releases the GIL while it runs
+                futures = [ex.submit(self._chunk, starts, goals, view, key, lo) for lo in los]
+                try:
+                    parts = [f.result() for f in futures]
+                except BaseException:  # interrupted: start no more chunks
+                    for f in futures:
+                        f.cancel()
+                    raise
+        return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *parts)
+
+
+def solve_parallel(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
+                   cfg: query.QueryConfig, *, lanes: int = 64, workers: int | None = None
+                   ) -> query.QueryResult:
+    """One-call :class:`QueryRunner` (compiles each time: keep a runner for repeated calls)."""
+    return QueryRunner(cfg, view, len(starts), lanes=lanes, workers=workers)(starts, goals,
+                                                                             view, key)
