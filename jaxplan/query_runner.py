@@ -39,6 +39,13 @@ from jaxplan.validity import View
 # 1147 and 471 / 470 -> 555 / 545 plans/s, 1.16-1.24x (each option alone: 1.07-1.15x).
 CPU_OPTIONS = {"xla_cpu_enable_fast_min_max": True, "xla_cpu_prefer_vector_width": 512}
 
+# Lanes per chunk program (RRT-Connect). Batch 1024, two threads, this compile, three rounds
+# in one process (plans/s): office 2396 / 2440 / 2729 at 64 lanes, 2885 / 2808 / 3206 at 48,
+# 2772 / 2762 / 2859 at 32, 2690 / 2716 / 3469 at 24; map 800 1233 / 1233 / 1247 at 64,
+# 1280 / 1354 / 1289 at 48; office at batch 4096: 2938 / 3465 / 3181 at 64, 3517 / 3378 / 3144
+# at 48. The paper's RRT (``algorithm="paper"``) does better with 256.
+LANES = 48
+
 
 def default_workers() -> int:
     """One worker per core this process may run on."""
@@ -57,7 +64,7 @@ class QueryRunner:
     elsewhere) go to the chunk program's compile.
     """
 
-    def __init__(self, cfg: query.QueryConfig, view: View, queries: int, *, lanes: int = 64,
+    def __init__(self, cfg: query.QueryConfig, view: View, queries: int, *, lanes: int = LANES,
                  workers: int | None = None, compiler_options: dict | None = None):
         if queries < 1:
             raise ValueError(f"queries must be >= 1, got {queries}")
@@ -116,7 +123,7 @@ class QueryRunner:
 
 
 def solve_parallel(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
-                   cfg: query.QueryConfig, *, lanes: int = 64, workers: int | None = None
+                   cfg: query.QueryConfig, *, lanes: int = LANES, workers: int | None = None
                    ) -> query.QueryResult:
     """One-call :class:`QueryRunner` (compiles each time: keep a runner for repeated calls)."""
     return QueryRunner(cfg, view, len(starts), lanes=lanes, workers=workers)(starts, goals,

@@ -2,6 +2,7 @@
 
     python scripts/bench_rrt.py [--maps office 800] [--batches 1 64 1024 4096] [--solves 64]
                                 [--algorithms connect paper] [--seed 0] [--no-ompl] [--json OUT]
+                                [--workers N] [--ompl-procs N]
 
 Both tools solve the same problem: the scenario's start and goal (``<map>-dynamic`` without
 its movers), and the map's static boxes plus the four border boxes of
@@ -13,14 +14,16 @@ like OMPL's, range 0.2 x the map's diagonal unless ``--connect-range``, no goal 
 ``--connect-capacity`` nodes per tree, both trees restarted when one fills up) and
 ``algorithm="paper"`` (``jaxplan.rrt.grow``: the paper's bidirectional RRT, 1,024 nodes per
 tree), each within a budget of collision checks and then greedy shortcutting
-(``jaxplan.query``), jitted per batch
-size; the compile is timed on its own (``lower().compile()``, persistent cache off), then
-(after one untimed call for batches below 1024) batch ``B`` is called
+(``jaxplan.query``), compiled per batch size; the compile is timed on its own
+(``lower().compile()``, persistent cache off), then (after one untimed call for batches
+below 1024) batch ``B`` is called
 ``max(1, ceil(solves / B))`` times (call ``r`` with key ``fold_in(key(seed), r)``) and
-plans/s is queries / wall time (plan and shortcut both included). Batches up to the lane
-count (``--lanes``, ``--connect-lanes``) run as one vmapped batch loop
-(``query.solve_batch``: it pays for its slowest query); larger ones as that many lanes
-refilled with new queries as theirs finish (``query.solve_stream``). Same results either way.
+plans/s is queries / wall time (plan and shortcut both included). Every batch runs through
+``jaxplan.query_runner.QueryRunner``: one contiguous chunk per thread (``--workers``, default
+one per core), each chunk a compiled program that is a vmapped batch loop when the chunk
+has at most the lane count (``--lanes``, ``--connect-lanes``) queries
+(``query.solve_batch``: it pays for its slowest query), else that many lanes refilled with
+new queries as theirs finish (``query.solve_stream``). Same per-query results either way.
 
 OMPL (``pip install 'jaxplan[bench]'``): RealVectorStateSpace(2) on the map's rectangle,
 RRTConnect with its default range, a Python ``StateValidityChecker`` (point in no box) and
@@ -28,6 +31,8 @@ a Python ``MotionValidator`` subclass with an exact float64 segment test (pure P
 NumPy, whichever a short calibration finds faster on that map), ``solves`` solves timed
 (``ss.solve`` only: ``simplifySolution`` is timed apart). A second run uses OMPL's default
 discrete motion validation (states every 1 % of the space's extent) to count clipping paths.
+The exact-validator run is repeated in ``--ompl-procs`` processes at once (default one per
+core): OMPL on the whole machine, the like-for-like comparison for jaxplan's threads.
 
 Every returned path is rechecked in NumPy float64 against the closed boxes with the exact
 separating-axis test (no tolerance: the only error is float64 rounding of the cross
@@ -35,8 +40,8 @@ products, ~1e-13 units here). "clip" is the fraction of successful paths with a 
 touching a box (raw / shortcut). "checks/plan": segment tests per plan (jaxplan: RRT and
 shortcutting; OMPL exact: ``checkMotion`` calls in ``solve``; OMPL discrete: state checks).
 
-All figures are ratios against OMPL's exact-validator run in the same process; on a shared
-machine only those are meaningful.
+All figures are ratios against OMPL's exact-validator run in the same script run (one process,
+and every core); on a shared machine only those are meaningful.
 """
 
 from __future__ import annotations
@@ -414,7 +419,8 @@ def main() -> None:
     ap.add_argument("--lanes", type=int, default=256,
                     help="paper: batches larger than this run as refilled lanes "
                          "(query.solve_stream)")
-    ap.add_argument("--connect-lanes", type=int, default=64, help="connect: the same")
+    ap.add_argument("--connect-lanes", type=int, default=48,
+                    help="connect: the same (per thread; jaxplan.query_runner.LANES)")
     ap.add_argument("--connect-range", type=float, default=None,
                     help="connect: EXTEND step as a fraction of the map's diagonal "
                          "(default 0.2, OMPL's)")
