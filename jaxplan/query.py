@@ -20,6 +20,10 @@ differ by an ulp between :func:`solve` and the batch programs, XLA rounding diff
 * :func:`solve_stream`: a fixed number of lanes, each refilled with the next query when its
   own finishes, so a large batch pays for the mean query rather than the slowest.
 
+Both take a traced ``first`` (query ``i`` of the batch uses ``fold_in(key, first + i)``), so a
+batch can be cut into chunks: :class:`jaxplan.query_runner.QueryRunner` runs one chunk per
+core on threads, the fastest way on a CPU.
+
 The paper's RRT is :mod:`jaxplan.rrt` (``birrt_init``, ``grow`` within a budget of collision
 checks, ``extract_path``; the drivers run ``grow``'s loop body themselves, as they run
 ``connect.iteration`` for RRT-Connect) and the shortcutting is

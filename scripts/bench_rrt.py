@@ -416,9 +416,9 @@ def main() -> None:
     ap.add_argument("--connect-capacity", type=int, default=None,
                     help="connect: nodes per tree")
     ap.add_argument("--max-checks", type=int, default=None, help="jaxplan check budget")
-    ap.add_argument("--lanes", type=int, default=256,
-                    help="paper: batches larger than this run as refilled lanes "
-                         "(query.solve_stream)")
+    ap.add_argument("--lanes", type=int, default=32,
+                    help="paper: batches larger than this per thread run as refilled lanes "
+                         "(query.solve_stream; jaxplan.query_runner.LANES_PAPER)")
     ap.add_argument("--connect-lanes", type=int, default=48,
                     help="connect: the same (per thread; jaxplan.query_runner.LANES)")
     ap.add_argument("--connect-range", type=float, default=None,
