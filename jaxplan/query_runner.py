@@ -63,14 +63,18 @@ class QueryRunner:
 
     ``queries`` sets the chunk: ``ceil(queries / workers)`` (so a batch of that size keeps
     every worker busy once); any batch size can be run afterwards with the same program.
-    ``compiler_options`` (XLA debug options; default :data:`CPU_OPTIONS` on CPU, none
+    ``lanes`` defaults to :data:`LANES` for RRT-Connect, :data:`LANES_PAPER` for the paper's
+    RRT. ``compiler_options`` (XLA debug options; default :data:`CPU_OPTIONS` on CPU, none
     elsewhere) go to the chunk program's compile.
     """
 
-    def __init__(self, cfg: query.QueryConfig, view: View, queries: int, *, lanes: int = LANES,
-                 workers: int | None = None, compiler_options: dict | None = None):
+    def __init__(self, cfg: query.QueryConfig, view: View, queries: int, *,
+                 lanes: int | None = None, workers: int | None = None,
+                 compiler_options: dict | None = None):
         if queries < 1:
             raise ValueError(f"queries must be >= 1, got {queries}")
+        if lanes is None:
+            lanes = LANES if cfg.algorithm == "connect" else LANES_PAPER
         if lanes < 1:
             raise ValueError(f"lanes must be >= 1, got {lanes}")
         if workers is not None and workers < 1:
@@ -124,10 +128,3 @@ class QueryRunner:
                     raise
         return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *parts)
 
-
-def solve_parallel(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
-                   cfg: query.QueryConfig, *, lanes: int = LANES, workers: int | None = None
-                   ) -> query.QueryResult:
-    """One-call :class:`QueryRunner` (compiles each time: keep a runner for repeated calls)."""
-    return QueryRunner(cfg, view, len(starts), lanes=lanes, workers=workers)(starts, goals,
-                                                                             view, key)
