@@ -86,7 +86,8 @@ def test_bad_arguments_are_refused():
                     (dict(queries=4, workers=0), "workers")):
         with pytest.raises(ValueError, match=msg):
             query_runner.QueryRunner(CFG, view, **kw)
-    run = query_runner.QueryRunner(CFG, view, 4, lanes=LANES, workers=1)
+    run = query_runner.QueryRunner(CFG, view, 4, workers=1)
+    assert run.lanes == query_runner.LANES and not run.streamed  # the default for connect
     with pytest.raises(ValueError, match="starts and goals"):
         run(np.zeros((4, 3)), np.zeros((4, 3)), view, jax.random.key(0))
     with pytest.raises(ValueError, match="no queries"):
