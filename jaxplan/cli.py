@@ -48,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="trials per vmapped program (default 1: one trial per program, "
                           "fastest on CPU); results do not depend on it")
     run.add_argument("--workers", type=int, default=None,
-                     help="threads running trials when --batch is 1 (default: one per core)")
+                     help="threads running trials (default: one per core with --batch 1, "
+                          "else 1); with --batch N each runs an N-slot program over its share")
     run.add_argument("--checks-per-second", type=float, default=None,
                      help="planner compute budget (default 4500 collision checks per second)")
     run.add_argument("--out", type=Path, default=None, help="write summary and trials as JSON")

@@ -226,8 +226,10 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
                devices: Sequence[jax.Device] | None = None) -> list[dict]:
     """Trial records (see :data:`RECORD_FIELDS`) of ``trials`` trials, in trial order.
 
-    ``batch`` is how many trials one program runs at once (default :data:`DEFAULT_BATCH`);
-    with ``batch == 1`` the trials are spread over ``workers`` threads (default: one per core).
+    ``batch`` is how many trials one program runs at once (default :data:`DEFAULT_BATCH`).
+    ``workers`` threads run them: with ``batch == 1`` one-trial programs in turn (default one
+    thread per core), else one program of ``batch`` slots per thread, each over a contiguous
+    share of the trials (default one thread; one program for all when sharded over devices).
     ``devices`` (default: every local device when there are several) spreads the work: a
     batch is sharded over them, one-trial programs go to them in turn. Results are identical
     for any batch size, worker count, chunking, compaction or device count.
@@ -239,7 +241,7 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
     ids = np.arange(first_trial, first_trial + trials)
     keys = trial_keys(seed, ids)
     batch = batch or DEFAULT_BATCH
-    workers = max(1, workers or os.cpu_count() or 1)
+    workers = max(1, workers or ((os.cpu_count() or 1) if batch == 1 else 1))
     records: dict[int, dict] = {}
     lock = threading.Lock()
 
@@ -256,11 +258,16 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
         runner.run(wp, params, keys[rows], ids[rows], report, batch=batch, compact=compact,
                    out=records, devices=where)
 
-    groups = [np.arange(lo, min(lo + batch, trials)) for lo in range(0, trials, batch)]
-    if batch > 1 or workers == 1:
-        groups = [np.arange(trials)]  # one streaming batch of `batch` slots
+    if workers == 1 or (batch > 1 and devices and len(devices) > 1):
+        groups = [np.arange(trials)]  # one streaming batch of `batch` slots (maybe sharded)
         workers = 1
-    runner.warm(wp, params, min(batch, trials))  # compile once, before any thread starts
+    elif batch == 1:
+        groups = [np.arange(lo, lo + 1) for lo in range(trials)]
+    else:  # one streaming batch of `batch` slots per thread, over contiguous shares
+        groups = [g for g in np.array_split(np.arange(trials), workers) if len(g)]
+        workers = len(groups)
+    for size in sorted({min(batch, len(g)) for g in groups}):
+        runner.warm(wp, params, size)  # compile once per size, before any thread starts
     try:
         if workers == 1:
             for g in groups:

@@ -249,6 +249,10 @@ def bench_episodes(scenario_name: str = "office-dynamic", planner_name: str = "m
     measure(f"batch 1 x {cores} threads (default)", single, 1, cores, 0.0)
     for b in batches:
         measure(f"batch {b} (vmapped)", b, b, 1, runner.warm(wp, params, b))
+        if cores > 1 and b >= 2 * cores:  # the same trials as one program per core
+            per = b // cores
+            measure(f"{cores} threads x batch {per} (vmapped)", b, per, cores,
+                    runner.warm(wp, params, per))
     rows = [[d["mode"], d["trials"], f"{d['compile']:.1f}", f"{d['per_episode']:.3f}",
              f"{d['ratio']:.2f}x", "yes" if d["same"] else "NO"] for d in data]
     table = md_table(["mode", "trials", "compile s", "s per episode", "vs one at a time",
@@ -256,6 +260,8 @@ def bench_episodes(scenario_name: str = "office-dynamic", planner_name: str = "m
     best = max(d["ratio"] for d in data[1:])
     notes = (f"{scenario_name}, {planner_name}, seed {seed}; wall time after compilation. "
              f"Baseline: trials 0..{single - 1} one after another with the batch-1 program. "
+             f"*N threads x batch B*: the batch's trials in one contiguous share per thread, "
+             f"each share one program of B slots (`run_trials(..., workers=N)`). "
              f"Target: batched >= 50x one at a time ({_met(best >= 50)}: best {best:.2f}x). "
              f"A vmapped while loop runs until its slowest lane is done, and every planner's "
              f"loops are data-dependent, so the per-episode cost of a batch is set by its "

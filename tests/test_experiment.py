@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -76,6 +77,22 @@ def test_records_do_not_depend_on_batch_size_chunking_or_compaction(small, runne
     # Tick by tick, unbatched: the same again.
     wp = small.params("dynamic")
     assert [recorder.trial(wp, i)["record"] for i in range(TRIALS)] == base
+
+
+def test_batches_on_threads_give_the_same_records(small, runner, monkeypatch):
+    """Two threads, each a program of 8 slots over its half of 16 trials."""
+    real, threads = runner._run, []
+
+    def spy(wp, params, state, keys):
+        threads.append((threading.get_ident(), len(np.asarray(state.tick))))
+        return real(wp, params, state, keys)
+
+    monkeypatch.setattr(runner, "_run", spy)
+    both = _run(small, runner, 8, trials=2 * TRIALS, workers=2)
+    assert len({t for t, _ in threads}) == 2 and {n for _, n in threads} == {8}
+    assert both[:TRIALS] == small.records(runner, "dynamic", TRIALS, batch=8)
+    assert both[TRIALS:] == _run(small, runner, 8, first_trial=TRIALS)
+    assert [r["trial"] for r in both] == list(range(2 * TRIALS))
 
 
 def test_run_trials_returns_records_in_trial_order(small, runner):
