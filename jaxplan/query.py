@@ -219,7 +219,8 @@ def solve_batch(starts: chex.Array, goals: chex.Array, view: View, key: chex.Arr
     (``first``, traced: the batch's offset in a larger one, see :mod:`jaxplan.query_runner`).
 
     Every field of the result gains a leading axis of size ``Q``; query ``i``'s result equals
-    ``solve(starts[i], goals[i], view, fold_in(key, i), cfg)`` and does not depend on ``Q``.
+    ``solve(starts[i], goals[i], view, fold_in(key, first + i), cfg)`` and does not depend
+    on ``Q``.
     The RRT loop runs at the batch level (``while any lane is active: vmap(step)``)
     rather than as a vmapped ``while_loop``, so the trees are updated in place; a batch
     still runs as many iterations as its slowest query.
