@@ -10,10 +10,11 @@ query; their results are dropped.
 
 Why threads: one such program on this project's 2-core CPU keeps both cores busy (XLA's
 thread pool) but does about one core's work. Measured on office (RRT-Connect, 64 lanes,
-batch 1024, CPU seconds / wall seconds 1.96 in every case): 1031 / 941 plans/s as it is,
-1246 / 1233 pinned to one core (``taskset -c 0``), and 1967 / 1785 as two programs of 512
-queries on two threads (map 800: 445 / 439 against 843 / 820). ``scripts/bench_rrt.py``
-measures it against OMPL in one process and on every core.
+batch 1024, default compile): 1031 / 941 plans/s as it is (CPU seconds / wall seconds 1.96),
+1246 / 1233 pinned to one core (``taskset -c 0``; 1.00), and 1967 / 1785 as two programs of
+512 queries on two threads (map 800: 445 / 439 against 843 / 820). The chunk program is
+compiled with :func:`jaxplan.compile_options.cpu` (same results, 1.16-1.24x plans/s).
+``scripts/bench_rrt.py`` measures it all against OMPL in one process and on every core.
 """
 
 from __future__ import annotations
@@ -27,17 +28,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplan import query
+from jaxplan import compile_options, query
 from jaxplan.validity import View
-
-# XLA:CPU options the chunk program is compiled with (CPU backend only). ``fast_min_max``:
-# min/max without NaN handling (these programs see no NaN; a NaN coordinate is invalid
-# input); ``prefer_vector_width``: 512-bit vectors where the CPU has AVX-512 (LLVM keeps
-# to the widest legal width elsewhere). Both leave the results bit for bit equal
-# (``tests/test_query_runner.py``); measured on office / 800 (RRT-Connect, 64 lanes, batch
-# 1024, the default compile and this one alternating in one process): 950 / 964 -> 1174 /
-# 1147 and 471 / 470 -> 555 / 545 plans/s, 1.16-1.24x (each option alone: 1.07-1.15x).
-CPU_OPTIONS = {"xla_cpu_enable_fast_min_max": True, "xla_cpu_prefer_vector_width": 512}
 
 # Lanes per chunk program (RRT-Connect). Batch 1024, two threads, this compile, three rounds
 # in one process (plans/s): office 2396 / 2440 / 2729 at 64 lanes, 2885 / 2808 / 3206 at 48,
@@ -64,8 +56,9 @@ class QueryRunner:
     ``queries`` sets the chunk: ``ceil(queries / workers)`` (so a batch of that size keeps
     every worker busy once); any batch size can be run afterwards with the same program.
     ``lanes`` defaults to :data:`LANES` for RRT-Connect, :data:`LANES_PAPER` for the paper's
-    RRT. ``compiler_options`` (XLA debug options; default :data:`CPU_OPTIONS` on CPU, none
-    elsewhere) go to the chunk program's compile.
+    RRT. ``compiler_options`` (XLA debug options; default
+    :func:`jaxplan.compile_options.cpu`: faster on CPU, same results) go to the chunk
+    program's compile.
     """
 
     def __init__(self, cfg: query.QueryConfig, view: View, queries: int, *,
@@ -90,7 +83,7 @@ class QueryRunner:
         dtype = view.bounds.dtype
         ends = jax.ShapeDtypeStruct((self.chunk, 2), dtype)
         if compiler_options is None:
-            compiler_options = CPU_OPTIONS if jax.default_backend() == "cpu" else {}
+            compiler_options = compile_options.cpu()
         self._program = jax.jit(fn, static_argnames="cfg").lower(
             ends, ends, view, jax.random.key(0), cfg=cfg, first=jnp.int32(0)).compile(
                 compiler_options)

@@ -159,15 +159,18 @@ def bench_collision(repeats: int = 3, big: bool = False) -> dict:
     import numpy as np
     import shapely
 
-    from jaxplan import collision
+    from jaxplan import collision, compile_options
 
-    f = jax.jit(collision.segments_hit_any)
+    f = jax.jit(collision.segments_hit_any, compiler_options=compile_options.cpu())
+    plain = jax.jit(collision.segments_hit_any)  # the default compile, for comparison
     data, rows = [], []
     for n_seg, n_box in COLLISION_SIZES + (COLLISION_BIG if big else []):
         p0, p1, boxes = make_problem(n_seg, n_box)
         jp0, jp1, jb = jnp.asarray(p0), jnp.asarray(p1), jnp.asarray(boxes)
         mask = jnp.ones(n_box, bool)
         t_jax = best_time(lambda: f(jp0, jp1, jb, mask).block_until_ready(), repeats)  # noqa: B023
+        t_plain = best_time(lambda: plain(jp0, jp1, jb, mask).block_until_ready(),  # noqa: B023
+                            repeats)
         t_np = best_time(lambda: numpy_slab(p0, p1, boxes), max(1, repeats // 2))  # noqa: B023
         k = max(1, min(n_seg, 1_000_000 // n_box))  # shapely subsample: ~1 M tests
         lines = shapely.linestrings(np.stack([p0[:k], p1[:k]], 1))
@@ -175,24 +178,31 @@ def bench_collision(repeats: int = 3, big: bool = False) -> dict:
         t_sh = best_time(lambda: shapely.intersects(lines[:, None], polys[None, :]).any(1),  # noqa: B023
                          1, min_time=0.0)
         got = np.asarray(f(jp0, jp1, jb, mask))
+        same = bool(np.array_equal(got, np.asarray(plain(jp0, jp1, jb, mask))))
         agree = float(np.mean(got == numpy_slab(p0, p1, boxes)))
         sh = shapely.intersects(lines[:, None], polys[None, :]).any(1)
         missed = int(np.sum(sh & ~got[:k]))  # shapely hits jaxplan calls free: must be 0
         tests = n_seg * n_box
-        d = dict(size=f"{n_seg} x {n_box}", jax=tests / t_jax, numpy=tests / t_np,
-                 shapely=k * n_box / t_sh, agree=agree, missed=missed)
+        d = dict(size=f"{n_seg} x {n_box}", jax=tests / t_jax, jax_default=tests / t_plain,
+                 numpy=tests / t_np, shapely=k * n_box / t_sh, agree=agree, missed=missed,
+                 same_flags=same)
         data.append(d)
-        rows.append([d["size"], f"{d['jax'] / 1e9:.2f} G", f"{d['numpy'] / 1e6:.0f} M",
+        rows.append([d["size"], f"{d['jax'] / 1e9:.2f} G",
+                     f"{d['jax_default'] / 1e9:.2f} G ({'same' if same else 'DIFFERENT'} "
+                     "flags)", f"{d['numpy'] / 1e6:.0f} M",
                      f"{d['shapely'] / 1e6:.1f} M", f"{d['jax'] / d['numpy']:.1f}x",
                      f"{d['jax'] / d['shapely']:.0f}x", f"{agree:.5f}", missed])
-    table = md_table(["segments x boxes", "jaxplan (tests/s)", "NumPy slab", "shapely",
+    table = md_table(["segments x boxes", "jaxplan (tests/s)", "default compile", "NumPy slab",
+                      "shapely",
                       "jaxplan / NumPy", "jaxplan / shapely", "agreement with NumPy",
                       "shapely hits jaxplan missed"], rows)
     main = next(d for d in data if d["size"] == "100000 x 64")
     ok_rate = main["jax"] >= TARGETS["collision_rate"]
     ok_sh = main["jax"] / main["shapely"] >= TARGETS["collision_vs_shapely"]
-    notes = (f"One test = one segment against one box (`collision.segments_hit_any`, jitted, "
-             f"float32). Targets at 100k x 64: >= 2 G tests/s ({_met(ok_rate)}: "
+    notes = (f"One test = one segment against one box (`collision.segments_hit_any`, jitted "
+             f"with `compile_options.cpu()`, float32; *default compile*: plain `jax.jit`, its "
+             f"flags compared with the first). Targets at 100k x 64: >= 2 G tests/s "
+             f"({_met(ok_rate)}: "
              f"{main['jax'] / 1e9:.2f} G) and >= 40x shapely ({_met(ok_sh)}: "
              f"{main['jax'] / main['shapely']:.0f}x). shapely (`shapely.intersects` on geometry "
              f"arrays) runs on a subsample of ~1 M tests; the NumPy slab test is branchless "

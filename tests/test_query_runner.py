@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import connect, query, query_runner, rrt, validity
+from jaxplan import compile_options, connect, query, query_runner, rrt, validity
 
 CFG = query.QueryConfig(algorithm="connect", connect=connect.ConnectConfig(capacity=128),
                         max_checks=768)
@@ -69,7 +69,7 @@ def test_compiler_options_leave_results_equal():
     plain = query_runner.QueryRunner(CFG, _view(), Q, lanes=LANES, workers=2,
                                      compiler_options={})
     fast = query_runner.QueryRunner(CFG, _view(), Q, lanes=LANES, workers=2,
-                                    compiler_options=query_runner.CPU_OPTIONS)
+                                    compiler_options=compile_options.CPU_OPTIONS)
     _assert_equal(fast(s, g, _view(), jax.random.key(7)), plain(s, g, _view(), jax.random.key(7)))
 
 
