@@ -312,16 +312,22 @@ def _memory_child(scenario_name: str, planner_name: str, trials: int, ticks: int
     t = time.perf_counter()
     state = jax.block_until_ready(runner._run(wp, params, state, keys))
     wall = time.perf_counter() - t
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = _rss("VmHWM") or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(json.dumps(dict(peak=peak, before=before, after=_rss(), wall=wall,
                           ticks=int(state.tick.max()))))
 
 
-def _rss() -> int:
-    """Current resident set size of this process in bytes (0 where /proc is missing)."""
+def _rss(field: str = "VmRSS") -> int:
+    """This process's resident set size in bytes from ``/proc/self/status``: ``VmRSS`` now, or
+    ``VmHWM``, its peak (0 where /proc is missing).
+
+    The peak is read there, not from ``getrusage``: Linux carries ``ru_maxrss`` over
+    ``fork`` + ``exec``, so a child started by a big parent reports at least the parent's
+    size (a child of a 1.5 GB process: ``ru_maxrss`` 1513 MiB, ``VmHWM`` 13.7 MB).
+    """
     try:
         with open("/proc/self/status") as f:
-            return next(int(ln.split()[1]) * 1024 for ln in f if ln.startswith("VmRSS"))
+            return next(int(ln.split()[1]) * 1024 for ln in f if ln.startswith(field))
     except (OSError, StopIteration):
         return 0
 
@@ -349,7 +355,8 @@ def bench_memory(trials: int = 1000, ticks: int = 20,
     table = md_table(["planner", "scenario", "peak RSS, 1 trial (baseline)",
                       f"peak RSS, {trials} trials", "ratio", "RSS growth of the run, 1 trial",
                       f"RSS growth of the run, {trials} trials", "<= 2 GB"], rows)
-    notes = (f"Peak resident memory (`resource.getrusage(RUSAGE_SELF).ru_maxrss`) of a fresh "
+    notes = (f"Peak resident memory (`VmHWM` of `/proc/self/status`; `ru_maxrss` would "
+             f"include the parent's peak, which Linux carries over fork + exec) of a fresh "
              f"process that compiles the vmapped episode program for the batch, initialises it "
              f"and runs {ticks} ticks of every slot (the state and the program's buffers do not "
              f"grow with further ticks); the baseline is the same process with one slot. "

@@ -122,3 +122,24 @@ def test_vmap_trials_runs_one_trial_unbatched_with_the_same_results():
         np.testing.assert_array_equal(np.asarray(g(2.0, x)), np.asarray(h(2.0, x)))
     one = jax.make_jaxpr(vmap_trials(f, (None, 0)))(2.0, jnp.ones((1, 2)))
     assert "cond" in str(one)  # not turned into a select
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
+def test_memory_peak_is_the_childs_own():
+    """A child of a big process reports its own peak, not the parent's (ru_maxrss would)."""
+    import subprocess
+    import sys
+
+    held = np.ones(300 * 2**20, np.uint8)  # this process: at least 300 MiB resident
+    path = str(ROOT / "scripts" / "bench.py")
+    code = ("import importlib.util, json, resource; "
+            f"s = importlib.util.spec_from_file_location('b', {path!r}); "
+            "m = importlib.util.module_from_spec(s); s.loader.exec_module(m); "
+            "print(json.dumps([m._rss('VmHWM'), "
+            "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024]))")
+    own, inherited = json.loads(subprocess.run([sys.executable, "-c", code], check=True,
+                                               capture_output=True, text=True).stdout)
+    assert held.sum() == held.size
+    assert inherited >= 300 * 2**20 > 4 * own > 0
+    bench = _bench()
+    assert 0 < bench._rss() <= bench._rss("VmHWM")
