@@ -31,9 +31,9 @@ import numpy as np
 from jaxplan import compile_options, query
 from jaxplan.validity import View
 
-# Lanes per chunk program (RRT-Connect). Batch 1024, two threads, this compile, three rounds
-# in one process (plans/s): office 2396 / 2440 / 2729 at 64 lanes, 2885 / 2808 / 3206 at 48,
-# 2772 / 2762 / 2859 at 32, 2690 / 2716 / 3469 at 24; map 800 1233 / 1233 / 1247 at 64,
+# Lanes per chunk program (RRT-Connect). Batch 1024, two threads, compile_options.cpu(),
+# three rounds in one process (plans/s): office 2396 / 2440 / 2729 at 64 lanes, 2885 / 2808 /
+# 3206 at 48, 2772 / 2762 / 2859 at 32, 2690 / 2716 / 3469 at 24; map 800 1233 / 1233 / 1247 at 64,
 # 1280 / 1354 / 1289 at 48; office at batch 4096: 2938 / 3465 / 3181 at 64, 3517 / 3378 / 3144
 # at 48. The paper's RRT (``algorithm="paper"``) does better with fewer: office 724 / 726 /
 # 778 at 32 lanes, 539 / 547 / 563 at 64, 288 / 268 / 279 at 256; map 800 555 / 568 / 598 at

@@ -52,6 +52,7 @@ import json
 import math
 import os
 import platform
+import queue
 import sys
 import time
 
@@ -351,7 +352,13 @@ def bench_ompl_procs(pb: dict, solves: int, seed: int, timeout: float, tests: st
                                                       barrier, results)) for k in range(procs)]
     for w in workers:
         w.start()
-    got = [results.get() for _ in workers]
+    try:  # a child that dies would otherwise leave this waiting for ever
+        got = [results.get(timeout=60 + 2 * solves * timeout) for _ in workers]
+    except queue.Empty:
+        for w in workers:
+            w.terminate()
+        sys.exit(f"bench_rrt: an OMPL process gave no result (exit codes "
+                 f"{[w.exitcode for w in workers]})")
     for w in workers:
         w.join()
     row = {k: (float(np.mean([g[k] for g in got])) if isinstance(v, float) else v)
