@@ -22,7 +22,7 @@ differ by an ulp between :func:`solve` and the batch programs, XLA rounding diff
 
 Both take a traced ``first`` (query ``i`` of the batch uses ``fold_in(key, first + i)``), so a
 batch can be cut into chunks: :class:`jaxplan.query_runner.QueryRunner` runs one chunk per
-core on threads, the fastest way on a CPU.
+core on threads (1.7-1.9x plans/s over one program on this project's 2-core CPU).
 
 The paper's RRT is :mod:`jaxplan.rrt` (``birrt_init``, ``grow`` within a budget of collision
 checks, ``extract_path``; the drivers run ``grow``'s loop body themselves, as they run

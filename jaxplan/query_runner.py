@@ -75,11 +75,9 @@ class QueryRunner:
         self.cfg, self.lanes = cfg, lanes
         self.workers = min(workers or default_workers(), queries)
         self.chunk = -(-queries // self.workers)
-        if self.chunk > lanes:  # refilled lanes: a chunk pays for its mean query
-            fn = functools.partial(query.solve_stream, lanes=lanes)
-        else:
-            fn = query.solve_batch
-        self.streamed = self.chunk > lanes
+        self.streamed = self.chunk > lanes  # refilled lanes: a chunk pays for its mean query
+        fn = functools.partial(query.solve_stream, lanes=lanes) if self.streamed else \
+            query.solve_batch
         dtype = view.bounds.dtype
         ends = jax.ShapeDtypeStruct((self.chunk, 2), dtype)
         if compiler_options is None:
@@ -91,9 +89,8 @@ class QueryRunner:
     def _chunk(self, starts: np.ndarray, goals: np.ndarray, view: View, key: chex.Array,
                lo: int) -> query.QueryResult:
         n = min(self.chunk, len(starts) - lo)
-        pad = lambda a: np.concatenate([a[lo:lo + n], np.repeat(a[lo + n - 1:lo + n],  # noqa: E731
-                                                                self.chunk - n, axis=0)])
-        out = self._program(pad(starts), pad(goals), view, key, first=jnp.int32(lo))
+        rows = np.minimum(np.arange(lo, lo + self.chunk), lo + n - 1)  # pad: repeat the last
+        out = self._program(starts[rows], goals[rows], view, key, first=jnp.int32(lo))
         return jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], out)
 
     def __call__(self, starts: chex.Array, goals: chex.Array, view: View, key: chex.Array
