@@ -93,6 +93,26 @@ def path_cost(path: Path) -> chex.Array:
     return jnp.sum(jnp.where(valid, _safe_norm(b - a), 0.0))
 
 
+def segment_hits(path: Path, view: validity.View) -> chex.Array:
+    """``(P-1,)`` bool: segment ``i`` is valid (``i < length - 1``) and not free.
+
+    The vectorised test behind :func:`first_collision`; it reports no checks (the caller
+    counts them, see :func:`first_hit`).
+    """
+    a, b, valid = segment_ends(path)
+    return ~validity.segments_free(view, a, b) & valid
+
+
+def first_hit(hits: chex.Array, length) -> tuple[chex.Array, chex.Array]:
+    """``(index, checks)`` of the first True in ``hits (P-1,)``, as :func:`first_collision`
+    reports them: ``index`` -1 and ``checks = length - 1`` if there is none, else
+    ``checks = index + 1`` (a sequential scan from the robot)."""
+    chex.assert_rank(hits, 1)
+    any_hit = jnp.any(hits)
+    first = jnp.argmax(hits).astype(jnp.int32)
+    return jnp.where(any_hit, first, -1), _i32(jnp.where(any_hit, first + 1, length - 1))
+
+
 def first_collision(path: Path, view: validity.View
                     ) -> tuple[chex.Array, chex.Array, chex.Array]:
     """The first colliding segment counted from the robot.
@@ -106,15 +126,37 @@ def first_collision(path: Path, view: validity.View
       along that segment (:func:`validity.segment_contact`; ``-1`` if free); ``checks`` is
       ``index + 1`` if colliding, else ``length - 1``.
     """
-    a, b, valid = segment_ends(path)
-    hit = ~validity.segments_free(view, a, b) & valid
-    any_hit = jnp.any(hit)
-    first = jnp.argmax(hit).astype(jnp.int32)
+    a, b, _ = segment_ends(path)
+    index, checks = first_hit(segment_hits(path, view), path.length)
+    first = jnp.maximum(index, 0)
     _, box = validity.segment_contact(view, a[first], b[first])
-    index = jnp.where(any_hit, first, -1)
-    obstacle = jnp.where(any_hit, box, -1).astype(jnp.int32)
-    checks = jnp.where(any_hit, first + 1, path.length - 1)
-    return index, obstacle, _i32(checks)
+    obstacle = jnp.where(index >= 0, box, -1).astype(jnp.int32)
+    return index, obstacle, checks
+
+
+# Keeping :func:`segment_hits` up to date through the operators. An accepted operator only
+# creates segments it tested free, and every other segment keeps its end points, so its
+# status in the same view is unchanged: the re-check after an operator needs no geometry.
+
+
+def hits_after_arc(hits: chex.Array, first_col, accepted) -> chex.Array:
+    """``hits (P-1,)`` after :func:`arc` with ``fail_mode="discard"``: an accepted arc
+    replaces segment ``first_col`` by three free segments (the later ones shift by two)."""
+    chex.assert_rank(hits, 1)
+    s = jnp.arange(hits.shape[0])
+    i = _i32(first_col)
+    shifted = jnp.where(s < i, hits, jnp.where(s <= i + 2, False,
+                                               jnp.take(hits, jnp.maximum(s - 2, 0))))
+    return jnp.where(accepted, shifted, hits)
+
+
+def hits_after_mutate(hits: chex.Array, first_col, accepted) -> chex.Array:
+    """``hits (P-1,)`` after :func:`mutate`: an accepted move of point ``j`` frees the two
+    segments ``j - 1`` and ``j`` that were tested (``j = first_col``, or 1 when it is 0)."""
+    chex.assert_rank(hits, 1)
+    s = jnp.arange(hits.shape[0])
+    j = jnp.where(_i32(first_col) == 0, 1, _i32(first_col))
+    return hits & ~(accepted & ((s == j - 1) | (s == j)))
 
 
 def insert_points(path: Path, after, new: chex.Array, n) -> Path:

@@ -422,6 +422,7 @@ def _stages(planner_name: str, scenario, planner, ecfg, wp, params):
         from jaxplan.planners import multistage as M
 
         cfg = M.MultiStageConfig(dt=scenario.clock.dt)
+        rrt_stage, local_search = M.compacted_stages(cfg)  # as planner.step runs them
 
         def ms(upto):
             def f(s, key):
@@ -430,10 +431,10 @@ def _stages(planner_name: str, scenario, planner, ecfg, wp, params):
                 st, used, first = M._check_and_maybe_restart(cfg, params, s.planner, view)
                 if upto == 0:
                     return st, used, first
-                st, used, first = M._rrt_stage(cfg, st, view, k_rrt, budget, used, first)
+                st, used, first = rrt_stage(cfg, st, view, k_rrt, budget, used, first)
                 if upto == 1:
                     return st, used, first
-                st, used = M._local_search(cfg, params, st, view, k_ls, budget, used, first)
+                st, used = local_search(cfg, params, st, view, k_ls, budget, used, first)
                 if upto == 2:
                     return st, used
                 return M._post_process(st, view)

@@ -277,6 +277,15 @@ def _reported(real, tag):
     return f
 
 
+def _muted(real):
+    """Geometry that re-derives a result already counted: the local search's segment hits at
+    entry repeat the vectorised test of the blocked check (or of the RRT stage's path)."""
+    def f(*a, **k):
+        with _stage(None):
+            return real(*a, **k)
+    return f
+
+
 def _counted(real, tag, amount):
     def f(*a, **k):
         _emit(tag, amount(*a, **k))
@@ -296,7 +305,8 @@ class Recorder:
     ``counts`` (when instrumented) holds one Counter per tick of ``stage.call`` tags: stages
     ``start``, ``rrt``, ``ls``, ``pp`` (multistage's four stages), calls ``nn`` (rrt.nearest),
     ``segment_contact`` (non-degenerate), ``segment_free``, ``segments_free`` (rows) and the
-    checks reported by ``first_collision``, ``arc`` and ``mutate`` (whose own calls are muted).
+    checks reported by ``first_collision``, ``first_hit`` (the local search's re-check),
+    ``arc`` and ``mutate`` (whose own calls are muted).
     """
 
     def __init__(self, planner, cfg):
@@ -338,6 +348,8 @@ class Recorder:
             (M, "_local_search", _staged(M._local_search, "ls")),
             (M, "_post_process", _staged(M._post_process, "pp")),
             (P, "first_collision", _reported(P.first_collision, "first_collision")),
+            (P, "first_hit", _reported(P.first_hit, "first_hit")),
+            (P, "segment_hits", _muted(P.segment_hits)),
             (P, "arc", _reported(P.arc, "arc")),
             (P, "mutate", _reported(P.mutate, "mutate")),
             (rrt, "nearest", _counted(rrt.nearest, "nn", lambda *a: 1)),

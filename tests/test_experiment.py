@@ -79,6 +79,20 @@ def test_records_do_not_depend_on_batch_size_chunking_or_compaction(small, runne
     assert [recorder.trial(wp, i)["record"] for i in range(TRIALS)] == base
 
 
+def test_records_do_not_depend_on_the_compaction_group(small, runner):
+    """The multistage planner's RRT stage and local search run on compacted groups of lanes
+    (``MultiStageConfig.group``): groups of 3 in 8 slots (the last one overlaps) give the
+    records of the default groups and of trials run one at a time (no compaction)."""
+    from jaxplan.planners import MultiStageConfig, make_multistage
+
+    sc = small.scenario("dynamic")
+    planner = make_multistage(MultiStageConfig(dt=sc.clock.dt, group=3))
+    threes = experiment.Runner(planner, runner.cfg, chunk_ticks=200)
+    base = small.records(runner, "dynamic", TRIALS, batch=8)
+    assert _run(small, threes, 8) == base == _run(small, runner, 1)
+    assert runner.planner is not planner and MultiStageConfig().group != 3
+
+
 def test_batches_on_threads_give_the_same_records(small, runner, monkeypatch):
     """Two threads, each a program of 8 slots over its half of 16 trials."""
     real, threads = runner._run, []

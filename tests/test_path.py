@@ -444,6 +444,43 @@ def test_mutate_accepts_only_feasible_moves():
     assert counts["robot"] > 10 and counts["skipped"] < 20, counts
 
 
+@jax.jit
+@jax.vmap
+def _tracked_rounds(boxes, mask, pts, length, key, vicinity):
+    """Five local-search rounds (arc with "discard", then mutate, on the first collision),
+    the segment hits kept up to date by the operators' flags; per round, the tracked
+    ``(hits, first, checks)`` beside a full re-test of the repaired path."""
+    view = _view(boxes, mask)
+    path = P.make_path(pts, length, CAP)
+    hits = P.segment_hits(path, view)
+    first, _, _ = P.first_collision(path, view)
+    out = []
+    for r in range(5):
+        k_arc, k_mut = jax.random.split(jax.random.fold_in(key, r))
+        path, ok_arc, _ = P.arc(path, first, view, k_arc, vicinity, "discard")
+        path, ok_mut, _ = P.mutate(path, first, view, k_mut, vicinity)
+        hits = P.hits_after_mutate(P.hits_after_arc(hits, first, ok_arc), first, ok_mut)
+        first, checks = P.first_hit(hits, path.length)
+        full_first, _, full_checks = P.first_collision(path, view)
+        out.append((hits, P.segment_hits(path, view), first, full_first, checks, full_checks,
+                    ok_arc, ok_mut))
+    return jax.tree.map(lambda *x: jnp.stack(x), *out)
+
+
+def test_tracked_hits_equal_a_full_retest():
+    """An accepted operator only creates segments it tested free and leaves the others' end
+    points alone, so the local search re-checks without geometry; bit for bit the same."""
+    boxes, mask, pts, lengths, keys, vic = _arc_inputs(5)
+    hits, full, first, full_first, checks, full_checks, ok_arc, ok_mut = map(
+        np.asarray, _tracked_rounds(boxes, mask, pts, lengths, keys, vic))
+    np.testing.assert_array_equal(hits, full)
+    np.testing.assert_array_equal(first, full_first)
+    np.testing.assert_array_equal(checks, full_checks)
+    # The rounds repaired paths (both operators accepted often) and some stay blocked.
+    assert ok_arc.sum() > 100 and ok_mut.sum() > 100, (ok_arc.sum(), ok_mut.sum())
+    assert (first[:, -1] >= 0).sum() > 100 and (first[:, -1] < 0).sum() > 100
+
+
 def test_post_process_matches_algorithm_5_and_never_lengthens():
     boxes, mask, pts, lengths = _cases(5, 400, lmin=1)
     # Make half of the cases feasible by dropping every box the path touches.

@@ -122,7 +122,8 @@ def instrumented(small, recorder):
                            max_ticks=16)]
 
 
-CHECK_CALLS = ("segment_contact", "segment_free", "first_collision", "arc", "mutate")
+CHECK_CALLS = ("segment_contact", "segment_free", "first_collision", "first_hit", "arc",
+               "mutate")
 
 
 def test_counters_match_an_instrumented_count(instrumented):
@@ -147,7 +148,7 @@ def test_counters_match_an_instrumented_count(instrumented):
     # The trials exercise every kind of call: RRT EXTENDs (one lookup each, two per
     # iteration), arcs and mutations, postProcess and the first-collision scans.
     for tag in ("rrt.nn", "rrt.segment_contact", "rrt.segment_free", "rrt.first_collision",
-                "start.first_collision", "ls.arc", "ls.mutate", "ls.first_collision",
+                "start.first_collision", "ls.arc", "ls.mutate", "ls.first_hit",
                 "pp.segment_free"):
         assert total[tag] > 0, (tag, total)
     assert total["rrt.nn"] % 2 == 0

@@ -15,14 +15,15 @@ is reserved from the budget so a tick never spends more than ``budget`` checks.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import chex
 import jax
 import jax.numpy as jnp
 
+from jaxplan import compact, rrt
 from jaxplan import path as P
-from jaxplan import rrt
 from jaxplan.planners.base import Planner, PlannerStats
 from jaxplan.validity import Counters
 
@@ -41,6 +42,9 @@ class MultiStageConfig:
     # discard 9.19 +- 1.53 s, 13,949 checks; keep-first-if-free 15.54 +- 11.86 s, 37,733 checks.
     arc_fail: str = "discard"
     dt: float = 0.05  # seconds per tick (for the restart timer)
+    # Under vmap, the RRT stage and the local search run only on the trials that need them,
+    # in compacted groups of this many lanes (jaxplan.compact; results do not depend on it).
+    group: int = 8
 
 
 class MultiStageParams(NamedTuple):
@@ -84,11 +88,13 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
             goal=goal,
         )
 
+    rrt_stage, local_search = compacted_stages(cfg)
+
     def step(params, state, view, key, budget):
         k_rrt, k_ls = jax.random.split(key)
         state, used, first = _check_and_maybe_restart(cfg, params, state, view)
-        state, used, first = _rrt_stage(cfg, state, view, k_rrt, budget, used, first)
-        state, used = _local_search(cfg, params, state, view, k_ls, budget, used, first)
+        state, used, first = rrt_stage(cfg, state, view, k_rrt, budget, used, first)
+        state, used = local_search(cfg, params, state, view, k_ls, budget, used, first)
         return _post_process(state, view)
 
     def plan(state):
@@ -108,6 +114,43 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
                           (t.goal.nodes, t.goal.parent, t.goal.count)]}
 
     return Planner("multistage", init, step, plan, moved, stats, default_params, visual)
+
+
+@functools.cache
+def compacted_stages(cfg: MultiStageConfig):
+    """``(rrt_stage, local_search)`` with the signatures of :func:`_rrt_stage` and
+    :func:`_local_search`, run through :func:`jaxplan.compact.on_active`: under ``vmap``
+    only the trials that need a stage run it, in groups of ``cfg.group`` lanes.
+
+    Each stage is the identity on the trials it is skipped for (the RRT stage on a trial that
+    has a path: its allowance is 0; the local search where its loop would not start a round),
+    so no result changes.
+    """
+    def rrt_fn(carry, consts):
+        state, used, first = carry
+        view, key, budget = consts
+        return _rrt_stage(cfg, state, view, key, budget, used, first)
+
+    def search_fn(carry, consts):
+        state, used, first = carry
+        params, view, key, budget = consts
+        state, used = _local_search(cfg, params, state, view, key, budget, used, first)
+        return state, used, first
+
+    on_rrt = compact.on_active(rrt_fn, cfg.group)
+    on_search = compact.on_active(search_fn, cfg.group)
+
+    def rrt_stage(cfg_, state, view, key, budget, used, first):
+        del cfg_
+        return on_rrt(~state.has_path, (state, used, first), (view, key, budget))
+
+    def local_search(cfg_, params, state, view, key, budget, used, first):
+        del cfg_
+        active = _searching(state, used, first, budget)
+        state, used, _ = on_search(active, (state, used, first), (params, view, key, budget))
+        return state, used
+
+    return rrt_stage, local_search
 
 
 def _check_and_maybe_restart(cfg, params, state, view):
@@ -171,28 +214,51 @@ def _rrt_stage(cfg, state, view, key, budget, used, first):
     return state, used + c.checks + c_extra, jnp.where(take, new_first, first)
 
 
-def _local_search(cfg, params, state, view, key, budget, used, first):
-    """Algorithm 2's navigation phase: arc then mutate on the first collision, repeatedly."""
+def _cost_bound(path):
+    # one arc (3) + one mutate (2) + re-check (length - 1) + postProcess reserve (length)
+    return 5 + 2 * (path.length + 2)
 
-    def cost_bound(path):
-        # one arc (3) + one mutate (2) + re-check (length - 1) + postProcess reserve (length)
-        return 5 + 2 * (path.length + 2)
+
+def _searching(state, used, first, budget):
+    """Whether the local search starts a round: its loop condition at entry."""
+    return state.has_path & (first >= 0) & (used + _cost_bound(state.path) <= budget)
+
+
+def _local_search(cfg, params, state, view, key, budget, used, first):
+    """Algorithm 2's navigation phase: arc then mutate on the first collision, repeatedly.
+
+    The re-check after each round finds the first collision of the repaired path. With
+    ``arc_fail="discard"`` it needs no geometry: the path's segment hits are tested once at
+    entry and kept up to date (:func:`path.hits_after_arc`, :func:`path.hits_after_mutate`),
+    because a round only creates segments it tested free. The checks charged are those of
+    :func:`path.first_collision` (the same ``index + 1`` or ``length - 1``), and the result is
+    the same; a vmapped batch, which runs the rounds of its slowest lane for every lane, does
+    far less work per round. The keep-first modes insert an untested segment, so they re-test
+    the whole path.
+    """
+    tracked = cfg.arc_fail == "discard"
 
     def cond(carry):
-        path, used, _, first, _ = carry
-        return state.has_path & (first >= 0) & (used + cost_bound(path) <= budget)
+        path, _, used, _, first, _ = carry
+        return _searching(state._replace(path=path), used, first, budget)
 
     def body(carry):
-        path, used, key, first, checks = carry
+        path, hits, used, key, first, checks = carry
         key, k_arc, k_mut = jax.random.split(key, 3)
-        path, _, c_arc = P.arc(path, first, view, k_arc, params.vicinity, cfg.arc_fail)
-        path, _, c_mut = P.mutate(path, first, view, k_mut, params.vicinity)
-        first, _, c_chk = P.first_collision(path, view)
+        path, ok_arc, c_arc = P.arc(path, first, view, k_arc, params.vicinity, cfg.arc_fail)
+        path, ok_mut, c_mut = P.mutate(path, first, view, k_mut, params.vicinity)
+        if tracked:
+            hits = P.hits_after_mutate(P.hits_after_arc(hits, first, ok_arc), first, ok_mut)
+            first, c_chk = P.first_hit(hits, path.length)
+        else:
+            first, _, c_chk = P.first_collision(path, view)
         c = c_arc + c_mut + c_chk
-        return path, used + c, key, first, checks + c
+        return path, hits, used + c, key, first, checks + c
 
-    path, used, _, _, checks = jax.lax.while_loop(
-        cond, body, (state.path, used, key, first, jnp.zeros((), jnp.int32)))
+    hits = (P.segment_hits(state.path, view) if tracked
+            else jnp.zeros((cfg.path_capacity - 1,), bool))
+    path, _, used, _, _, checks = jax.lax.while_loop(
+        cond, body, (state.path, hits, used, key, first, jnp.zeros((), jnp.int32)))
     return state._replace(path=path, counters=state.counters.add(checks=checks)), used
 
 

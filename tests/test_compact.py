@@ -1,0 +1,117 @@
+"""``jaxplan.compact.on_active``: a per-trial stage run only where it is needed.
+
+The reference is the plain per-lane semantics ``where(active, fn(carry), carry)``; the stage
+below has a data-dependent loop (as the planner's stages do), so a lane's result depends on
+its own inputs only if compaction keeps lanes apart.
+"""
+
+from __future__ import annotations
+
+import collections
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxplan import compact
+
+
+def _stage(carry, consts):
+    """Per trial: add ``step`` to ``x`` until it exceeds ``limit``; count the rounds."""
+    x, rounds = carry
+    step, limit = consts
+
+    def body(c):
+        return c[0] + step, c[1] + 1
+
+    return jax.lax.while_loop(lambda c: c[0] <= limit, body, (x, rounds))
+
+
+def _reference(active, carry, consts):
+    x, rounds = jax.vmap(_stage, in_axes=((0, 0), (0, None)))(carry, consts)
+    return (jnp.where(active, x, carry[0]), jnp.where(active, rounds, carry[1]))
+
+
+def _inputs(seed, b):
+    rng = np.random.default_rng(seed)
+    active = rng.random(b) < 0.4
+    x = rng.uniform(-5, 5, b).astype(np.float32)
+    rounds = rng.integers(0, 3, b).astype(np.int32)
+    step = rng.uniform(0.5, 3.0, b).astype(np.float32)
+    return active, (x, rounds), (step, np.float32(20.0))
+
+
+@pytest.mark.parametrize(("b", "group"), [(16, 1), (16, 3), (16, 16), (13, 4), (5, 8)])
+def test_batched_matches_the_per_lane_semantics(b, group):
+    active, carry, consts = _inputs(b * 10 + group, b)
+    f = compact.on_active(_stage, group)
+    got = jax.jit(jax.vmap(f, in_axes=(0, (0, 0), (0, None))))(active, carry, consts)
+    want = _reference(active, carry, consts)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    assert np.asarray(active).any() and not np.asarray(active).all()
+    # Unbatched: a cond, the same per lane.
+    one = jax.jit(f)
+    for i in range(b):
+        x, r = one(active[i], (carry[0][i], carry[1][i]), (consts[0][i], consts[1]))
+        assert float(x) == float(got[0][i]) and int(r) == int(got[1][i])
+
+
+def test_unbatched_active_and_carry_leaves_are_broadcast():
+    _, carry, consts = _inputs(1, 8)
+    f = compact.on_active(_stage, 3)
+    # ``active`` shared by all lanes, ``rounds`` unbatched: both broadcast to the batch.
+    got = jax.jit(jax.vmap(f, in_axes=(None, (0, None), (0, None))))(
+        jnp.asarray(True), (carry[0], jnp.int32(7)), consts)
+    want = _reference(np.ones(8, bool), (carry[0], np.full(8, 7, np.int32)), consts)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+
+
+def test_only_the_active_lanes_run_in_groups():
+    """``fn`` sees ceil(active / group) groups of ``group`` lanes, and nothing when no lane is
+    active (the lanes it sees are counted with a host callback)."""
+    seen = collections.Counter()
+
+    def counted(carry, consts):
+        jax.debug.callback(lambda x: seen.update(lane=np.size(x)), carry[0])
+        return _stage(carry, consts)
+
+    f = jax.jit(jax.vmap(compact.on_active(counted, 4), in_axes=(0, (0, 0), (0, None))))
+    _, carry, consts = _inputs(2, 16)
+    for n_active, groups in ((0, 0), (1, 1), (5, 2), (8, 2), (16, 4)):
+        seen.clear()
+        active = np.arange(16) < n_active
+        jax.block_until_ready(f(np.random.default_rng(n_active).permutation(active), carry,
+                                consts))
+        assert seen["lane"] == 4 * groups, (n_active, seen)
+
+
+def test_inside_a_vmapped_loop():
+    """As in an episode: the stage runs in every tick of a vmapped while loop whose lanes
+    stop at different ticks; the loop's result equals the per-lane reference loop."""
+    active, carry, consts = _inputs(3, 12)
+    f = compact.on_active(_stage, 5)
+    ticks = jnp.asarray(np.random.default_rng(3).integers(1, 6, 12), jnp.int32)
+
+    def episode(on, x, rounds, step, n, stage):
+        def body(c):
+            i, x, r = c
+            x, r = stage(on ^ (i % 2 == 1), (x - 30.0, r), (step, consts[1]))
+            return i + 1, x, r
+        return jax.lax.while_loop(lambda c: c[0] < n, body, (jnp.int32(0), x, rounds))[1:]
+
+    def plain(on, carry, consts):
+        return jax.lax.cond(on, _stage, lambda c, _: c, carry, consts)
+
+    run = jax.jit(jax.vmap(episode, in_axes=(0, 0, 0, 0, 0, None)), static_argnums=5)
+    got = run(active, *carry, consts[0], ticks, f)
+    want = run(active, *carry, consts[0], ticks, plain)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+
+
+def test_group_must_be_positive():
+    with pytest.raises(ValueError, match="group"):
+        compact.on_active(_stage, 0)
