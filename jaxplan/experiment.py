@@ -75,6 +75,8 @@ class Runner:
             in_axes=(None, pa, 0, 0))
         self._init = jax.jit(self._init_fn)
         self._run = jax.jit(self._run_fn)
+        # Every slot's record fields at once (fixed shapes: no compile per number of rows).
+        self._summary = jax.jit(jax.vmap(partial(_summary, p)))
 
     def warm(self, wp: world.WorldParams, params, batch: int) -> float:
         """Compile the programs for ``batch`` slots (no ticks are run); returns seconds.
@@ -143,10 +145,9 @@ class Runner:
             done = np.asarray(state.done)
             newly = done & live
             if newly.any():
-                rows = np.nonzero(newly)[0]
-                got = jax.device_get(_extract(self.planner, state, rows))
-                for j, r in enumerate(rows):
-                    out[int(slot_ids[r])] = {k: v[j] for k, v in got.items()}
+                got = jax.device_get(self._summary(state))
+                for r in np.nonzero(newly)[0]:
+                    out[int(slot_ids[r])] = {k: v[r] for k, v in got.items()}
                 live &= ~done
             if progress is not None:
                 progress(len(out), float(np.max(np.asarray(state.world.time))))
@@ -155,7 +156,9 @@ class Runner:
                 take, pending = pending[: len(free)], pending[len(free):]
                 slot_ids[free] = ids_all[take]
                 slot_pos[free] = take
-                slot_keys = slot_keys.at[free].set(keys[np.asarray(take)])
+                slot_keys = _take(keys, slot_pos)  # a fixed-size gather: one compile
+                if placement is not None:
+                    slot_keys = jax.device_put(slot_keys, placement)
                 if self.per_slot_params:
                     params = take_rows(every, slot_pos)
                 fresh = init(wp, params, slot_keys)
@@ -201,9 +204,14 @@ def _where_rows(rows: jax.Array, a, b):
     return jax.tree.map(sel, a, b)
 
 
-def _extract(planner: Planner, state: episode.EpisodeState, rows: np.ndarray) -> dict:
-    m = jax.tree.map(lambda a: a[rows], state.metrics)
-    s = planner.stats(jax.tree.map(lambda a: a[rows], state.planner))
+@jax.jit
+def _take(keys: jax.Array, rows) -> jax.Array:
+    return jnp.take(keys, rows, axis=0)
+
+
+def _summary(planner: Planner, state: episode.EpisodeState) -> dict:
+    """One trial's record fields (scalars) from its episode state."""
+    m, s = state.metrics, planner.stats(state.planner)
     return dict(success=m.success, time_s=m.time_to_goal, path_length=m.path_length,
                 contacts=m.contacts, waited_ticks=m.waited, motion_checks=m.motion_checks,
                 collision_checks=s.counters.checks, nn_lookups=s.counters.nn,

@@ -46,8 +46,14 @@ def _spy(runner, monkeypatch) -> list[tuple[int, bool]]:
     return calls
 
 
-def test_records_do_not_depend_on_batch_size_chunking_or_compaction(small, runner, recorder,
-                                                                     monkeypatch):
+@pytest.fixture(scope="module")
+def short(runner):
+    """A Runner of 25-tick chunks (trials span several chunks; slots free up one by one)."""
+    return experiment.Runner(runner.planner, runner.cfg, chunk_ticks=25)
+
+
+def test_records_do_not_depend_on_batch_size_chunking_or_compaction(small, runner, short,
+                                                                     recorder, monkeypatch):
     calls = _spy(runner, monkeypatch)
     base = _run(small, runner, 64)  # all 8 at once
     assert {n for n, _ in calls} == {TRIALS}
@@ -68,7 +74,6 @@ def test_records_do_not_depend_on_batch_size_chunking_or_compaction(small, runne
     assert nine[True][TRIALS:] == _run(small, runner, 1, trials=1, first_trial=TRIALS)
     # Seven slots and chunks of 25 ticks: each trial spans three chunks or more and the
     # eighth starts while the others are mid-episode.
-    short = experiment.Runner(runner.planner, runner.cfg, chunk_ticks=25)
     short_calls = _spy(short, monkeypatch)
     assert _run(small, short, 7) == base
     assert {n for n, _ in short_calls} == {7}
@@ -91,6 +96,35 @@ def test_records_do_not_depend_on_the_compaction_group(small, runner):
     base = small.records(runner, "dynamic", TRIALS, batch=8)
     assert _run(small, threes, 8) == base == _run(small, runner, 1)
     assert runner.planner is not planner and MultiStageConfig().group != 3
+
+
+def test_refilling_slots_compiles_nothing_new(small, short, monkeypatch):
+    """Refilling freed slots and reading finished trials use fixed shapes: a run whose slots
+    free up in other numbers at a time than in an earlier run compiles no program (gathers
+    sized by the number of rows used to compile once per size)."""
+    freed, compiles = [], []
+    real = short._run
+
+    def spy(wp, params, state, keys):
+        out = real(wp, params, state, keys)
+        freed.append(int(np.asarray(out.done).sum() - np.asarray(state.done).sum()))
+        return out
+
+    def listen(event, duration, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(duration)
+
+    monkeypatch.setattr(short, "_run", spy)
+    _run(small, short, 7, trials=12, first_trial=12)
+    first = set(freed)
+    freed.clear()
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        _run(small, short, 7, trials=12)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert set(freed) - first - {0}, (first, freed)  # slots freed in new numbers at a time
+    assert compiles == []
 
 
 def test_batches_on_threads_give_the_same_records(small, runner, monkeypatch):
