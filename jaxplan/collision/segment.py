@@ -44,6 +44,11 @@ _ERR_ULPS = 16.0
 _EMPTY = 1e30
 # Boxes per step of the any-hit scan (measured best on CPU for 64-1500 boxes).
 ANY_CHUNK = 32
+# Box sets of up to this many chunks unroll the any-hit scan: the planners test a few segments
+# at a time inside their loops, where a scan's own loop costs more than its tests (3 segments
+# against 62 boxes, 8 vmapped lanes: 6.2 -> 3.0 us per call; whole batched multistage episodes
+# 1.2-1.3x, scripts/bench.py episodes). Large sets keep the rolled scan.
+UNROLL_CHUNKS = 4
 
 
 class BoxSet(NamedTuple):
@@ -157,7 +162,8 @@ def segment_hits_any_set(p0: chex.Array, p1: chex.Array, bs: BoxSet,
     segments) instead of materialising the ``(S, B)`` matrix; about 1.5-2x faster on CPU
     (``scripts/bench.py collision``). Padding to a multiple of ``chunk`` uses empty boxes.
     Sets of more than two chunks use :func:`_segment_hits_set_signed` (same flags): measured
-    1.1-1.7x faster at 128-1500 boxes, 0.8x at 64 (``scripts/bench.py collision``).
+    1.1-1.7x faster at 128-1500 boxes, 0.8x at 64 (``scripts/bench.py collision``). Up to
+    :data:`UNROLL_CHUNKS` chunks the scan is unrolled (the same operations, no loop).
     """
     n = bs.lox.shape[0]
     if n <= chunk:
@@ -177,7 +183,7 @@ def segment_hits_any_set(p0: chex.Array, p1: chex.Array, bs: BoxSet,
     def body(acc, b):
         return acc | jnp.any(hits(p0, p1, b)), None
 
-    return jax.lax.scan(body, jnp.zeros((), bool), blk)[0]
+    return jax.lax.scan(body, jnp.zeros((), bool), blk, unroll=nb <= UNROLL_CHUNKS)[0]
 
 
 def segment_hits_any(p0: chex.Array, p1: chex.Array, boxes: chex.Array,
