@@ -220,9 +220,12 @@ def _met(ok: bool) -> str:
 
 
 def bench_episodes(scenario_name: str = "office-dynamic", planner_name: str = "multistage",
-                   batches=(16, 64), single: int = 8, seed: int = 0) -> dict:
+                   batches=(64, 256), single: int = 8, seed: int = 0, stream: int = 1024
+                   ) -> dict:
     """Seconds per episode one at a time (the baseline) against the default (one-trial
-    programs on every core) and vmapped batches; records are compared with the baseline's."""
+    programs on every core) and vmapped batches; records are compared with the baseline's.
+    ``stream``: also run that many trials through the largest batch's slots (one program per
+    core, freed slots refilled), as a Monte Carlo run of many trials does."""
     import numpy as np
 
     from jaxplan import world
@@ -263,6 +266,10 @@ def bench_episodes(scenario_name: str = "office-dynamic", planner_name: str = "m
             per = b // cores
             measure(f"{cores} threads x batch {per} (vmapped)", b, per, cores,
                     runner.warm(wp, params, per))
+    if stream and cores > 1 and max(batches) >= 2 * cores:
+        per = max(batches) // cores
+        measure(f"{cores} threads x batch {per}, refilled (vmapped)", stream, per, cores,
+                runner.warm(wp, params, per))
     rows = [[d["mode"], d["trials"], f"{d['compile']:.1f}", f"{d['per_episode']:.3f}",
              f"{d['ratio']:.2f}x", "yes" if d["same"] else "NO"] for d in data]
     table = md_table(["mode", "trials", "compile s", "s per episode", "vs one at a time",
@@ -271,14 +278,18 @@ def bench_episodes(scenario_name: str = "office-dynamic", planner_name: str = "m
     notes = (f"{scenario_name}, {planner_name}, seed {seed}; wall time after compilation. "
              f"Baseline: trials 0..{single - 1} one after another with the batch-1 program. "
              f"*N threads x batch B*: the batch's trials in one contiguous share per thread, "
-             f"each share one program of B slots (`run_trials(..., workers=N)`). "
+             f"each share one program of B slots (`run_trials(..., workers=N)`); *refilled*: "
+             f"more trials than slots, a finished trial's slot takes the next one. "
              f"Target: batched >= 50x one at a time ({_met(best >= 50)}: best {best:.2f}x). "
-             f"A vmapped while loop runs until its slowest lane is done, and every planner's "
-             f"loops are data-dependent, so the per-episode cost of a batch is set by its "
-             f"slowest trials: what a batch gains on a CPU (SIMD lanes, fewer dispatches) is "
-             f"mostly lost to that, and the cores ({os.cpu_count()} here) bound the rest.")
+             f"A vmapped while loop runs until its slowest lane is done. The multi-stage "
+             f"planner runs its RRT stage and local search only on the trials that need them, "
+             f"in compacted groups of lanes (`jaxplan.compact`), which the one-at-a-time "
+             f"baseline gains from too (a `cond` skips the stages there); what remains is "
+             f"per-lane work (small collision tests, gathers) that a batch does not share, "
+             f"and the cores ({os.cpu_count()} here).")
     cmd = (f"python scripts/bench.py episodes --scenario {scenario_name} --planner "
-           f"{planner_name} --batches {' '.join(map(str, batches))} --single {single}")
+           f"{planner_name} --batches {' '.join(map(str, batches))} --single {single} "
+           f"--stream {stream}")
     return section(f"Episodes: batched vs one at a time ({planner_name}, {scenario_name})",
                    cmd, table, notes, data)
 
@@ -742,8 +753,10 @@ def main(argv=None) -> None:
     e = sub.add_parser("episodes", help="batched vs one-at-a-time episodes")
     e.add_argument("--scenario", default="office-dynamic")
     e.add_argument("--planner", default="multistage")
-    e.add_argument("--batches", type=int, nargs="+", default=[16, 64])
+    e.add_argument("--batches", type=int, nargs="+", default=[64, 256])
     e.add_argument("--single", type=int, default=8, help="trials run one at a time")
+    e.add_argument("--stream", type=int, default=1024,
+                   help="trials run through the largest batch's slots, refilled (0: none)")
     m = sub.add_parser("memory", help="peak RSS of a large batch (subprocess)")
     m.add_argument("--trials", type=int, default=1000)
     m.add_argument("--ticks", type=int, default=20)
@@ -785,7 +798,8 @@ def main(argv=None) -> None:
     if args.cmd == "collision":
         print_section(bench_collision(args.repeats, args.big))
     elif args.cmd == "episodes":
-        print_section(bench_episodes(args.scenario, args.planner, args.batches, args.single))
+        print_section(bench_episodes(args.scenario, args.planner, args.batches, args.single,
+                                     stream=args.stream))
     elif args.cmd == "memory":
         print_section(bench_memory(args.trials, args.ticks, args.planners))
     elif args.cmd == "profile":
@@ -805,7 +819,7 @@ def main(argv=None) -> None:
     elif args.cmd == "all":
         sections = []
         for make in (lambda: bench_collision(3, args.big),
-                     lambda: bench_episodes("office-dynamic", "multistage", (16, 64), 8),
+                     lambda: bench_episodes("office-dynamic", "multistage", (64, 256), 8),
                      lambda: bench_memory(1000, 20, ("multistage", "mprrt-adv")),
                      lambda: profile_section(
                          profile("office-dynamic", ("multistage", "mprrt-adv"), 16, 2,
