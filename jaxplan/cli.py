@@ -45,8 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--trials", type=int, default=100, help="number of trials (default 100)")
     run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     run.add_argument("--batch", type=int, default=None,
-                     help="trials per vmapped program (default 1: one trial per program, "
-                          "fastest on CPU); results do not depend on it")
+                     help="trials per vmapped program (default 1: one trial per program; "
+                          "for many multistage trials --batch 128 --workers 2 is ~2.5x "
+                          "faster per episode, docs/benchmarks.md); results do not depend "
+                          "on it")
     run.add_argument("--workers", type=int, default=None,
                      help="threads running trials (default: one per core with --batch 1, "
                           "else 1); with --batch N each runs an N-slot program over its share")
@@ -94,8 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     sw.add_argument("--batch", type=int, default=None,
                     help="slots of the vmapped program over (value, trial) pairs (default 1: "
-                         "one-trial programs on threads, fastest on CPU); results do not "
-                         "depend on it")
+                         "one-trial programs on threads); results do not depend on it")
     sw.add_argument("--workers", type=int, default=None,
                     help="threads when --batch is 1 (default: one per core)")
     sw.add_argument("--out", type=Path, default=None,

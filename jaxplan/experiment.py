@@ -10,12 +10,12 @@ pending trials (same compiled program). When nothing is pending and at most half
 are live, the survivors may be compacted into a batch of the next power of two (off by
 default: each new size costs a compilation of ~15 s).
 
-Measured on this project's 2-core CPU (``scripts/bench.py episodes``; figures in
-docs/benchmarks.md), vmapped batches are hardly faster per episode than one trial per program:
-the planner's loops are data-dependent and a vmapped loop runs every lane until its slowest
-one is done. The default is therefore one trial
-per program with one worker thread per core (XLA releases the GIL while a program runs); the
-vmapped path (``batch > 1``) stays for accelerators and for studies that need whole batches.
+The default is one trial per program with one worker thread per core (XLA releases the GIL
+while a program runs): no compilation per batch size, and a ``cond`` skips what a trial does
+not need. For many trials of the multi-stage planner, vmapped batches on every core are faster
+(its RRT stage and local search run only on the trials that need them, ``jaxplan.compact``):
+on this project's 2-core CPU 2 threads x 128 refilled slots took 0.013 s per office-dynamic
+episode against 0.034 s for the default (``scripts/bench.py episodes``, docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -37,9 +37,8 @@ from jaxplan.planners import get_planner
 from jaxplan.planners.base import Planner
 from jaxplan.scenario import Scenario
 
-# Trials run at once per program. On CPU one trial per program, with one worker thread per
-# core, beats vmapped batches: a vmapped while loop runs until its slowest lane is done and
-# the planner's loops are data-dependent (``scripts/bench.py episodes``, docs/benchmarks.md).
+# Trials run at once per program: one, with one worker thread per core (see the module
+# docstring for when vmapped batches are faster).
 DEFAULT_BATCH = 1
 RECORD_FIELDS = ("trial", "seed", "success", "time_s", "collision_checks", "nn_lookups",
                  "contacts", "path_length", "restarts", "waited_ticks", "motion_checks")
