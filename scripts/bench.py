@@ -307,10 +307,9 @@ def _memory_child(scenario_name: str, planner_name: str, trials: int, ticks: int
     from jaxplan.planners import get_planner
     from jaxplan.scenario import load_scenario
 
-    # The CLI's persistent compilation cache: a rerun loads the programs instead of compiling.
-    jax.config.update("jax_compilation_cache_dir", os.environ.get(
-        "JAXPLAN_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "jaxplan", "xla")))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    # No persistent compilation cache: the peak always includes compiling the programs (with
+    # a warm cache it did not: 370 MiB for one slot against 690-764 MiB when compiling).
+    jax.config.update("jax_enable_compilation_cache", False)
     scenario = load_scenario(scenario_name)
     planner = get_planner(planner_name, scenario.clock.dt)
     runner = Runner(planner, episode_config(scenario), chunk_ticks=ticks)
@@ -371,7 +370,8 @@ def bench_memory(trials: int = 1000, ticks: int = 20,
              f"process that compiles the vmapped episode program for the batch, initialises it "
              f"and runs {ticks} ticks of every slot (the state and the program's buffers do not "
              f"grow with further ticks); the baseline is the same process with one slot. "
-             f"The peak includes compilation (done first); *RSS growth* is the resident memory "
+             f"The peak includes compilation (done first; no persistent compilation cache, "
+             f"whose hits would leave it out); *RSS growth* is the resident memory "
              f"the batch's state and buffers added after it (`VmRSS` before `init`, after the "
              f"run). "
              f"Target: <= 2 GB for a 1,000-trial batch.")
