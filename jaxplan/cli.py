@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     run.add_argument("--batch", type=int, default=None,
                      help="trials per vmapped program (default 1: one trial per program; "
-                          "for many multistage trials --batch 128 --workers 2 is ~2.5x "
+                          "for many multistage trials --batch 128 --workers 2 is ~2x "
                           "faster per episode, docs/benchmarks.md); results do not depend "
                           "on it")
     run.add_argument("--workers", type=int, default=None,

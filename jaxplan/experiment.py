@@ -14,8 +14,9 @@ The default is one trial per program with one worker thread per core (XLA releas
 while a program runs): no compilation per batch size, and a ``cond`` skips what a trial does
 not need. For many trials of the multi-stage planner, vmapped batches on every core are faster
 (its RRT stage and local search run only on the trials that need them, ``jaxplan.compact``):
-on this project's 2-core CPU 2 threads x 128 refilled slots took 0.013 s per office-dynamic
-episode against 0.034 s for the default (``scripts/bench.py episodes``, docs/benchmarks.md).
+on this project's 2-core CPU 2 threads x 128 refilled slots took 0.020 s per office-dynamic
+episode against 0.040 s for the default in docs/benchmarks.md's run, 0.013 against 0.034 s in
+another (``scripts/bench.py episodes``).
 """
 
 from __future__ import annotations

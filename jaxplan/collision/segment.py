@@ -46,8 +46,8 @@ _EMPTY = 1e30
 ANY_CHUNK = 32
 # Box sets of up to this many chunks unroll the any-hit scan: the planners test a few segments
 # at a time inside their loops, where a scan's own loop costs more than its tests (3 segments
-# against 62 boxes, 8 vmapped lanes: 6.2 -> 3.0 us per call; whole batched multistage episodes
-# 1.2-1.3x, scripts/bench.py episodes). Large sets keep the rolled scan.
+# against 40 boxes, two chunks like the office view's 62, 8 vmapped lanes: 6.2 -> 3.0 us per
+# call; whole batched multistage episodes 1.2-1.3x). Large sets keep the rolled scan.
 UNROLL_CHUNKS = 4
 
 
