@@ -156,7 +156,7 @@ class Runner:
                 take, pending = pending[: len(free)], pending[len(free):]
                 slot_ids[free] = ids_all[take]
                 slot_pos[free] = take
-                slot_keys = _take(keys, slot_pos)  # a fixed-size gather: one compile
+                slot_keys = take_rows(keys, slot_pos)  # a fixed-size gather: one compile
                 if placement is not None:
                     slot_keys = jax.device_put(slot_keys, placement)
                 if self.per_slot_params:
@@ -202,11 +202,6 @@ def _where_rows(rows: jax.Array, a, b):
     def sel(x, y):
         return jnp.where(rows.reshape(rows.shape + (1,) * (x.ndim - 1)), x, y)
     return jax.tree.map(sel, a, b)
-
-
-@jax.jit
-def _take(keys: jax.Array, rows) -> jax.Array:
-    return jnp.take(keys, rows, axis=0)
 
 
 def _summary(planner: Planner, state: episode.EpisodeState) -> dict:

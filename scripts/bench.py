@@ -442,10 +442,10 @@ def _stages(planner_name: str, scenario, planner, ecfg, wp, params):
                 st, used, first = M._check_and_maybe_restart(cfg, params, s.planner, view)
                 if upto == 0:
                     return st, used, first
-                st, used, first = rrt_stage(cfg, st, view, k_rrt, budget, used, first)
+                st, used, first = rrt_stage(st, view, k_rrt, budget, used, first)
                 if upto == 1:
                     return st, used, first
-                st, used = local_search(cfg, params, st, view, k_ls, budget, used, first)
+                st, used = local_search(params, st, view, k_ls, budget, used, first)
                 if upto == 2:
                     return st, used
                 return M._post_process(st, view)

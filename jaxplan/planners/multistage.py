@@ -93,8 +93,8 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
     def step(params, state, view, key, budget):
         k_rrt, k_ls = jax.random.split(key)
         state, used, first = _check_and_maybe_restart(cfg, params, state, view)
-        state, used, first = rrt_stage(cfg, state, view, k_rrt, budget, used, first)
-        state, used = local_search(cfg, params, state, view, k_ls, budget, used, first)
+        state, used, first = rrt_stage(state, view, k_rrt, budget, used, first)
+        state, used = local_search(params, state, view, k_ls, budget, used, first)
         return _post_process(state, view)
 
     def plan(state):
@@ -118,9 +118,10 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
 
 @functools.cache
 def compacted_stages(cfg: MultiStageConfig):
-    """``(rrt_stage, local_search)`` with the signatures of :func:`_rrt_stage` and
-    :func:`_local_search`, run through :func:`jaxplan.compact.on_active`: under ``vmap``
-    only the trials that need a stage run it, in groups of ``cfg.group`` lanes.
+    """``(rrt_stage, local_search)``: :func:`_rrt_stage` and :func:`_local_search` for this
+    ``cfg`` (their other arguments in the same order), run through
+    :func:`jaxplan.compact.on_active`: under ``vmap`` only the trials that need a stage run
+    it, in groups of ``cfg.group`` lanes.
 
     Each stage is the identity on the trials it is skipped for (the RRT stage on a trial that
     has a path: its allowance is 0; the local search where its loop would not start a round),
@@ -140,12 +141,10 @@ def compacted_stages(cfg: MultiStageConfig):
     on_rrt = compact.on_active(rrt_fn, cfg.group)
     on_search = compact.on_active(search_fn, cfg.group)
 
-    def rrt_stage(cfg_, state, view, key, budget, used, first):
-        del cfg_
+    def rrt_stage(state, view, key, budget, used, first):
         return on_rrt(~state.has_path, (state, used, first), (view, key, budget))
 
-    def local_search(cfg_, params, state, view, key, budget, used, first):
-        del cfg_
+    def local_search(params, state, view, key, budget, used, first):
         active = _searching(state, used, first, budget)
         state, used, _ = on_search(active, (state, used, first), (params, view, key, budget))
         return state, used
