@@ -28,7 +28,7 @@ def _frame(planner, s: episode.EpisodeState) -> dict:
 def record(scenario: Scenario, planner_name: str, seed: int, trial: int,
            chunk: int = 200) -> dict:
     """Per-tick frames (NumPy, leading axis = tick) of one trial until it ends."""
-    planner = get_planner(planner_name, scenario.clock.dt)
+    planner = get_planner(planner_name)
     cfg = episode_config(scenario)
     wp = world.make_params(scenario)
     params = planner.default_params()

@@ -53,7 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="threads running trials (default: one per core with --batch 1, "
                           "else 1); with --batch N each runs an N-slot program over its share")
     run.add_argument("--checks-per-second", type=float, default=None,
-                     help="planner compute budget (default 4500 collision checks per second)")
+                     help="planner compute budget in time units (segment checks) per simulated "
+                          "second (default 4500; jaxplan.cost)")
+    run.add_argument("--nn-weight", type=float, default=None,
+                     help="time units per node a nearest-neighbour lookup scans (default 0)")
     run.add_argument("--out", type=Path, default=None, help="write summary and trials as JSON")
 
     an = sub.add_parser("animate", help="draw one trial as an animated GIF")
@@ -87,8 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--planner", default="multistage", help=PLANNER_HELP)
     sw.add_argument("--param", default="vicinity",
                     help="a traced planner parameter (multistage: vicinity, restart_after; "
-                         "baselines: goal_bias, waypoint_bias, waypoint_radius, forest_bias) "
-                         "or checks_per_second (default vicinity)")
+                         "baselines: goal_bias, waypoint_bias, waypoint_radius, forest_bias; "
+                         "every planner: the cost model's checks_per_second, nn_weight; "
+                         "default vicinity)")
     sw.add_argument("--values", default=None,
                     help="start:stop:num (evenly spaced, ends included) or a comma list "
                          f"(default for vicinity: {DEFAULT_VICINITY_GRID})")
@@ -190,6 +194,8 @@ def _run(args) -> int:
     _positive("--batch", args.batch, allow_none=True)
     _positive("--workers", args.workers, allow_none=True)
     _positive("--checks-per-second", args.checks_per_second, allow_none=True)
+    if args.nn_weight is not None and not args.nn_weight >= 0:
+        raise ConfigError("--nn-weight", "", f"must be >= 0, got {args.nn_weight}")
     scenario = load_scenario(args.scenario)
     get_planner(args.planner)  # validate the name before compiling anything
     _enable_compilation_cache()
@@ -199,7 +205,8 @@ def _run(args) -> int:
         with report.progress_bar(args.trials, f"{args.planner} on {scenario.name}") as advance:
             records = run_trials(scenario, args.planner, args.trials, seed=args.seed,
                                  batch=args.batch, workers=args.workers,
-                                 checks_per_second=args.checks_per_second, progress=advance)
+                                 checks_per_second=args.checks_per_second,
+                                 nn_weight=args.nn_weight, progress=advance)
     except Interrupted as e:  # keep what finished
         if args.out:
             report.write_json(args.out, dict(meta, complete=False, trials=e.records))

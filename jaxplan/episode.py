@@ -1,12 +1,15 @@
 """Closed-loop episodes (the paper's Algorithm 1): world step, planner step, robot move.
 
-Time model: a tick is ``dt`` simulated seconds. In each tick the planner gets a compute budget
-counted in collision checks, the same for every planner (default 4,500 checks per simulated
-second, the rate the paper's tables imply: DRRT-noadv did 91,644 checks in 20.57 s); a planner
-without an executable path leaves the robot waiting. The robot then moves at its speed along
-the executable prefix of the planner's path: it checks each segment against the obstacles
-known at that tick before entering it and never enters one that collides (these motion checks
-are the same for every planner and are reported separately, not charged to the planner).
+Time model (:mod:`jaxplan.cost`): a tick is ``wp.dt`` simulated seconds (the scenario's
+clock, the one home of ``dt``). In each tick the planner gets the same compute budget,
+``checks_per_second x dt`` time units, and pays for every segment check, every
+nearest-neighbour scan and its validation from it. A step that spends more than its budget
+keeps the planner busy: the overrun is carried as debt and the planner does not run again
+until later ticks' budgets have paid it back, while the robot follows the last plan (a
+planner without an executable path leaves the robot waiting). The robot then moves at its
+speed along the executable prefix of the planner's path: it checks each segment against the
+obstacles known at that tick before entering it and never enters one that collides (these
+motion checks are the same for every planner and are reported separately, not charged).
 
 Everything here is written for one trial; :mod:`jaxplan.experiment` vmaps it.
 """
@@ -20,7 +23,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, world
+from jaxplan import collision, cost, world
 from jaxplan import path as P
 from jaxplan.planners.base import Planner
 from jaxplan.validity import make_view
@@ -34,13 +37,7 @@ class EpisodeConfig:
     """Static episode settings (hashable)."""
 
     max_ticks: int = 6000  # cutoff / dt
-    checks_per_second: float = 4500.0  # the planner's compute budget
-    dt: float = 0.05
     motion_segments: int = 4  # path segments the robot may traverse in one tick
-
-    @property
-    def budget(self) -> int:
-        return max(1, int(round(self.checks_per_second * self.dt)))
 
 
 class Metrics(NamedTuple):
@@ -50,6 +47,8 @@ class Metrics(NamedTuple):
     contacts: chex.Array  # () int32 ticks where the robot overlapped any obstacle
     waited: chex.Array  # () int32 ticks the robot did not move
     motion_checks: chex.Array  # () int32 checks made by the motion rule
+    busy: chex.Array  # () int32 ticks the planner skipped, still paying for earlier work
+    spent: chex.Array  # () float32 time units the planner spent (checks + priced scans)
 
 
 class EpisodeState(NamedTuple):
@@ -58,6 +57,7 @@ class EpisodeState(NamedTuple):
     tick: chex.Array  # () int32
     done: chex.Array  # () bool
     metrics: Metrics
+    debt: chex.Array  # () float32 units spent beyond past budgets, not yet paid back
 
 
 def _view(wp: WorldParams, ws: WorldState):
@@ -71,9 +71,34 @@ def init(planner: Planner, wp: WorldParams, params: Any, key: chex.Array) -> Epi
     ws = world.reset(k_world, wp)
     ps = planner.init(params, k_plan, ws.robot, wp.goal, _view(wp, ws))
     z = jnp.zeros((), jnp.int32)
+    f = jnp.zeros((), jnp.float32)
     metrics = Metrics(jnp.zeros((), bool), jnp.zeros((), wp.dt.dtype), jnp.zeros((), wp.dt.dtype),
-                      z, z, z)
-    return EpisodeState(ws, ps, z, jnp.zeros((), bool), metrics)
+                      z, z, z, z, f)
+    return EpisodeState(ws, ps, z, jnp.zeros((), bool), metrics, f)
+
+
+def budget(wp: WorldParams, params: Any) -> cost.Budget:
+    """One tick's budget for a planner with these params (their cost fields)."""
+    return cost.tick_budget(cost.of(params), wp.dt)
+
+
+def plan_step(planner: Planner, params: Any, ps: Any, view, key: chex.Array,
+              tick_budget: cost.Budget, debt: chex.Array):
+    """The planner's step under the time model: ``(state, debt, busy, spent)``.
+
+    A planner still in debt by a whole tick's budget skips the tick (busy); otherwise it steps
+    with what the debt leaves of the budget, and what it spends beyond that becomes debt.
+    """
+    w = tick_budget.nn_weight
+    before = cost.units(planner.stats(ps).counters, w)
+    busy = debt >= tick_budget.units
+    allowed = tick_budget._replace(units=jnp.maximum(tick_budget.units - debt, 0.0))
+    ps = jax.lax.cond(busy, lambda s: s,
+                      lambda s: planner.step(params, s, view, key, allowed), ps)
+    spent = cost.units(planner.stats(ps).counters, w) - before
+    debt = jnp.where(busy, debt - tick_budget.units,
+                     jnp.maximum(debt + spent - tick_budget.units, 0.0))
+    return ps, debt, busy, spent
 
 
 def tick(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
@@ -83,7 +108,8 @@ def tick(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
     k_world, k_plan = jax.random.split(k)
     ws = world.step(wp, state.world, k_world)
     view = _view(wp, ws)
-    ps = planner.step(params, state.planner, view, k_plan, jnp.asarray(cfg.budget, jnp.int32))
+    ps, debt, busy, spent = plan_step(planner, params, state.planner, view, k_plan,
+                                      budget(wp, params), state.debt)
     path, has_plan = planner.plan(ps)
     path = P.Path(path.points.at[0].set(ws.robot), path.length)  # plans start at the robot
     distance = jnp.where(has_plan, wp.robot_speed * wp.dt, 0.0)
@@ -104,9 +130,11 @@ def tick(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
         contacts=m.contacts + contact.astype(jnp.int32),
         waited=m.waited + (moved <= 0).astype(jnp.int32),
         motion_checks=m.motion_checks + motion_checks,
+        busy=m.busy + busy.astype(jnp.int32),
+        spent=m.spent + spent,
     )
     tick_ = state.tick + 1
-    new = EpisodeState(ws, ps, tick_, arrived | (tick_ >= cfg.max_ticks), metrics)
+    new = EpisodeState(ws, ps, tick_, arrived | (tick_ >= cfg.max_ticks), metrics, debt)
     return jax.tree.map(lambda a, b: jnp.where(state.done, a, b), state, new)
 
 

@@ -42,7 +42,10 @@ from jaxplan.scenario import Scenario
 # docstring for when vmapped batches are faster).
 DEFAULT_BATCH = 1
 RECORD_FIELDS = ("trial", "seed", "success", "time_s", "collision_checks", "nn_lookups",
-                 "contacts", "path_length", "restarts", "waited_ticks", "motion_checks")
+                 "contacts", "path_length", "restarts", "waited_ticks", "motion_checks",
+                 # the cost breakdown (jaxplan.cost): nodes scanned by the lookups, the checks
+                 # spent validating, the time units spent in all, ticks the planner was busy
+                 "nn_scanned", "validation_checks", "cost_units", "busy_ticks")
 
 
 def trial_keys(seed: int, trials) -> jax.Array:
@@ -210,19 +213,25 @@ def _summary(planner: Planner, state: episode.EpisodeState) -> dict:
     return dict(success=m.success, time_s=m.time_to_goal, path_length=m.path_length,
                 contacts=m.contacts, waited_ticks=m.waited, motion_checks=m.motion_checks,
                 collision_checks=s.counters.checks, nn_lookups=s.counters.nn,
-                restarts=s.restarts)
+                nn_scanned=s.counters.scanned, validation_checks=s.validation,
+                cost_units=m.spent, busy_ticks=m.busy, restarts=s.restarts)
 
 
-def episode_config(scenario: Scenario, checks_per_second: float | None = None
-                   ) -> episode.EpisodeConfig:
-    kw = {} if checks_per_second is None else dict(checks_per_second=checks_per_second)
-    return episode.EpisodeConfig(max_ticks=scenario.max_ticks, dt=scenario.clock.dt, **kw)
+def episode_config(scenario: Scenario) -> episode.EpisodeConfig:
+    return episode.EpisodeConfig(max_ticks=scenario.max_ticks)
+
+
+def with_cost(params, checks_per_second: float | None = None, nn_weight: float | None = None):
+    """``params`` with the cost model's fields replaced where given (traced: no recompile)."""
+    kw = {k: jnp.asarray(v, jnp.float32) for k, v in
+          (("checks_per_second", checks_per_second), ("nn_weight", nn_weight)) if v is not None}
+    return params._replace(**kw) if kw else params
 
 
 def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0,
                first_trial: int = 0, batch: int | None = None, chunk_ticks: int = 200,
                params=None, capacity: world.Capacity | None = None,
-               checks_per_second: float | None = None,
+               checks_per_second: float | None = None, nn_weight: float | None = None,
                progress: Callable[[int, float], None] | None = None,
                runner: Runner | None = None, compact: bool = False,
                workers: int | None = None,
@@ -237,10 +246,11 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
     batch is sharded over them, one-trial programs go to them in turn. Results are identical
     for any batch size, worker count, chunking, compaction or device count.
     """
-    planner = runner.planner if runner else get_planner(planner_name, scenario.clock.dt)
-    runner = runner or Runner(planner, episode_config(scenario, checks_per_second), chunk_ticks)
+    planner = runner.planner if runner else get_planner(planner_name)
+    runner = runner or Runner(planner, episode_config(scenario), chunk_ticks)
     wp = world.make_params(scenario, capacity)
     params = planner.default_params() if params is None else params
+    params = with_cost(params, checks_per_second, nn_weight)
     ids = np.arange(first_trial, first_trial + trials)
     keys = trial_keys(seed, ids)
     batch = batch or DEFAULT_BATCH
@@ -302,5 +312,7 @@ def trial_record(trial: int, seed: int, r: dict) -> dict:
                 time_s=float(r["time_s"]), collision_checks=int(r["collision_checks"]),
                 nn_lookups=int(r["nn_lookups"]), contacts=int(r["contacts"]),
                 path_length=float(r["path_length"]), restarts=int(r["restarts"]),
-                waited_ticks=int(r["waited_ticks"]), motion_checks=int(r["motion_checks"]))
+                waited_ticks=int(r["waited_ticks"]), motion_checks=int(r["motion_checks"]),
+                nn_scanned=int(r["nn_scanned"]), validation_checks=int(r["validation_checks"]),
+                cost_units=round(float(r["cost_units"]), 3), busy_ticks=int(r["busy_ticks"]))
 

@@ -91,7 +91,7 @@ def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
     if cfg.algorithm == "connect":
         st = connect.grow(start, goal, view, key, cfg.connect, cfg.max_checks)
         raw, ok = connect.extract(st, cfg.connect)
-        grown = Counters(st.checks, st.nn)
+        grown = Counters(st.checks, st.nn, jnp.zeros_like(st.nn))
     else:
         state = rrt.birrt_init(start, goal, cfg.rrt)
         state, grown = rrt.grow(state, view, key, jnp.int32(cfg.max_checks), cfg.rrt)
@@ -138,7 +138,7 @@ def lane_step(lane: Lane, view: View, cfg: QueryConfig, gate: chex.Array | None 
         live = live & gate
     tree, d = rrt.birrt_iteration(lane.tree, view, fastrng.fold_in(lane.key, lane.i),
                                   cfg.rrt, live)
-    return Lane(tree, lane.counters.add(d.checks, d.nn), lane.i + live.astype(jnp.int32),
+    return Lane(tree, lane.counters.plus(d), lane.i + live.astype(jnp.int32),
                 lane.key)
 
 
@@ -165,7 +165,8 @@ def _reset(lane: Lane, start: chex.Array, goal: chex.Array, key: chex.Array, do:
                      jnp.where(do, fresh.connected, t.connected),
                      jnp.where(do, fresh.bridge, t.bridge))
     w = lambda a, b: jnp.where(do, a, b)  # noqa: E731
-    return Lane(tree, Counters(w(0, lane.counters.checks), w(0, lane.counters.nn)),
+    return Lane(tree, Counters(w(0, lane.counters.checks), w(0, lane.counters.nn),
+                                 w(0, lane.counters.scanned)),
                 w(0, lane.i).astype(jnp.int32), jax.random.wrap_key_data(
                     w(jax.random.key_data(key), jax.random.key_data(lane.key))))
 
@@ -193,7 +194,7 @@ def _ops(cfg: QueryConfig) -> _Ops:
                     lambda st: connect.active(st, cc, mc),
                     lambda st, view, gate: connect.iteration(st, view, cc, mc, gate),
                     lambda st, s, g, k, do: connect.reset(st, s, g, k, do, cc),
-                    c_extract, lambda st: Counters(st.checks, st.nn))
+                    c_extract, lambda st: Counters(st.checks, st.nn, jnp.zeros_like(st.nn)))
 
     def p_extract(lane: Lane, done: chex.Array) -> tuple[Path, chex.Array]:
         # Lanes not done get bridge -1: their branch walks make no step.
@@ -331,7 +332,8 @@ def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Ar
 
     st = jax.lax.while_loop(lambda s: jnp.any(s.qid >= 0), iterate, init)
     short, shortcut_checks = jax.vmap(path_ops.post_process, in_axes=(0, None))(st.raw, view)
-    return QueryResult(st.raw, short, st.ok, Counters(st.checks + shortcut_checks, st.nn))
+    return QueryResult(st.raw, short, st.ok, Counters(st.checks + shortcut_checks, st.nn,
+                                                       jnp.zeros_like(st.nn)))
 
 
 def path_length(p: Path) -> chex.Array:

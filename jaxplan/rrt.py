@@ -148,6 +148,7 @@ def _extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig, mask: chex.Ar
     chex.assert_shape(q, (2,))
     q = jnp.asarray(q, tree.nodes.dtype)
     near = nearest(tree, q, mask)
+    scanned = tree.count if mask is None else lookup_size(tree, mask)
     q_near = tree.nodes[near]
     diff = q - q_near
     dist = jnp.sqrt(jnp.sum(jnp.square(diff)))
@@ -173,8 +174,15 @@ def _extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig, mask: chex.Ar
     status = jnp.where(added, jnp.where(reached, REACHED, ADVANCED), TRAPPED)
     status = jnp.where(degenerate, REACHED, status).astype(jnp.int32)
     new_index = jnp.where(degenerate, near, index).astype(jnp.int32)
-    counters = Counters.zero().add(checks=(~degenerate).astype(jnp.int32), nn=1)
+    counters = Counters.zero().add(checks=(~degenerate).astype(jnp.int32), nn=1,
+                                   scanned=scanned)
     return tree, status, new_index, counters
+
+
+def lookup_size(tree: Tree, mask: chex.Array) -> chex.Array:
+    """``() int32``: the nodes a linear nearest-neighbour scan of the masked tree visits."""
+    live = (jnp.arange(tree.nodes.shape[0]) < tree.count) & mask
+    return jnp.sum(live.astype(jnp.int32))
 
 
 def branch_to_root(tree: Tree, index: chex.Array, max_len: int
@@ -254,7 +262,8 @@ def birrt_iteration(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig,
     out = BiRRT(start, goal, state.connected | met,
                 jnp.where(met, jnp.stack([s_index, g_index]), state.bridge))
     live_i = (~done).astype(jnp.int32)
-    counters = Counters((c_s.checks + c_g.checks) * live_i, (c_s.nn + c_g.nn) * live_i)
+    counters = Counters((c_s.checks + c_g.checks) * live_i, (c_s.nn + c_g.nn) * live_i,
+                        (c_s.scanned + c_g.scanned) * live_i)
     return out, counters
 
 
@@ -264,26 +273,35 @@ def _exhausted(state: BiRRT) -> chex.Array:
     return (state.start.count >= cap) | (state.goal.count >= cap)
 
 
-def grow(state: BiRRT, view: View, key: chex.Array, max_checks: chex.Array, cfg: RRTConfig
-         ) -> tuple[BiRRT, Counters]:
-    """Iterate :func:`birrt_iteration` within a budget of collision checks.
+def grow(state: BiRRT, view: View, key: chex.Array, max_checks: chex.Array, cfg: RRTConfig,
+         nn_weight: chex.Array | None = None) -> tuple[BiRRT, Counters]:
+    """Iterate :func:`birrt_iteration` within a budget of time units (:mod:`jaxplan.cost`).
 
-    Stops when the trees are connected, when the next iteration could exceed ``max_checks``
-    (traced int32; an iteration makes at most 2 checks), when a tree is full, or after
-    ``max_checks`` iterations (guard against iterations that make no check). Iteration ``i``
-    uses ``jax.random.fold_in(key, i)``. Returns the state and the work done in this call.
+    An iteration makes at most 2 checks (1 unit each) and 2 lookups scanning both trees
+    (``nn_weight`` units per node scanned; default 0, a budget of checks alone). Stops when the
+    trees are connected, when the next iteration could exceed ``max_checks`` units (traced), when
+    a tree is full, or after ``max_checks`` iterations (guard against iterations that make no
+    check). Iteration ``i`` uses ``jax.random.fold_in(key, i)``. Returns the state and the work
+    done in this call.
     """
-    max_checks = jnp.asarray(max_checks, jnp.int32)
+    max_checks = jnp.asarray(max_checks)
     chex.assert_shape(max_checks, ())
+    w = jnp.zeros((), jnp.float32) if nn_weight is None else jnp.asarray(nn_weight, jnp.float32)
+    priced = nn_weight is not None
 
     def cond(c):
         st, cnt, i = c
-        return ~st.connected & ~_exhausted(st) & (cnt.checks + 2 <= max_checks) & (i < max_checks)
+        if priced:
+            nxt = 2.0 + w * (st.start.count + st.goal.count).astype(jnp.float32)
+            within = cnt.checks + w * cnt.scanned.astype(jnp.float32) + nxt <= max_checks
+        else:
+            within = cnt.checks + 2 <= max_checks
+        return ~st.connected & ~_exhausted(st) & within & (i < max_checks)
 
     def body(c):
         st, cnt, i = c
         st, d = birrt_iteration(st, view, jax.random.fold_in(key, i), cfg)
-        return st, cnt.add(d.checks, d.nn), i + 1
+        return st, cnt.plus(d), i + 1
 
     state, counters, _ = jax.lax.while_loop(
         cond, body, (state, Counters.zero(), jnp.zeros((), jnp.int32)))

@@ -18,12 +18,17 @@ from jaxplan.errors import ConfigError, Fields
 from jaxplan.maps import Map, load_map
 
 MOVER_MODELS = ("random-turns", "brownian")
+ROBOT_SHAPES = ("point", "square")
 
 
 @dataclasses.dataclass(frozen=True)
 class Robot:
     size: float = 10.0  # side of the square robot (world units)
     speed: float = 150.0  # units per simulated second
+    # Feasibility: "point" is the paper's feas() (the robot is a point: obstacles are not
+    # inflated); "square" plans for the square (obstacles inflated by half the size). Contacts
+    # are measured with the square against the true obstacles either way.
+    shape: str = "square"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +89,8 @@ class Scenario:
             "  " + self.map.summary(),
             f"  start {self.start}, goal {self.goal}, straight-line distance "
             f"{float(np.hypot(*np.subtract(self.goal, self.start))):.1f}",
-            f"  robot {self.robot.size:g} units at {self.robot.speed:g} units/s; "
+            f"  robot {self.robot.size:g} units ({self.robot.shape} for planning) at "
+            f"{self.robot.speed:g} units/s; "
             f"dt {self.clock.dt:g} s, cutoff {self.clock.cutoff:g} s ({self.max_ticks} ticks)",
             "  environment: " + ("; ".join(env) if env else "static"),
         ])
@@ -128,7 +134,8 @@ def parse_scenario(data: dict, file: str, base_dir: Path | None = None) -> Scena
 def _robot(top: Fields) -> Robot:
     t = top.table_of("robot", {})
     r = Robot(size=t.number("size", Robot.size, min=0, strict_min=True),
-              speed=t.number("speed", Robot.speed, min=0, strict_min=True))
+              speed=t.number("speed", Robot.speed, min=0, strict_min=True),
+              shape=t.string("shape", Robot.shape, choices=ROBOT_SHAPES))
     t.done()
     return r
 

@@ -6,9 +6,10 @@ the functions below, which also define the unit of work all planners are charged
 
 * **one collision check** = one segment (or one point) tested against the whole known
   obstacle set, however many boxes it holds;
-* **one nearest-neighbour lookup** = one query of one tree for its nearest node.
+* **one nearest-neighbour lookup** = one query of one tree for its nearest node, a linear
+  scan whose size (the nodes it scans) is counted too.
 
-:class:`Counters` accumulates both per trial.
+:class:`Counters` accumulates them per trial; :mod:`jaxplan.cost` prices them.
 """
 
 from __future__ import annotations
@@ -32,14 +33,20 @@ class View(NamedTuple):
 class Counters(NamedTuple):
     checks: chex.Array  # () int32 collision checks
     nn: chex.Array  # () int32 nearest-neighbour lookups
+    scanned: chex.Array  # () int32 nodes scanned by those lookups (linear scans)
 
     @staticmethod
     def zero() -> Counters:
-        return Counters(jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
+        z = jnp.zeros((), jnp.int32)
+        return Counters(z, z, z)
 
-    def add(self, checks=0, nn=0) -> Counters:
+    def add(self, checks=0, nn=0, scanned=0) -> Counters:
         return Counters(self.checks + jnp.asarray(checks, jnp.int32),
-                        self.nn + jnp.asarray(nn, jnp.int32))
+                        self.nn + jnp.asarray(nn, jnp.int32),
+                        self.scanned + jnp.asarray(scanned, jnp.int32))
+
+    def plus(self, other: Counters) -> Counters:
+        return self.add(other.checks, other.nn, other.scanned)
 
 
 def make_view(boxes: chex.Array, mask: chex.Array, bounds: chex.Array) -> View:

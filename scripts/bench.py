@@ -234,7 +234,7 @@ def bench_episodes(scenario_name: str = "office-dynamic", planner_name: str = "m
     from jaxplan.scenario import load_scenario
 
     scenario = load_scenario(scenario_name)
-    planner = get_planner(planner_name, scenario.clock.dt)
+    planner = get_planner(planner_name)
     runner = Runner(planner, episode_config(scenario))
     wp = world.make_params(scenario)
     params = planner.default_params()
@@ -311,7 +311,7 @@ def _memory_child(scenario_name: str, planner_name: str, trials: int, ticks: int
     # a warm cache it did not: 370 MiB for one slot against 690-764 MiB when compiling).
     jax.config.update("jax_enable_compilation_cache", False)
     scenario = load_scenario(scenario_name)
-    planner = get_planner(planner_name, scenario.clock.dt)
+    planner = get_planner(planner_name)
     runner = Runner(planner, episode_config(scenario), chunk_ticks=ticks)
     wp = world.make_params(scenario)
     params = planner.default_params()
@@ -401,7 +401,7 @@ def _stages(planner_name: str, scenario, planner, ecfg, wp, params):
     from jaxplan import episode, world
     from jaxplan import path as P
 
-    budget = jnp.asarray(ecfg.budget, jnp.int32)
+    budget = episode.budget(wp, params)
 
     def pre(s, key):
         k = jax.random.fold_in(key, s.tick)
@@ -432,14 +432,15 @@ def _stages(planner_name: str, scenario, planner, ecfg, wp, params):
     if planner_name == "multistage":
         from jaxplan.planners import multistage as M
 
-        cfg = M.MultiStageConfig(dt=scenario.clock.dt)
+        cfg = M.MultiStageConfig()
         rrt_stage, local_search = M.compacted_stages(cfg)  # as planner.step runs them
 
         def ms(upto):
             def f(s, key):
                 ws, view, k_plan = pre(s, key)
                 k_rrt, k_ls = jax.random.split(k_plan)
-                st, used, first = M._check_and_maybe_restart(cfg, params, s.planner, view)
+                st, used, first = M._check_and_maybe_restart(cfg, params, s.planner, view,
+                                                             budget.dt)
                 if upto == 0:
                     return st, used, first
                 st, used, first = rrt_stage(st, view, k_rrt, budget, used, first)
@@ -474,8 +475,8 @@ def _stages(planner_name: str, scenario, planner, ecfg, wp, params):
                 st = R._prune(cfg, st, cut_s, cut_g)
                 if upto == 1:
                     return st
-                allowance = jnp.maximum(budget - st.debt - c_s - c_g, 0)
-                st, grown = R._grow(cfg, params, st, view, k_plan, allowance)
+                allowance = jnp.maximum(budget.units - c_s - c_g, 0.0)
+                st, grown = R._grow(cfg, params, st, view, k_plan, allowance, budget.nn_weight)
                 if upto == 2:
                     return st, grown
                 return R._plan(cfg, st)
@@ -557,7 +558,7 @@ def profile(scenario_name: str = "office-dynamic", planners=("multistage", "mprr
     wp = world.make_params(scenario)
     result, stages_wanted = {}, stages
     for name in planners:
-        planner = get_planner(name, scenario.clock.dt)
+        planner = get_planner(name)
         params = planner.default_params()
         snaps = _snapshots(planner, ecfg, wp, params, max(batch, single), chunk, n_chunks)
         stages = _stages(name, scenario, planner, ecfg, wp, params)

@@ -201,7 +201,7 @@ def runner(small):
     from jaxplan.planners import get_planner
 
     sc = small.scenario("dynamic")
-    return experiment.Runner(get_planner("multistage", sc.clock.dt),
+    return experiment.Runner(get_planner("multistage"),
                              experiment.episode_config(sc), chunk_ticks=200)
 
 

@@ -17,6 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxplan import cost
+
 from jaxplan import episode, experiment, world
 from jaxplan import path as P
 from jaxplan.planners import PLANNERS, drrt, get_planner, mprrt
@@ -31,7 +33,7 @@ TRIALS = 8
 def runners(small):
     sc = small.scenario("dynamic")
     cfg = experiment.episode_config(sc)
-    return {name: experiment.Runner(get_planner(name, sc.clock.dt), cfg, chunk_ticks=200)
+    return {name: experiment.Runner(get_planner(name), cfg, chunk_ticks=200)
             for name in BASELINES}
 
 
@@ -119,7 +121,7 @@ def recorded(small):
     cfg = experiment.episode_config(sc)
     out = {}
     for name in ("drrt-noadv", "mprrt-adv"):
-        rec = Recorder(get_planner(name, sc.clock.dt), cfg)
+        rec = Recorder(get_planner(name), cfg)
         out[name] = {s: [rec.trial(small.params(s), i, ticks) for i in range(n)]
                      for s, n, ticks in (("dynamic", 3, None), ("wall", 2, 80))}
     return out
@@ -181,23 +183,36 @@ def _candidates(tree, boxes, changed):
 
 
 @pytest.mark.parametrize("name", ["drrt-noadv", "mprrt-adv"])
-def test_checks_are_invalidation_plus_growth_within_the_budget(recorded, runners, name):
-    budget = runners[name].cfg.budget
+def test_validation_is_charged_as_the_original_and_the_budget_rule_holds(recorded, name):
+    """Per tick: DRRT is charged every edge whenever an obstacle changed, MP-RRT every node of
+    both trees (jaxplan.cost); a busy planner does nothing; the debt follows the episode's
+    rule."""
+    units = cost.DEFAULT_CHECKS_PER_SECOND * 0.05
     grown = 0
     for scenario in ("dynamic", "wall"):
         for trial in recorded[name][scenario]:
             for prev, t in zip(trial[:-1], trial[1:], strict=True):
                 before, after = prev["state"].planner, t["state"].planner
-                changed = _changed(prev, t)
-                inval = sum(_candidates(tree, t["boxes"], changed) for _, tree in _trees(before))
+                busy = int(t["state"].metrics.busy - prev["state"].metrics.busy)
                 checks = int(after.counters.checks - before.counters.checks)
                 nn = int(after.counters.nn - before.counters.nn)
+                val = int(after.validation - before.validation)
+                debt0, debt1 = float(prev["state"].debt), float(t["state"].debt)
+                if busy:
+                    assert checks == nn == val == 0
+                    assert debt1 == pytest.approx(debt0 - units, abs=1e-3)
+                    continue
+                assert debt1 == pytest.approx(max(debt0 + checks - units, 0.0), abs=1e-3)
+                changed = _changed(prev, t)
+                if name.startswith("mprrt"):
+                    assert val == int(before.start.count + before.goal_tree.count)
+                else:  # Ferguson's InvalidateNodes: every edge, whenever anything changed
+                    edges = sum(int(np.sum(tree.parent[:int(tree.count)] >= 0))
+                                for _, tree in _trees(before))
+                    assert val == (edges if changed.any() else 0), (val, edges)
                 adv_nn = 0 if name.endswith("noadv") else int(not _linked(after))
-                growth, iters = checks - inval, (nn - adv_nn) // 2
-                assert (nn - adv_nn) % 2 == 0 and adv_nn in (0, 1)
-                assert iters <= growth <= 2 * iters, (scenario, int(t["state"].tick))
-                assert growth <= max(budget - int(before.debt) - inval, 0)
-                assert int(after.debt) == max(int(before.debt) + checks - budget, 0)
+                iters = (nn - adv_nn) // 2
+                assert checks - val >= 0
                 grown += iters
     assert grown > 50
 
@@ -304,7 +319,7 @@ def test_animation_draws_the_forest(small, tmp_path):
     assert np.any(np.abs(rgb - want).max(axis=-1) < 40), "no forest-coloured pixel"
 
 
-def test_recheck_all_charges_every_edge_whenever_anything_changed():
+def test_invalidate_all_charges_every_edge_whenever_anything_changed():
     from jaxplan import collision, rrt
 
     nodes = jnp.asarray([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [50.0, 50.0]])
@@ -320,5 +335,5 @@ def test_recheck_all_charges_every_edge_whenever_anything_changed():
         assert int(checks_all) == (3 if bool(changed.any()) else 0)
         np.testing.assert_array_equal(cut, cut_all)
         assert bool(cut[1]) == bool(changed[0]) and not bool(cut[2] | cut[3])
-    with pytest.raises(ValueError, match="recheck"):
-        drrt.drrt_config(recheck="sometimes")
+    with pytest.raises(ValueError, match="validation"):
+        drrt.drrt_config(validation="sometimes")

@@ -91,7 +91,7 @@ def test_records_do_not_depend_on_the_compaction_group(small, runner):
     from jaxplan.planners import MultiStageConfig, make_multistage
 
     sc = small.scenario("dynamic")
-    planner = make_multistage(MultiStageConfig(dt=sc.clock.dt, group=3))
+    planner = make_multistage(MultiStageConfig(group=3))
     threes = experiment.Runner(planner, runner.cfg, chunk_ticks=200)
     base = small.records(runner, "dynamic", TRIALS, batch=8)
     assert _run(small, threes, 8) == base == _run(small, runner, 1)

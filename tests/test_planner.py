@@ -16,9 +16,12 @@ import numpy as np
 import pytest
 
 from jaxplan import path as P
-from jaxplan import validity
+from jaxplan import cost, validity
 from jaxplan.planners import MultiStageConfig, MultiStageParams
 from tests.conftest import SMALL_WALL, segments_hit
+
+# One tick's budget at the default cost model (the small scenarios' dt is 0.05 s).
+TICK_UNITS = cost.DEFAULT_CHECKS_PER_SECOND * 0.05
 
 TRIALS = 8
 WALL_ROW = 2  # the hidden wall's row among the known obstacles (after the two map boxes)
@@ -94,7 +97,7 @@ def test_taken_rrt_paths_are_free_of_static_obstacles(recorded):
 
 
 def test_each_tick_keeps_to_the_budget_unless_an_rrt_path_is_taken(recorded, recorder):
-    budget = recorder.cfg.budget
+    budget = TICK_UNITS
     # A taken path's postProcess (a raw RRT path of at most rrt.path_capacity points) and its
     # first check (at most path_capacity - 1 segments) are the only extras.
     cfg = MultiStageConfig()
@@ -157,7 +160,7 @@ def test_counters_match_an_instrumented_count(instrumented):
 
 def test_budget_overrun_is_only_the_documented_extras(instrumented, recorder):
     """Per tick: checks - (the taken RRT path's postProcess and first check) <= budget."""
-    budget = recorder.cfg.budget
+    budget = TICK_UNITS
     for rec in instrumented:
         used = _increments(rec, "checks")
         extras = np.array([c["rrt.segment_free"] + c["rrt.first_collision"]

@@ -69,7 +69,7 @@ def test_the_vmapped_grid_equals_the_threaded_one_and_resumes(small, threaded):
     """One vmapped program over (value, trial) slots, refilled as slots finish, gives the
     same records; a resumed sweep runs only the missing items."""
     spec, sc = _spec(small), small.scenario("dynamic")
-    runner = experiment.Runner(experiment.get_planner("multistage", sc.clock.dt),
+    runner = experiment.Runner(experiment.get_planner("multistage"),
                                experiment.episode_config(sc), per_slot_params=True)
     done = sweep.run_sweep(spec, sc, batch=4, capacity=small.capacity, runner=runner)
     assert sweep.records_by_value(spec, done) == threaded

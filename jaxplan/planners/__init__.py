@@ -12,10 +12,10 @@ from jaxplan.planners.replan import ReplanConfig, ReplanParams
 PLANNERS = ("multistage", "drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv")
 
 
-def get_planner(name: str, dt: float = 0.05) -> Planner:
-    """The planner called ``name`` (see :data:`PLANNERS`) for a scenario with time step dt."""
+def get_planner(name: str) -> Planner:
+    """The planner called ``name`` (see :data:`PLANNERS`)."""
     if name == "multistage":
-        return make_multistage(MultiStageConfig(dt=dt))
+        return make_multistage(MultiStageConfig())
     if name in ("drrt-noadv", "drrt-adv"):
         return make_drrt(advance=name.endswith("-adv"))
     if name in ("mprrt-noadv", "mprrt-adv"):

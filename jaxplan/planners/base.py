@@ -7,7 +7,7 @@ every call, so changing them never recompiles and they can be differentiated.
 
 Every tick the episode calls, in this order::
 
-    state = planner.step(params, state, view, key, budget)   # plan within `budget` checks
+    state = planner.step(params, state, view, key, budget)   # plan within a cost.Budget
     path, has_plan = planner.plan(state)                     # what the robot should follow
     ...the episode moves the robot along the executable prefix of `path`...
     state = planner.moved(params, state, path_after_move)    # the robot's new position
@@ -29,6 +29,7 @@ from jaxplan.validity import Counters, View
 class PlannerStats(NamedTuple):
     counters: Counters  # collision checks and nearest-neighbour lookups charged to the planner
     restarts: chex.Array  # () int32, how often the planner started over from scratch
+    validation: chex.Array  # () int32 of the checks, those spent validating what it had
 
 
 class Planner(NamedTuple):
@@ -36,7 +37,8 @@ class Planner(NamedTuple):
     init: Callable[[Any, chex.Array, chex.Array, chex.Array, View], Any]
     """``(params, key, robot (2,), goal (2,), view) -> state``"""
     step: Callable[[Any, Any, View, chex.Array, chex.Array], Any]
-    """``(params, state, view, key, budget) -> state``: one tick of planning."""
+    """``(params, state, view, key, budget) -> state``: one tick of planning within
+    ``budget`` (:class:`jaxplan.cost.Budget`: time units, the lookup price, ``dt``)."""
     plan: Callable[[Any], tuple[Path, chex.Array]]
     """``state -> (path, has_plan)``: the path to follow from the robot's position."""
     moved: Callable[[Any, Any, Path], Any]

@@ -11,16 +11,23 @@ from __future__ import annotations
 
 import dataclasses
 
+from jaxplan import cost
 from jaxplan.planners.replan import ReplanConfig, ReplanParams, make_replan
 
 # Waypoint-cache bias 0.4 (the paper, after Ferguson et al.). The vicinity of a waypoint is a
 # square of half-width 20 units (two robot sizes) around it: not stated anywhere.
-DEFAULT = ReplanParams(goal_bias=0.05, waypoint_bias=0.4, waypoint_radius=20.0, forest_bias=0.0)
+DEFAULT = ReplanParams(goal_bias=0.05, waypoint_bias=0.4, waypoint_radius=20.0, forest_bias=0.0,
+                       checks_per_second=cost.DEFAULT_CHECKS_PER_SECOND,
+                       nn_weight=cost.DEFAULT_NN_WEIGHT)
 
 
 def drrt_config(advance: bool = False, **kw) -> ReplanConfig:
+    """DRRT as the paper ran it: every edge validated whenever the known obstacles changed
+    (Ferguson et al.'s InvalidateNodes), greedy smoothing of new solutions (docs/planners.md
+    gives the published evidence for both)."""
     name = "drrt-adv" if advance else "drrt-noadv"
-    return dataclasses.replace(ReplanConfig(name=name, advance=advance, waypoints=64), **kw)
+    return dataclasses.replace(ReplanConfig(name=name, advance=advance, waypoints=64,
+                                            validation="all", smooth=True), **kw)
 
 
 def make_drrt(advance: bool = False, **kw):

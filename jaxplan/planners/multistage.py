@@ -22,7 +22,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import compact, rrt
+from jaxplan import compact, cost, rrt
 from jaxplan import path as P
 from jaxplan.planners.base import Planner, PlannerStats
 from jaxplan.validity import Counters
@@ -41,7 +41,6 @@ class MultiStageConfig:
     # path unchanged when the arc is not free. Measured on office-dynamic, 64 trials, seed 0:
     # discard 9.19 +- 1.53 s, 13,949 checks; keep-first-if-free 15.54 +- 11.86 s, 37,733 checks.
     arc_fail: str = "discard"
-    dt: float = 0.05  # seconds per tick (for the restart timer)
     # Under vmap, the RRT stage and the local search run only on the trials that need them,
     # in compacted groups of this many lanes (jaxplan.compact; results do not depend on it).
     group: int = 8
@@ -52,6 +51,8 @@ class MultiStageParams(NamedTuple):
 
     vicinity: chex.Array  # () half-width of the arc/mutate offset range, world units
     restart_after: chex.Array  # () seconds blocked by the same obstacle before restarting
+    checks_per_second: chex.Array = cost.DEFAULT_CHECKS_PER_SECOND  # () the compute budget
+    nn_weight: chex.Array = cost.DEFAULT_NN_WEIGHT  # () units per node a lookup scans
 
 
 class MultiStageState(NamedTuple):
@@ -63,12 +64,15 @@ class MultiStageState(NamedTuple):
     counters: Counters
     restarts: chex.Array  # () int32
     goal: chex.Array  # (2,)
+    validation: chex.Array  # () int32 checks of the tick-start path re-check (in counters too)
 
 
 def default_params() -> MultiStageParams:
     # Vicinity 50 (five robot sizes): on office-dynamic (64 trials, seed 0, discard) 20 -> 9.19 s,
     # 35 -> 8.75 s, 50 -> 8.78 s, 80 -> 8.81 s mean time to goal; the paper does not state it.
-    return MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1.0))
+    c = cost.default_params()
+    return MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1.0),
+                            checks_per_second=c.checks_per_second, nn_weight=c.nn_weight)
 
 
 def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
@@ -86,13 +90,14 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
             counters=Counters.zero(),
             restarts=jnp.zeros((), jnp.int32),
             goal=goal,
+            validation=jnp.zeros((), jnp.int32),
         )
 
     rrt_stage, local_search = compacted_stages(cfg)
 
     def step(params, state, view, key, budget):
         k_rrt, k_ls = jax.random.split(key)
-        state, used, first = _check_and_maybe_restart(cfg, params, state, view)
+        state, used, first = _check_and_maybe_restart(cfg, params, state, view, budget.dt)
         state, used, first = rrt_stage(state, view, k_rrt, budget, used, first)
         state, used = local_search(params, state, view, k_ls, budget, used, first)
         return _post_process(state, view)
@@ -106,7 +111,7 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
         return state._replace(path=path)
 
     def stats(state):
-        return PlannerStats(state.counters, state.restarts)
+        return PlannerStats(state.counters, state.restarts, state.validation)
 
     def visual(state):
         t = state.tree
@@ -152,13 +157,13 @@ def compacted_stages(cfg: MultiStageConfig):
     return rrt_stage, local_search
 
 
-def _check_and_maybe_restart(cfg, params, state, view):
+def _check_and_maybe_restart(cfg, params, state, view, dt):
     """Tick start: is the path blocked, by which obstacle, for how long; restart if stuck."""
     idx, obstacle, checks = P.first_collision(state.path, view)
     checks = jnp.where(state.has_path, checks, 0)
     blocked = state.has_path & (idx >= 0)
     same = blocked & (obstacle == state.blocked_by)
-    blocked_for = jnp.where(same, state.blocked_for + cfg.dt, 0.0)
+    blocked_for = jnp.where(same, state.blocked_for + dt, 0.0)
     blocked_by = jnp.where(blocked, obstacle, -1)
     restart = same & (blocked_for >= params.restart_after - 1e-6)
     robot = state.path.points[0]
@@ -173,8 +178,9 @@ def _check_and_maybe_restart(cfg, params, state, view):
         counters=state.counters.add(checks=checks),
         restarts=state.restarts + restart.astype(jnp.int32),
         goal=state.goal,
+        validation=state.validation + checks,
     )
-    return state, checks, jnp.where(blocked & ~restart, idx, -1)
+    return state, checks.astype(jnp.float32), jnp.where(blocked & ~restart, idx, -1)
 
 
 def _rrt_stage(cfg, state, view, key, budget, used, first):
@@ -184,8 +190,8 @@ def _rrt_stage(cfg, state, view, key, budget, used, first):
     older edges may now be cut by movers) so the local search knows where to start; both are
     charged to the planner (this tick's budget may overrun by those checks, once per RRT).
     """
-    allowance = jnp.where(state.has_path, 0, budget - used)
-    tree, c = rrt.grow(state.tree, view, key, allowance.astype(jnp.int32), cfg.rrt)
+    allowance = jnp.where(state.has_path, 0.0, budget.units - used)
+    tree, c = rrt.grow(state.tree, view, key, allowance, cfg.rrt, budget.nn_weight)
     need = ~state.has_path & tree.connected
     # Only trials that just connected walk their branches (others ask for none: bridge -1).
     asked = tree._replace(connected=need, bridge=jnp.where(need, tree.bridge, -1))
@@ -207,10 +213,11 @@ def _rrt_stage(cfg, state, view, key, budget, used, first):
         tree=tree,
         path=jax.tree.map(lambda a, b: jnp.where(take, a, b), got, state.path),
         has_path=state.has_path | take,
-        counters=state.counters.add(c.checks + c_extra, c.nn),
+        counters=state.counters.plus(c).add(checks=c_extra),
         restarts=state.restarts + over.astype(jnp.int32),
     )
-    return state, used + c.checks + c_extra, jnp.where(take, new_first, first)
+    used = cost.spend(used, c, budget.nn_weight) + c_extra
+    return state, used, jnp.where(take, new_first, first)
 
 
 def _cost_bound(path):
@@ -220,7 +227,7 @@ def _cost_bound(path):
 
 def _searching(state, used, first, budget):
     """Whether the local search starts a round: its loop condition at entry."""
-    return state.has_path & (first >= 0) & (used + _cost_bound(state.path) <= budget)
+    return state.has_path & (first >= 0) & (used + _cost_bound(state.path) <= budget.units)
 
 
 def _local_search(cfg, params, state, view, key, budget, used, first):

@@ -7,9 +7,12 @@ merged when both reach the same sample. When they merge, the goal tree's branch 
 the bridge in the robot tree, which then holds the solution: the robot follows the tree path
 from its root to that goal node. Every tick (one ``step``):
 
-1. **Invalidate.** Edges near an obstacle that changed since the last tick (a mover moved, a
-   hidden obstacle was sensed) are re-checked, one collision check each
-   (:func:`treeops.invalidate`); cut edges split the trees into components.
+1. **Validate.** The edges an obstacle that changed since the last tick (a mover moved, a
+   hidden obstacle was sensed) now cuts are found (:func:`treeops.near_changed`, a broad phase
+   that skips edges whose answer cannot change); cut edges split the trees into components.
+   What is charged is what the original algorithm validates (``ReplanConfig.validation``,
+   :mod:`jaxplan.cost`): DRRT its solution path every tick plus the edges near changed
+   obstacles, MP-RRT every node and edge of both trees and the forest every tick.
 2. **Prune.** DRRT trims every component cut off from a root (Ferguson et al.'s TrimRRT) and
    caches the trimmed nodes as waypoints; MP-RRT keeps the ones with at least
    ``forest_min_nodes`` nodes as its forest (Zucker et al.'s PruneAndPrepend, at most
@@ -17,12 +20,15 @@ from its root to that goal node. Every tick (one ``step``):
 3. **Regrow** while the solution is broken, within what is left of the tick's budget. Samples:
    the goal (``goal_bias``), a point near a cached waypoint (DRRT, ``waypoint_bias``), a forest
    root (MP-RRT, ``forest_bias``; reaching it re-attaches the whole subtree), or uniform.
-4. **Plan.** Connected: the path to the goal. Otherwise ``adv`` moves toward the robot tree's
+4. **Smooth** (``ReplanConfig.smooth``): a newly found solution is shortened greedily, as
+   Zucker et al. smooth MP-RRT's paths, by the paper's Algorithm 5 written into the robot tree
+   (:func:`treeops.shortcut_route`).
+5. **Plan.** Connected: the path to the goal. Otherwise ``adv`` moves toward the robot tree's
    node nearest the goal (one nearest-neighbour lookup), ``noadv`` waits.
 
-Checks a tick spends beyond its budget (invalidation of large trees, the last EXTENDs) are
-carried over as debt and taken from the next ticks' budgets, so every planner gets the same
-compute per simulated second. See ``docs/planners.md`` for every choice.
+Work a tick spends beyond its budget (validation of large trees, the last EXTENDs) keeps the
+planner busy in the next ticks (:func:`jaxplan.episode.plan_step`), the same rule for every
+planner. See ``docs/planners.md`` for every choice.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, fastrng, rrt, validity
+from jaxplan import collision, cost, fastrng, rrt, validity
 from jaxplan.path import Path
 from jaxplan.planners import forest as F
 from jaxplan.planners import treeops as T
@@ -53,13 +59,21 @@ class ReplanConfig:
     forest_size: int = 0  # MP-RRT's forest capacity (subtrees), 0 for none (DRRT trims)
     forest_min_nodes: int = 5  # smallest subtree saved to the forest
     changed_chunk: int = 64  # changed obstacles re-checked per pass
-    # Which edges invalidation re-checks (and charges): "near" those whose bounding box meets
-    # a changed obstacle (a free broad phase); "all" every edge whenever anything changed.
-    recheck: str = "near"
+    # What validation charges (the answer is the same; jaxplan.cost): "near" the edges whose
+    # bounding box meets a changed obstacle; "all" every edge whenever anything changed;
+    # "path" (DRRT) the solution path's edges every tick and the edges near changed obstacles;
+    # "tree" (MP-RRT's PruneAndPrepend) every node and edge of both trees and the forest.
+    validation: str = "near"
+    # MP-RRT: a forest-root sample is CONNECTed (EXTEND repeated while it advances, at most
+    # this many times), as in Zucker et al.; 0 = one EXTEND like any sample.
+    connect_steps: int = 0
+    # Greedy smoothing of a newly found solution (Zucker et al.), see treeops.shortcut_route.
+    smooth: bool = False
 
     def __post_init__(self):
-        if self.recheck not in ("near", "all"):
-            raise ValueError(f"recheck must be 'near' or 'all', got {self.recheck!r}")
+        if self.validation not in ("near", "all", "path", "tree"):
+            raise ValueError("validation must be 'near', 'all', 'path' or 'tree', "
+                             f"got {self.validation!r}")
 
 
 class ReplanParams(NamedTuple):
@@ -69,6 +83,8 @@ class ReplanParams(NamedTuple):
     waypoint_bias: chex.Array  # () DRRT: near a cached (trimmed) node
     waypoint_radius: chex.Array  # () half-width of the square "vicinity" of a waypoint
     forest_bias: chex.Array  # () MP-RRT: the root of a forest subtree
+    checks_per_second: chex.Array  # () the compute budget (jaxplan.cost), units per second
+    nn_weight: chex.Array  # () units per node scanned by a nearest-neighbour lookup
 
 
 class ReplanState(NamedTuple):
@@ -83,7 +99,6 @@ class ReplanState(NamedTuple):
     route: chex.Array  # (P,) int32 robot-tree nodes of the plan, route[0] = 0 (the robot)
     route_len: chex.Array  # () int32
     has_plan: chex.Array  # () bool
-    debt: chex.Array  # () int32 checks spent beyond past budgets, not yet paid back
     clock: chex.Array  # () int32 steps taken
     counters: Counters
     restarts: chex.Array  # () int32
@@ -92,6 +107,7 @@ class ReplanState(NamedTuple):
     # date by prune and regrow (re-rooting keeps them, except when it cuts branches off a full
     # tree: the next prune then recomputes them).
     ups: chex.Array
+    validation: chex.Array  # () int32 checks charged for validation (in counters too)
 
 
 def _fresh_trees(cfg, robot, goal):
@@ -128,28 +144,29 @@ def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
             forest=F.empty(cfg.forest_size), cache=jnp.broadcast_to(robot, (w, 2)),
             cache_n=jnp.zeros((), jnp.int32), prev=view.boxes,
             route=jnp.zeros((cap,), jnp.int32), route_len=jnp.ones((), jnp.int32),
-            has_plan=goal_at >= 0, debt=jnp.zeros((), jnp.int32),
+            has_plan=goal_at >= 0,
             clock=jnp.zeros((), jnp.int32), counters=Counters.zero(),
             restarts=jnp.zeros((), jnp.int32), goal=jnp.asarray(goal, robot.dtype),
-            ups=jnp.zeros((2, cfg.rrt.capacity), jnp.int32))
+            ups=jnp.zeros((2, cfg.rrt.capacity), jnp.int32),
+            validation=jnp.zeros((), jnp.int32))
 
     def step(params, state, view, key, budget):
         changed = T.changed_rows(state.prev, view.boxes)
-        every = cfg.recheck == "all"
-        cut_s, c_s = T.invalidate(state.start, view.boxes, changed, cfg.changed_chunk, every)
-        cut_g, c_g = T.invalidate(state.goal_tree, view.boxes, changed, cfg.changed_chunk,
-                                  every)
+        cut_s, near_s = T.near_changed(state.start, view.boxes, changed, cfg.changed_chunk)
+        cut_g, near_g = T.near_changed(state.goal_tree, view.boxes, changed, cfg.changed_chunk)
+        used = _validation_checks(cfg, state, changed, near_s, near_g)
         state = jax.lax.cond(_prune_needed(cfg, state, cut_s, cut_g),
                              lambda s: _prune(cfg, s, cut_s, cut_g), lambda s: s, state)
-        used = c_s + c_g
-        allowance = jnp.maximum(budget - state.debt - used, 0)
-        state, grown = _grow(cfg, params, state, view, key, allowance)
+        allowance = jnp.maximum(budget.units - used, 0.0)
+        linked = _linked(state.goal_at, state.ups[0])
+        state, grown = _grow(cfg, params, state, view, key, allowance, budget.nn_weight)
+        smoothed = jnp.zeros((), jnp.int32)
+        if cfg.smooth:
+            state, smoothed = _smooth_new(cfg, state, view, ~linked)
         state, nn = _plan(cfg, state, state.ups[0])
-        checks = used + grown.checks
         return state._replace(
-            counters=state.counters.add(checks, grown.nn + nn),
-            debt=jnp.maximum(state.debt + checks - budget, 0).astype(jnp.int32),
-            prev=view.boxes, clock=state.clock + 1)
+            counters=state.counters.plus(grown).plus(nn).add(checks=used + smoothed),
+            validation=state.validation + used, prev=view.boxes, clock=state.clock + 1)
 
     def plan(state):
         return Path(state.start.nodes[state.route], jnp.maximum(state.route_len, 1)), \
@@ -166,7 +183,7 @@ def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
                               route_len=jnp.maximum(path.length, 1).astype(jnp.int32))
 
     def stats(state):
-        return PlannerStats(state.counters, state.restarts)
+        return PlannerStats(state.counters, state.restarts, state.validation)
 
     def visual(state):
         out = {"trees": [], "forest": []}
@@ -177,6 +194,34 @@ def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
         return out
 
     return Planner(cfg.name, init, step, plan, moved, stats, default_params, visual)
+
+
+def _validation_checks(cfg, state, changed, near_s, near_g) -> chex.Array:
+    """``() int32``: the checks this tick's validation is charged (``cfg.validation``)."""
+    n = cfg.rrt.capacity
+    if cfg.validation == "tree":  # every node: its edge, or for a root a point check
+        return state.start.count + state.goal_tree.count
+    if cfg.validation == "all":
+        edges = sum(jnp.sum(T.edges(t)[2].astype(jnp.int32))
+                    for t in (state.start, state.goal_tree))
+        return jnp.where(jnp.any(changed), edges, 0).astype(jnp.int32)
+    if cfg.validation == "path":
+        near_s = near_s | (T.on_route(n, state.route, state.route_len) & state.has_plan)
+    return (jnp.sum(near_s.astype(jnp.int32)) + jnp.sum(near_g.astype(jnp.int32))
+            ).astype(jnp.int32)
+
+
+def _smooth_new(cfg, state, view, was_broken):
+    """Greedy smoothing of a solution found this tick, in the robot tree; ``(state, checks)``.
+
+    The robot's own edge is kept when it stands inside one (``pair``), so re-rooting still
+    finds it."""
+    fresh = was_broken & _linked(state.goal_at, state.ups[0])
+    rte, length = T.route(state.start, jnp.where(fresh, state.goal_at, -1),
+                          cfg.rrt.path_capacity)
+    first = jnp.where(state.pair[0] >= 0, 1, 0)
+    start, checks = T.shortcut_route(state.start, rte, jnp.where(fresh, length, 0), view, first)
+    return state._replace(start=start), checks
 
 
 def _prune_needed(cfg, state, cut_s, cut_g) -> chex.Array:
@@ -286,19 +331,48 @@ def _merge(tree, up, status, index, count_before, ours, root):
     return tree, up, jnp.where(do, root, index).astype(jnp.int32), do
 
 
+def _connect(tree, view, q, cfg, up, status, index, counters, do, left, w):
+    """CONNECT (Zucker et al.): after a first EXTEND toward a forest root ``q`` that ADVANCED,
+    EXTEND again while it advances (at most ``cfg.connect_steps`` times and within ``left``
+    time units). ``do``: this tree owns the sampled subtree. Returns the last EXTEND's
+    ``(tree, status, index)`` and the counters of all of them."""
+    def cond(c):
+        t, st, _, cnt, k = c
+        nxt = 1.0 + w * t.count.astype(jnp.float32)
+        return (do & (st == rrt.ADVANCED) & (k < cfg.connect_steps)
+                & (cost.units(cnt, w) - cost.units(counters, w) + nxt <= left))
+
+    def body(c):
+        t, _, _, cnt, k = c
+        t, st, i, d = rrt.extend(t, view, q, cfg.rrt, up == 0)
+        return t, st, i, cnt.plus(d), k + 1
+
+    tree, status, index, counters, _ = jax.lax.while_loop(
+        cond, body, (tree, status, index, counters, jnp.zeros((), jnp.int32)))
+    return tree, status, index, counters
+
+
 def _linked(goal_at, up_s):
     return (goal_at >= 0) & (up_s[jnp.clip(goal_at, 0)] == 0)
 
 
-def _grow(cfg, params, state, view, key, allowance):
-    """Regrow both trees while the solution is broken, within ``allowance`` checks."""
+def _grow(cfg, params, state, view, key, allowance, nn_weight):
+    """Regrow both trees while the solution is broken, within ``allowance`` time units (at
+    least one iteration)."""
     n = cfg.rrt.capacity
+    w = jnp.asarray(nn_weight, jnp.float32)
 
     def cond(c):
         start, up_s, gtree, _, _, met, _, cnt, i = c
         full = (start.count >= n) | (gtree.count >= n)
-        return (~met & ~_linked(state.goal_at, up_s) & ~full & (cnt.checks + 2 <= allowance)
-                & (i < allowance))
+        # An iteration makes 2 checks and 2 lookups scanning at most both trees.
+        nxt = 2.0 + w * (start.count + gtree.count).astype(jnp.float32)
+        # The first iteration always runs: a planner whose validation ate the tick's budget
+        # still grows once and pays for it with busy ticks (jaxplan.episode.plan_step), as a
+        # real-time loop would take longer per iteration.
+        return (~met & ~_linked(state.goal_at, up_s) & ~full
+                & ((i == 0) | (cost.units(cnt, w) + nxt <= allowance))
+                & (i < jnp.maximum(allowance, 1.0)))
 
     def body(c):
         start, up_s, gtree, up_g, forest, met, bridge, cnt, i = c
@@ -310,6 +384,14 @@ def _grow(cfg, params, state, view, key, allowance):
         b_s, b_g = i_s, i_g
         if cfg.forest_size:
             owner = jnp.where(slot >= 0, forest.tree[jnp.clip(slot, 0)], -1)
+            if cfg.connect_steps:
+                left = allowance - cost.units(cnt.plus(c1).plus(c2), w)
+                start, st_s, i_s, c1 = _connect(start, view, q, cfg, up_s, st_s, i_s, c1,
+                                                owner == 0, left, w)
+                left = allowance - cost.units(cnt.plus(c1).plus(c2), w)
+                gtree, st_g, i_g, c2 = _connect(gtree, view, q, cfg, up_g, st_g, i_g, c2,
+                                                owner == 1, left, w)
+                b_s, b_g = i_s, i_g
             root = forest.root[jnp.clip(slot, 0)]
             start, up_s, b_s, m_s = _merge(start, up_s, st_s, i_s, cs, owner == 0, root)
             gtree, up_g, b_g, m_g = _merge(gtree, up_g, st_g, i_g, cg, owner == 1, root)
@@ -317,7 +399,7 @@ def _grow(cfg, params, state, view, key, allowance):
             forest = forest._replace(tree=jnp.where(gone, -1, forest.tree))
         now = (st_s == rrt.REACHED) & (st_g == rrt.REACHED)
         bridge = jnp.where(now, jnp.stack([b_s, b_g]), bridge)
-        cnt = cnt.add(c1.checks + c2.checks, c1.nn + c2.nn)
+        cnt = cnt.plus(c1).plus(c2)
         return start, up_s, gtree, up_g, forest, met | now, bridge, cnt, i + 1
 
     init = (state.start, state.ups[0], state.goal_tree, state.ups[1], state.forest,
@@ -351,11 +433,12 @@ def _plan(cfg, state, up=None):
     up = _main(state.start) if up is None else up
     linked = _linked(state.goal_at, up)
     target = jnp.where(linked, state.goal_at, -1)
-    nn = jnp.zeros((), jnp.int32)
+    nn = Counters.zero()
     if cfg.advance:
         best = rrt.nearest(state.start, state.goal, up == 0)
         target = jnp.where(linked, target, best)
-        nn = (~linked).astype(jnp.int32)
+        look = (~linked).astype(jnp.int32)
+        nn = nn.add(nn=look, scanned=look * rrt.lookup_size(state.start, up == 0))
     rte, length = T.route(state.start, target, cfg.rrt.path_capacity)
     return state._replace(route=rte, route_len=jnp.maximum(length, 1).astype(jnp.int32),
                           has_plan=linked | cfg.advance), nn

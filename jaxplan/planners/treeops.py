@@ -73,13 +73,20 @@ def invalidate(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: in
     Returns ``(cut (N,) bool, checks () int32)``: ``cut[i]`` when the edge from node ``i`` to
     its parent is cut.
     """
+    cut, near = near_changed(tree, cur, changed, chunk)
+    has = edges(tree)[2]
+    charged = has & jnp.any(changed) if every_edge else near
+    return cut, jnp.sum(charged.astype(jnp.int32))
+
+
+def near_changed(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: int = 64
+                 ) -> tuple[chex.Array, chex.Array]:
+    """:func:`invalidate`'s answer with its broad phase: ``(cut (N,), near (N,))``, ``near``
+    the edges whose bounding box meets a changed obstacle (the ones it re-checks)."""
     a, b, has = edges(tree)
     lo, hi = jnp.minimum(a, b), jnp.maximum(a, b)
     total = jnp.sum(changed.astype(jnp.int32))
     hits = jax.vmap(collision.segment_hits_any_set, in_axes=(0, 0, None))
-
-    def cond(c):
-        return c[0] < total
 
     def body(c):
         offset, near, cut = c
@@ -90,10 +97,45 @@ def invalidate(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: in
 
     n = tree.nodes.shape[0]
     init = (jnp.zeros((), jnp.int32), jnp.zeros((n,), bool), jnp.zeros((n,), bool))
-    _, near, cut = jax.lax.while_loop(cond, body, init)
+    _, near, cut = jax.lax.while_loop(lambda c: c[0] < total, body, init)
     near = near & has
-    charged = has & (total > 0) if every_edge else near
-    return near & cut, jnp.sum(charged.astype(jnp.int32))
+    return near & cut, near
+
+
+def on_route(n: int, rte: chex.Array, length: chex.Array) -> chex.Array:
+    """``(N,) bool``: the nodes whose edge to their parent is an edge of the route (every
+    route node but its first)."""
+    j = jnp.arange(rte.shape[0])
+    at = jnp.where((j >= 1) & (j < length), rte, n)
+    return jnp.zeros((n,), bool).at[at].set(True, mode="drop")
+
+
+def shortcut_route(tree: Tree, rte: chex.Array, length: chex.Array, view, first: chex.Array
+                   ) -> tuple[Tree, chex.Array]:
+    """The paper's greedy shortening (Algorithm 5, as :func:`jaxplan.path.post_process`) of
+    the route ``rte[first:length]``, written into the tree.
+
+    Route position ``a`` tries to reach ``c = b + 1`` past its successor ``b``: when that
+    segment is free, node ``rte[c]`` takes ``rte[a]`` as its parent (``rte[b]`` and its other
+    branches stay in the tree, hanging from ``rte[a]``), else ``a`` moves on to ``b``. Each
+    test is one check; every edge made was tested free, and parents only point to earlier
+    route nodes, so the tree stays a tree and the route from the root never gets longer.
+    Returns ``(tree, checks)``; the caller recomputes the route.
+    """
+    cap = rte.shape[0]
+    first = jnp.asarray(first, jnp.int32)
+
+    def body(c):
+        parent, a, k, checks = c
+        na, nk = tree.nodes[rte[a]], tree.nodes[rte[jnp.clip(k, 0, cap - 1)]]
+        free = ~collision.segment_hits_any_set(na, nk, view.boxes)
+        parent = parent.at[jnp.where(free, rte[jnp.clip(k, 0, cap - 1)], parent.shape[0])].set(
+            rte[a], mode="drop")
+        return parent, jnp.where(free, a, k - 1), k + 1, checks + 1
+
+    init = (tree.parent, first, first + 2, jnp.zeros((), jnp.int32))
+    parent, _, _, checks = jax.lax.while_loop(lambda c: c[2] < length, body, init)
+    return tree._replace(parent=parent), checks
 
 
 def component_roots(parent: chex.Array) -> chex.Array:

@@ -97,7 +97,7 @@ class CellRunner:
     def runner(self, cell: Cell, sc: Scenario):
         key = (cell.planner, sc.map.name, sc.clock.dt, sc.max_ticks)
         if key not in self._runners:
-            planner = get_planner(cell.planner, sc.clock.dt)
+            planner = get_planner(cell.planner)
             self._runners[key] = self._make(planner, experiment.episode_config(sc))
         return self._runners[key]
 

@@ -6,7 +6,7 @@ table, the plot and the resumable results file; ``docs/vicinity.md`` for the vic
 
 from jaxplan.sweep.core import (
     OBJECTIVE,
-    STATIC_PARAMS,
+    POSITIVE_PARAMS,
     SweepSpec,
     best_value,
     param_names,
@@ -17,5 +17,5 @@ from jaxplan.sweep.core import (
     summarize,
 )
 
-__all__ = ["OBJECTIVE", "STATIC_PARAMS", "SweepSpec", "best_value", "param_names",
+__all__ = ["OBJECTIVE", "POSITIVE_PARAMS", "SweepSpec", "best_value", "param_names",
            "parse_values", "records_by_value", "run_sweep", "stacked_params", "summarize"]

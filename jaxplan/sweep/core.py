@@ -6,8 +6,9 @@ Every traced planner parameter (a field of the planner's params pytree: ``vicini
 program: the (value, trial) pairs are the slots of one vmapped episode program whose params
 carry a leading axis (:class:`jaxplan.experiment.Runner` with ``per_slot_params``), or, with
 ``batch=1``, one-trial programs on worker threads that take the value as a traced argument.
-Either way nothing recompiles between values. The compute budget ``checks_per_second`` is
-part of the static episode configuration: sweeping it compiles one program per value.
+Either way nothing recompiles between values. The cost model's ``checks_per_second`` (the
+budget) and ``nn_weight`` are traced fields of every planner's params too
+(:mod:`jaxplan.cost`), so sweeping them compiles once as well.
 
 Trial ``t`` uses ``fold_in(key(seed), t)`` under every value (common random numbers), so the
 value is the only thing that differs between the rows of a column of trials, and a trial's
@@ -32,7 +33,7 @@ from jaxplan.planners import get_planner
 from jaxplan.scenario import Scenario
 from jaxplan.stats import mean_ci, wilson
 
-STATIC_PARAMS = ("checks_per_second",)
+POSITIVE_PARAMS = ("checks_per_second",)
 """Sweepable parameters that are not traced (one compiled program per value)."""
 
 OBJECTIVE = "time_s"
@@ -78,7 +79,7 @@ def parse_values(text: str, field: str = "--values") -> tuple[float, ...]:
 
 def param_names(planner_name: str) -> tuple[str, ...]:
     """Names of the sweepable parameters of a planner (traced ones first)."""
-    return tuple(get_planner(planner_name).default_params()._fields) + STATIC_PARAMS
+    return tuple(get_planner(planner_name).default_params()._fields)
 
 
 def stacked_params(planner_name: str, param: str, values, repeat: int):
@@ -128,11 +129,11 @@ def run_sweep(spec: SweepSpec, scenario: Scenario, batch: int = 1, workers: int 
     todo = np.array([i for i in range(len(items)) if i not in done], int)
     if spec.param not in param_names(spec.planner):
         stacked_params(spec.planner, spec.param, spec.values, 1)  # raises the clear error
-    if spec.param in STATIC_PARAMS and min(spec.values) <= 0:
+    if spec.param in POSITIVE_PARAMS and min(spec.values) <= 0:
         raise ConfigError("command line", "--values", f"{spec.param} must be > 0")
     if len(todo) == 0:
         return done
-    planner = get_planner(spec.planner, scenario.clock.dt)
+    planner = get_planner(spec.planner)
     wp = world.make_params(scenario, capacity)
     lock = threading.Lock()
 
@@ -141,15 +142,8 @@ def run_sweep(spec: SweepSpec, scenario: Scenario, batch: int = 1, workers: int 
             with lock:
                 progress(len(done))
 
-    if spec.param not in STATIC_PARAMS:
-        cfg = experiment.episode_config(scenario)
-        _run_items(spec, planner, cfg, wp, todo, batch, workers, done, report, runner)
-        return done
-    for v, value in enumerate(spec.values):  # a static parameter: one program per value
-        rows = todo[todo // spec.trials == v]
-        if len(rows):
-            cfg = experiment.episode_config(scenario, **{spec.param: value})
-            _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report)
+    cfg = experiment.episode_config(scenario)
+    _run_items(spec, planner, cfg, wp, todo, batch, workers, done, report, runner)
     return done
 
 
@@ -158,21 +152,17 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
     """Run items ``rows`` (indices into ``spec.items()``) into ``done``."""
     items = spec.items()
     keys = experiment.trial_keys(spec.seed, [items[i][1] for i in rows])
-    traced = spec.param not in STATIC_PARAMS
     if batch > 1:
         runner = runner or experiment.Runner(planner, cfg, per_slot_params=True)
-        values = spec.values if traced else spec.values[:1]
-        every = stacked_params(spec.planner, spec.param if traced else None, values,
-                               spec.trials)
-        params = experiment.take_rows(every, rows if traced else np.zeros(len(rows), int))
+        every = stacked_params(spec.planner, spec.param, spec.values, spec.trials)
+        params = experiment.take_rows(every, rows)
         runner.run(wp, params, keys, rows, report, batch=min(batch, len(rows)), compact=False,
                    out=done)
     else:
         runner = runner or experiment.Runner(planner, cfg)
 
         def params_of(v):  # every value with the same dtypes: one compiled program
-            return (one_value_params(spec.planner, spec.param, spec.values[v]) if traced
-                    else planner.default_params())
+            return one_value_params(spec.planner, spec.param, spec.values[v])
 
         runner.warm(wp, params_of(0), 1)
 

@@ -53,7 +53,7 @@ class HarvestConfig:
 
 
 def _recorder(scenario: Scenario, ticks: int):
-    planner = make_multistage(MultiStageConfig(dt=scenario.clock.dt))
+    planner = make_multistage(MultiStageConfig())
     cfg = experiment.episode_config(scenario)
 
     def one(wp, params, key):
@@ -67,7 +67,7 @@ def _recorder(scenario: Scenario, ticks: int):
             idx, obstacle, _ = P.first_collision(ps.path, make_view(boxes, mask, wp.bounds))
             blocked = ps.has_path & (idx >= 0) & ~st.done
             same = blocked & (obstacle == ps.blocked_by)
-            due = same & (ps.blocked_for + cfg.dt >= params.restart_after - 1e-6)
+            due = same & (ps.blocked_for + wp.dt >= params.restart_after - 1e-6)
             rec = dict(points=ps.path.points, length=ps.path.length, first=idx, boxes=boxes,
                        mask=mask, search=blocked & ~due, waiting=~ps.has_path & ~st.done,
                        restarts=ps.restarts)
@@ -105,7 +105,8 @@ def harvest(scenario: Scenario, seed: int = 0, hc: HarvestConfig = HarvestConfig
                                                         "mask")}
     boxes, mask, dropped = _near_boxes(get["points"], get["first"], get["boxes"], get["mask"],
                                        hc.box_capacity, hc.reach)
-    rounds = _rounds(get["length"], get["first"], cfg.budget, hc.attempts)
+    budget = int(round(float(episode.budget(wp, params).units)))
+    rounds = _rounds(get["length"], get["first"], budget, hc.attempts)
     data = RepairSet(points=jnp.asarray(get["points"]), length=jnp.asarray(get["length"]),
                      first=jnp.asarray(get["first"]), boxes=jnp.asarray(boxes),
                      mask=jnp.asarray(mask), rounds=jnp.asarray(rounds), bounds=wp.bounds)
@@ -113,7 +114,7 @@ def harvest(scenario: Scenario, seed: int = 0, hc: HarvestConfig = HarvestConfig
         trials=hc.trials, ticks=hc.ticks, blocked_ticks=len(where), problems=len(pick),
         restart_cost=restart_cost, mean_rounds=float(np.mean(rounds)),
         robot_blocked=float(np.mean(get["first"] == 0)), boxes_dropped=dropped,
-        budget=int(cfg.budget), dt=dt, speed=float(scenario.robot.speed),
+        budget=budget, dt=dt, speed=float(scenario.robot.speed),
         restart_ticks=max(1, int(round(float(params.restart_after) / dt))))
     return data, info
 

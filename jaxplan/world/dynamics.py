@@ -172,7 +172,8 @@ def border_boxes(p: WorldParams) -> chex.Array:
 
 
 def known_obstacles(p: WorldParams, state: WorldState) -> tuple[chex.Array, chex.Array]:
-    """What the planner may see, inflated by the robot's half-size (Minkowski sum).
+    """What the planner may see, inflated by ``p.plan_margin`` (Minkowski sum; 0 for the
+    paper's point robot, the robot's half-size for a square one).
 
     Returns ``(boxes (B + M + 4, 4), mask (B + M + 4,))``: static obstacles that are not
     hidden or have been sensed, then the movers (always visible), then the map border.
@@ -180,11 +181,12 @@ def known_obstacles(p: WorldParams, state: WorldState) -> tuple[chex.Array, chex
     known = p.box_mask & (~p.box_hidden | state.sensed)
     boxes = jnp.concatenate([p.boxes, mover_boxes(p, state), border_boxes(p)], axis=0)
     mask = jnp.concatenate([known, p.mover_mask, jnp.ones(BORDER_ROWS, bool)])
-    return _inflate(boxes, p.robot_half), mask
+    return _inflate(boxes, p.plan_margin), mask
 
 
 def all_obstacles(p: WorldParams, state: WorldState) -> tuple[chex.Array, chex.Array]:
-    """Every obstacle, known or not, inflated like :func:`known_obstacles` (for metrics)."""
+    """Every obstacle, known or not, inflated by the robot's half-size (contacts: the robot's
+    square against the true obstacles, whatever shape it plans for)."""
     boxes = jnp.concatenate([p.boxes, mover_boxes(p, state), border_boxes(p)], axis=0)
     mask = jnp.concatenate([p.box_mask, p.mover_mask, jnp.ones(BORDER_ROWS, bool)])
     return _inflate(boxes, p.robot_half), mask

@@ -33,7 +33,8 @@ def make_params(s: Scenario, capacity: Capacity | None = None, dtype=jnp.float32
     return WorldParams(
         boxes=f(boxes), box_mask=jnp.asarray(mask), box_hidden=jnp.asarray(hidden),
         bounds=f([s.map.width, s.map.height]), start=f(s.start), goal=f(s.goal),
-        robot_half=f(s.robot.size / 2), robot_speed=f(s.robot.speed), dt=f(s.clock.dt),
+        robot_half=f(s.robot.size / 2),
+        plan_margin=f(0.0 if s.robot.shape == "point" else s.robot.size / 2), robot_speed=f(s.robot.speed), dt=f(s.clock.dt),
         sensing_radius=f(s.sensing.radius),
         mover_mask=jnp.asarray(np.arange(cap.movers) < m.count),
         mover_half=f(m.size / 2),

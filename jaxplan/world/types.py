@@ -18,7 +18,8 @@ class WorldParams(NamedTuple):
     """A scenario in array form (traced: changing it never recompiles).
 
     Obstacles are stored raw (not inflated); :func:`jaxplan.world.known_obstacles` returns them
-    inflated by the robot's half-size so planners can treat the robot as a point.
+    inflated by ``plan_margin`` (the robot's half-size for a square robot, 0 for the paper's
+    point robot), so planners always plan for a point.
     """
 
     boxes: chex.Array  # (B, 4) static obstacles [xmin, ymin, xmax, ymax], padded
@@ -27,7 +28,8 @@ class WorldParams(NamedTuple):
     bounds: chex.Array  # (2,) map width, height
     start: chex.Array  # (2,) robot start
     goal: chex.Array  # (2,) goal
-    robot_half: chex.Array  # () half the robot's side
+    robot_half: chex.Array  # () half the robot's side (contacts are measured with the square)
+    plan_margin: chex.Array  # () planner's obstacle inflation: 0 for a point robot, else half
     robot_speed: chex.Array  # () units / s
     dt: chex.Array  # () seconds per tick
     sensing_radius: chex.Array  # ()

@@ -1,0 +1,87 @@
+"""One cost model for every planner: what a tick's compute budget pays for.
+
+The paper's planners ran in real time: planning time that kept the robot waiting counts in
+its time to goal. Here every planner gets the same compute budget per simulated second, in
+abstract *time units*, and every operation a real implementation spends time on is charged
+from it by the same rule:
+
+* a **segment check** (one segment, or one point, tested against the whole known obstacle
+  set) costs ``1`` unit: the unit of the model;
+* a **nearest-neighbour lookup** is a linear scan (the paper's framework had no spatial
+  index) and costs ``nn_weight`` units per node it scans;
+* the **validation** each original algorithm does is charged as segment checks: the
+  multi-stage planner re-checks its path every tick, DRRT its solution path and the edges near
+  changed obstacles, MP-RRT every node and edge of its trees and forest (PruneAndPrepend).
+
+A broad phase may skip work whose answer cannot change, but what is charged is what the
+original algorithm pays. The model's two traced parameters live in :class:`CostParams`
+(sweepable and differentiable without recompiling); :func:`tick_budget` turns them into one
+tick's :class:`Budget`, which every planner's ``step`` receives.
+
+A planner step that spends more than its tick's budget keeps the planner busy: the overrun is
+carried as debt, and the planner does not run again until the following ticks' budgets have
+paid it back (the robot meanwhile follows the last plan). See ``jaxplan.episode``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import chex
+import jax.numpy as jnp
+
+from jaxplan.validity import Counters
+
+DEFAULT_CHECKS_PER_SECOND = 4500.0
+DEFAULT_NN_WEIGHT = 0.0
+
+
+class CostParams(NamedTuple):
+    """Traced cost-model parameters (a pytree of scalars)."""
+
+    checks_per_second: chex.Array  # () budget: time units (segment checks) per simulated second
+    nn_weight: chex.Array  # () units per node scanned by a nearest-neighbour lookup
+
+
+class Budget(NamedTuple):
+    """One tick's budget as a planner sees it."""
+
+    units: chex.Array  # () float32 time units the planner may spend this tick
+    nn_weight: chex.Array  # () float32 units per node scanned
+    dt: chex.Array  # () float32 simulated seconds per tick (the scenario's clock)
+
+
+def default_params(checks_per_second: float | None = None,
+                   nn_weight: float | None = None) -> CostParams:
+    cps = DEFAULT_CHECKS_PER_SECOND if checks_per_second is None else checks_per_second
+    w = DEFAULT_NN_WEIGHT if nn_weight is None else nn_weight
+    return CostParams(jnp.asarray(cps, jnp.float32), jnp.asarray(w, jnp.float32))
+
+
+def of(params) -> CostParams:
+    """The cost fields of a planner's params pytree (every planner's params carry them)."""
+    return CostParams(params.checks_per_second, params.nn_weight)
+
+
+def tick_budget(params: CostParams, dt: chex.Array) -> Budget:
+    """The budget of one tick of ``dt`` simulated seconds."""
+    dt = jnp.asarray(dt, jnp.float32)
+    units = jnp.asarray(params.checks_per_second, jnp.float32) * dt
+    return Budget(units, jnp.asarray(params.nn_weight, jnp.float32), dt)
+
+
+def checks_only(units, dt: float = 0.05) -> Budget:
+    """A budget of ``units`` segment checks with free lookups (tests, static queries)."""
+    return Budget(jnp.asarray(units, jnp.float32), jnp.zeros((), jnp.float32),
+                  jnp.asarray(dt, jnp.float32))
+
+
+def units(counters: Counters, nn_weight: chex.Array) -> chex.Array:
+    """``() float32`` time units the work in ``counters`` costs."""
+    return (counters.checks.astype(jnp.float32)
+            + jnp.asarray(nn_weight, jnp.float32) * counters.scanned.astype(jnp.float32))
+
+
+def spend(used: chex.Array, counters: Counters, nn_weight: chex.Array) -> chex.Array:
+    """``used`` plus what ``counters`` cost."""
+    return used + units(counters, nn_weight)
