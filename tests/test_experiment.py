@@ -22,7 +22,7 @@ from scipy import stats as st
 from jaxplan import cli, experiment
 from jaxplan.experiment import RECORD_FIELDS, run_trials, trial_keys
 from jaxplan.planners import MultiStageParams
-from jaxplan.stats import mean_ci, summarize, wilson
+from jaxplan.stats import count_ci, mean_ci, summarize, wilson
 
 TRIALS = 8
 
@@ -190,7 +190,8 @@ def test_summary_statistics(small, runner):
     assert rate["mean"] == k / n
     assert rate["lo"] < rate["mean"] < rate["hi"]
     np.testing.assert_allclose((rate["lo"], rate["hi"]), _wilson(k, n), rtol=1e-9)
-    # Times and path lengths over the successful trials, counts over all.
+    # Times and path lengths over the successful trials (t intervals), counts over all
+    # (bootstrap intervals inside the values' range; tests/test_analysis.py tests them more).
     for key, rows in (("time_s", [r for r in records if r["success"]]),
                       ("path_length", [r for r in records if r["success"]]),
                       ("collision_checks", records), ("waited_ticks", records)):
@@ -199,8 +200,12 @@ def test_summary_statistics(small, runner):
         assert d["n"] == len(x)
         assert d["mean"] == pytest.approx(x.mean())
         assert d["std"] == pytest.approx(x.std(ddof=1))
-        half = st.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x))
-        assert (d["lo"], d["hi"]) == pytest.approx((x.mean() - half, x.mean() + half))
+        if key in ("time_s", "path_length"):
+            half = st.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x))
+            assert (d["lo"], d["hi"]) == pytest.approx((x.mean() - half, x.mean() + half))
+        else:
+            assert d == count_ci(x)
+            assert x.min() <= d["lo"] and d["hi"] <= x.max()
         assert d["lo"] < d["mean"] < d["hi"]
     # Edge cases: all or no successes, one value, none.
     for k, n in ((8, 8), (0, 8), (1, 1)):
