@@ -3,6 +3,9 @@
 An experiment is a set of tables (a scenario x the planners, with the published figures to
 compare against) and an optional sweep over the number of moving obstacles. It expands into
 *cells*: one (scenario, planner, movers) combination, run for ``trials`` trials.
+
+An optional ``[calibration]`` table records what a calibration script fitted, on which table
+and seeds (:class:`Calibration`); it is reported and fingerprinted here, applied elsewhere.
 """
 
 from __future__ import annotations
@@ -37,11 +40,41 @@ class Table:
 
 
 @dataclasses.dataclass(frozen=True)
+class SweepFigure:
+    """A published sweep figure, as stated in text: ``metric`` of ``planner`` lies in
+    ``[low, high]`` (``low == high`` for "about x") at each of ``movers``."""
+
+    planner: str
+    metric: str  # "time" (seconds) or "success" (percent)
+    movers: tuple[int, ...]
+    low: float
+    high: float
+
+
+@dataclasses.dataclass(frozen=True)
 class Sweep:
     name: str
     title: str
     scenario: str
     movers: tuple[int, ...]
+    published: tuple[SweepFigure, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class Calibration:
+    """What was fitted, where: the ``[calibration]`` table (every field optional).
+
+    ``parameters`` maps a fitted quantity to its value, ``residuals`` a planner to
+    log(our mean time / published mean time) on ``table`` at the fit. The values are not
+    applied here; the table is reported and is part of the experiment's fingerprint.
+    """
+
+    table: str | None = None  # the one table fitted on
+    seed: int | None = None  # disjoint from the reported trials' experiment.seed
+    trials: int | None = None
+    command: str | None = None
+    parameters: tuple[tuple[str, float], ...] = ()
+    residuals: tuple[tuple[str, float], ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +96,7 @@ class Experiment:
     tables: tuple[Table, ...]
     sweep: Sweep | None
     file: str = ""
+    calibration: Calibration | None = None
 
     def cells(self) -> list[Cell]:
         """Every cell, tables first; a sweep point equal to a table's scenario at its own
@@ -87,8 +121,16 @@ class Experiment:
         return Cell(f"{s.name}-{movers}/{planner}", s.scenario, planner, movers)
 
     def fingerprint(self) -> str:
-        """A hash of everything that determines the results (not the file's location)."""
+        """A hash of everything that determines the results (not the file's location).
+
+        The calibration is included (an absent one leaves the hash as it was before the field
+        existed). The sweep's published figures are not: they are text to compare against and
+        decide nothing, so adding them does not invalidate finished cells."""
         d = dataclasses.asdict(dataclasses.replace(self, file=""))
+        if d["calibration"] is None:
+            del d["calibration"]
+        if d["sweep"] is not None:
+            del d["sweep"]["published"]
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -114,11 +156,13 @@ def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
     for i, n in enumerate(names):
         if n in names[:i]:
             raise ConfigError(file, f"table[{i}].name", f"duplicate table name {n!r}")
-    sweep = _sweep(top.table_of("sweep"), file) if top.has("sweep") else None
+    sweep = _sweep(top.table_of("sweep"), file, exp["planners"]) if top.has("sweep") else None
+    calibration = (_calibration(top.table_of("calibration"), exp, names)
+                   if top.has("calibration") else None)
     top.done()
     if not tables and sweep is None:
         raise ConfigError(file, "", "no [[table]] and no [sweep]: nothing to run")
-    return Experiment(tables=tables, sweep=sweep, file=file, **exp)
+    return Experiment(tables=tables, sweep=sweep, file=file, calibration=calibration, **exp)
 
 
 def _scenario(f: Fields, key: str, file: str) -> str:
@@ -153,15 +197,74 @@ def _table(t: Fields, file: str) -> Table:
     return Table(published=tuple(pub), **out)
 
 
-def _sweep(s: Fields, file: str) -> Sweep:
-    movers = s.raw("movers")
-    if (not isinstance(movers, list) or not movers
-            or not all(isinstance(m, int) and not isinstance(m, bool) and m >= 0 for m in movers)):
-        raise s.error("movers", "expected a non-empty list of integers >= 0")
+def _int_list(f: Fields, key: str) -> tuple[int, ...]:
+    v = f.raw(key)
+    if (not isinstance(v, list) or not v
+            or not all(isinstance(m, int) and not isinstance(m, bool) and m >= 0 for m in v)):
+        raise f.error(key, "expected a non-empty list of integers >= 0")
+    return tuple(v)
+
+
+def _sweep(s: Fields, file: str, planners: tuple[str, ...]) -> Sweep:
+    movers = _int_list(s, "movers")
     name = s.string("name", "sweep")
+    figures = []
+    for f in s.list_of_tables("published"):
+        planner = f.string("planner")
+        if planner not in planners:
+            raise f.error("planner", f"{planner!r} is not one of experiment.planners "
+                          f"({', '.join(planners)})")
+        metric = f.string("metric", choices=("time", "success"))
+        at = _int_list(f, "movers")
+        for m in at:
+            if m not in movers:
+                raise f.error("movers", f"{m} is not a point of the sweep (sweep.movers)")
+        top = 100 if metric == "success" else None
+        low = f.number("low", min=0, max=top)
+        high = f.number("high", min=0, max=top)
+        if high < low:
+            raise f.error("high", f"must be >= low ({low:g}), got {high:g}")
+        f.done()
+        figures.append(SweepFigure(planner, metric, at, low, high))
     out = Sweep(name=name, title=s.string("title", name), scenario=_scenario(s, "scenario", file),
-                movers=tuple(movers))
+                movers=movers, published=tuple(figures))
     s.done()
     return out
+
+
+def _named_numbers(f: Fields, allowed: tuple[str, ...] | None = None
+                   ) -> tuple[tuple[str, float], ...]:
+    """A table of name -> finite number, in the file's order."""
+    out = []
+    for key in list(f.table):
+        if allowed is not None and key not in allowed:
+            raise f.error(key, f"not one of experiment.planners ({', '.join(allowed)})")
+        out.append((key, f.number(key)))
+    f.done()
+    return tuple(out)
+
+
+def _calibration(c: Fields, exp: dict, tables: list[str]) -> Calibration:
+    out = {}
+    if c.has("table"):
+        out["table"] = c.string("table")
+        if out["table"] not in tables:
+            raise c.error("table", f"{out['table']!r} is not a [[table]] of this experiment "
+                          f"({', '.join(tables) or 'none'})")
+    if c.has("seed"):
+        out["seed"] = c.integer("seed", min=0)
+        if out["seed"] == exp["seed"]:
+            raise c.error("seed", f"must differ from experiment.seed ({exp['seed']}): the fit's "
+                          "trials must be disjoint from the reported ones")
+    if c.has("trials"):
+        out["trials"] = c.integer("trials", min=1)
+    if c.has("command"):
+        out["command"] = c.string("command")
+    if c.has("parameters"):
+        out["parameters"] = _named_numbers(c.table_of("parameters"))
+    if c.has("residuals"):
+        out["residuals"] = _named_numbers(c.table_of("residuals"), exp["planners"])
+    c.done()
+    return Calibration(**out)
 
 
