@@ -184,10 +184,12 @@ def test_claims_follow_the_statistics(exp_file):
     ms = lambda t: (rng.normal(8, 0.5, n), rng.normal(1000, 50, n), rng.normal(100, 5, n))  # noqa: E731
     base = lambda t: (rng.normal(20 if t.environment == "dynamic" else 12, 6, n),  # noqa: E731
                       rng.normal(5000, 500, n), rng.normal(900, 50, n))
-    verdicts = [c["holds"] for c in analysis.claims(exp, results(ms, base))]
-    assert verdicts == [True, True, True, True]
-    same = [c["holds"] for c in analysis.claims(exp, results(ms, ms))]
-    assert same == [False, False, False, False]
+    verdicts = analysis.claims(exp, results(ms, base))
+    assert [c["holds"] for c in verdicts] == [True, True, True, True]
+    assert [c["holds_paired"] for c in verdicts] == [True, True, True, True]
+    same = analysis.claims(exp, results(ms, ms))
+    assert [c["holds"] for c in same] == [False, False, False, False]
+    assert [c["holds_paired"] for c in same] == [False, False, False, False]
 
 
 _TWO_DEVICES = """

@@ -2,7 +2,9 @@
 
 :func:`reproduce` runs the experiment's cells (skipping finished ones with ``resume``), then
 :func:`write_outputs` writes, from the cell files alone, the tables (Markdown and CSV, with the
-published figures beside ours), the plots and ``reproduction.md`` (the claims tested).
+published figures beside ours), the plots, ``reproduction.md`` (calibration, ours/published per
+cell, the claims tested paired and unpaired) and ``reproduction-cells.csv`` (one row per
+table x planner x metric).
 """
 
 from __future__ import annotations
@@ -109,10 +111,12 @@ def _results(exp: Experiment, out: Path) -> tuple[dict, dict, list[str]]:
 
 
 def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[Path]:
-    """Tables, plots and ``reproduction.md`` from the cell files (all cells must exist).
+    """Tables, plots, ``reproduction.md`` and ``reproduction-cells.csv`` from the cell files
+    (all cells must exist).
 
     Everything written here depends only on the cell files, so it is byte-identical for
-    identical results. With ``docs``, ``reproduction.md`` and its figures also go there.
+    identical results. With ``docs``, ``reproduction.md``, ``reproduction-cells.csv`` and the
+    figures also go there.
     """
     out = Path(out)
     tables, sweep, missing = _results(exp, out)
@@ -130,11 +134,13 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
             (tdir / f"{t.name}.{ext}").write_text(text)
             written.append(tdir / f"{t.name}.{ext}")
         md_tables.append((t, md, rows))
-    figs = _plots(exp, tables, sweep, md_tables, fdir)
+    summaries = analysis.sweep_summaries(exp, sweep) if exp.sweep else {}
+    figs = _plots(exp, summaries, md_tables, fdir)
     verdicts = analysis.claims(exp, tables)
-    text = _report(exp, md_tables, sweep, verdicts, "plots")
-    (out / "reproduction.md").write_text(text)
-    written.append(out / "reproduction.md")
+    cells_csv = analysis.cells_csv(analysis.cell_rows([(t, rows) for t, _, rows in md_tables]))
+    (out / "reproduction.md").write_text(_report(exp, md_tables, summaries, verdicts, "plots"))
+    (out / CELLS_CSV).write_text(cells_csv)
+    written += [out / "reproduction.md", out / CELLS_CSV]
     if docs is not None:
         docs = Path(docs)
         fig_dir = docs / "figures" / "reproduction"
@@ -142,12 +148,16 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
         for name in figs:
             (fig_dir / name).write_bytes((fdir / name).read_bytes())
         (docs / "reproduction.md").write_text(
-            _report(exp, md_tables, sweep, verdicts, "figures/reproduction"))
-        written.append(docs / "reproduction.md")
+            _report(exp, md_tables, summaries, verdicts, "figures/reproduction"))
+        (docs / CELLS_CSV).write_text(cells_csv)
+        written += [docs / "reproduction.md", docs / CELLS_CSV]
     return written
 
 
-def _plots(exp, tables, sweep, md_tables, fdir) -> dict:
+CELLS_CSV = "reproduction-cells.csv"
+
+
+def _plots(exp, summaries, md_tables, fdir) -> dict:
     try:
         import matplotlib  # noqa: F401
     except ImportError:
@@ -155,21 +165,19 @@ def _plots(exp, tables, sweep, md_tables, fdir) -> dict:
     fdir.mkdir(parents=True, exist_ok=True)
     names = {analysis.table_plot(t, rows, fdir): t.name for t, _, rows in md_tables}
     if exp.sweep:
-        names.update({n: exp.sweep.name for n in analysis.sweep_plots(exp, sweep, fdir)})
+        names.update({n: exp.sweep.name for n in analysis.sweep_plots(exp, summaries, fdir)})
     return names
 
 
-def _sweep_md(exp, sweep) -> str:
-    from jaxplan.stats import summarize
-
-    movers = sorted(sweep)
+def _sweep_md(exp, summaries) -> str:
+    movers = sorted(summaries)
     head = "| Algorithm | " + " | ".join(f"{m} obstacles" for m in movers) + " |\n"
     head += "|---|" + "---|" * len(movers) + "\n"
     rows = []
     for p in exp.planners:
         cells = []
         for m in movers:
-            s = summarize(sweep[m][p])
+            s = summaries[m][p]
             cells.append(f"{s['time_s']['mean']:.2f} s, {100 * s['success_rate']['mean']:.0f} %")
         rows.append(f"| {analysis.LABELS.get(p, p)} | " + " | ".join(cells) + " |\n")
     return head + "".join(rows)
@@ -196,23 +204,46 @@ Why our figures differ from the published ones (see docs/scenarios.md and docs/p
 """
 
 
-def _report(exp, md_tables, sweep, claims, figdir) -> str:
+def _verdict(ok: bool) -> str:
+    return "holds" if ok else "does not hold"
+
+
+def _report(exp, md_tables, summaries, claims, figdir) -> str:
     out = [f"# Reproduction: {exp.name}\n\n",
            "Made by `jaxplan reproduce` from the cell files alone (trial records under "
            "`cells/`); rerun it to check. ", f"{exp.trials} trials per cell, seed {exp.seed}. "
-           "Success rates with Wilson 95 % intervals; means with t intervals; times over the "
-           "successful trials, as the paper reports them.\n\n## Tables\n\n"]
+           "Success rates with Wilson 95 % intervals; collision checks and NN lookups with BCa "
+           "bootstrap 95 % intervals of the mean (fixed resampling seed); times with t "
+           "intervals, over the successful trials, as the paper reports them. Every cell's "
+           f"figures with their intervals are in `{CELLS_CSV}`.\n\n"]
+    if exp.calibration is not None:
+        out += ["## Calibration\n\n", analysis.calibration_markdown(exp), "\n"]
+    out.append("## Tables\n\n")
     for t, md, _ in md_tables:
         out += [md, "\n", f"![{t.title}]({figdir}/{t.name}.png)\n\n"]
     if exp.sweep:
         out += [f"## {exp.sweep.title}\n\nMean time to goal and success rate "
                 f"(`{exp.sweep.scenario}` with the given number of moving obstacles):\n\n",
-                _sweep_md(exp, sweep), "\n",
+                _sweep_md(exp, summaries), "\n",
                 f"![time]({figdir}/{exp.sweep.name}-time.png)\n",
                 f"![success]({figdir}/{exp.sweep.name}-success.png)\n\n"]
+    rows = [(t, r) for t, _, r in md_tables]
+    out += ["## Ours against the published figures\n\n",
+            "Ours / published, per table and planner (time: mean time to goal; S.R.: success "
+            "rate; C.C., N.N.: mean collision checks and nearest-neighbour lookups, whose units "
+            "differ from the paper's, see below):\n\n", analysis.ratio_markdown(rows), "\n",
+            "**Order of the planners by mean time**, per table, for the pairs whose published "
+            "95 % intervals (mean ± 1.96 std / 10) do not overlap:\n\n",
+            analysis.orderings_markdown(rows), "\n"]
+    if exp.sweep:
+        sw = analysis.sweep_comparison_markdown(analysis.sweep_comparison(exp, summaries))
+        out += [f"**{exp.sweep.title}**: the thesis gives its sweep only as figures, which "
+                "RESULTS.md states in words; ours beside what can be compared:\n\n",
+                sw or "No published sweep figures in the experiment file.\n", "\n"]
     out.append("## The paper's claims\n\n")
     for c in claims:
-        out += [f"### {c['claim']}: **{'holds' if c['holds'] else 'does not hold'}**\n\n",
+        out += [f"### {c['claim']}: unpaired **{_verdict(c['holds'])}**, paired "
+                f"**{_verdict(c['holds_paired'])}**\n\n",
                 f"Criterion: {c['criterion']}.\n\n"] + [f"- {e}\n" for e in c["evidence"]] + ["\n"]
     out += ["## Where we differ, and why\n\n", DIFFERENCES]
     return "".join(out)
