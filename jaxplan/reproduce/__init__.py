@@ -230,10 +230,11 @@ def _report(exp, md_tables, summaries, claims, figdir) -> str:
     rows = [(t, r) for t, _, r in md_tables]
     out += ["## Ours against the published figures\n\n",
             "Ours / published, per table and planner (time: mean time to goal; S.R.: success "
-            "rate; C.C., N.N.: mean collision checks and nearest-neighbour lookups, whose units "
-            "differ from the paper's, see below):\n\n", analysis.ratio_markdown(rows), "\n",
+            "rate; C.C., N.N.: mean collision checks and nearest-neighbour lookups, counted in "
+            "our units, see *Where we differ*):\n\n", analysis.ratio_markdown(rows), "\n",
             "**Order of the planners by mean time**, per table, for the pairs whose published "
-            "95 % intervals (mean ± 1.96 std / 10) do not overlap:\n\n",
+            f"95 % intervals (mean ± 1.96 std / sqrt({analysis.PUBLISHED_TRIALS})) do not "
+            "overlap:\n\n",
             analysis.orderings_markdown(rows), "\n"]
     if exp.sweep:
         sw = analysis.sweep_comparison_markdown(analysis.sweep_comparison(exp, summaries))
