@@ -181,6 +181,7 @@ def test_time_target_counts_the_25_percent_band_or_the_published_interval():
     assert analysis.time_target(13.0, 10.0, None) == dict(near=False, inside=False,
                                                           within=False)
     assert analysis.time_target(5.0, None, None) is None
+    assert analysis.time_target(math.nan, 10.0, 1.0)["within"] is False  # no success: a miss
     assert analysis.target_count([(t, rows)]) == (3, 4)
     assert analysis.published_interval(10.0, 20.0) == pytest.approx((10 - 3.92, 10 + 3.92))
     md = analysis.ratio_markdown([(t, rows)])
@@ -203,11 +204,14 @@ def test_orderings_check_only_pairs_the_paper_separates():
     assert pairs("matching") == [("multistage", "drrt-noadv"), ("multistage", "drrt-adv"),
                                  ("mprrt-adv", "drrt-noadv"), ("mprrt-adv", "drrt-adv")]
     assert pairs("mismatching") == [("multistage", "mprrt-adv")]
-    assert o["unseparated"] == 1
+    assert (o["unseparated"], o["untimed"]) == (1, 0)
     md = analysis.orderings_markdown([(Table("t", "T", "s", "dynamic"), rows)])
     assert "4 of 5 separated pairs in the published order (1 pairs not separated" in md
     assert "mismatching: Multi-stage < MP-RRT-adv: published 6.00 vs 9.00 s, ours 8.00 vs " \
            "7.00 s" in md
+    rows[3] = _row("mprrt-adv", math.nan, paper_time=9.0, paper_std=1.0)  # no success
+    o = analysis.orderings(rows)
+    assert (len(o["matching"]), len(o["mismatching"]), o["untimed"]) == (2, 0, 3)
 
 
 def test_sweep_comparison_uses_only_the_stated_figures():

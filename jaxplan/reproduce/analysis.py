@@ -105,7 +105,7 @@ def csv_text(rows: list[dict]) -> str:
 # ---------------------------------------------------------------------------------------------
 # Ours against the published figures, cell by cell
 
-METRICS = (("success", "S.R."), ("checks", "C.C."), ("nn", "N.N."), ("time", "Time"))
+METRICS = ("success", "checks", "nn", "time")  # the CSV's metrics, as table_rows names them
 CELL_COLUMNS = ("table", "planner", "metric", "ours", "ours_lo", "ours_hi", "published",
                 "published_std")
 
@@ -123,7 +123,7 @@ def cell_rows(tables: list[tuple[Table, list[dict]]]) -> list[dict]:
     out = []
     for t, rows in tables:
         for r in rows:
-            for m, _ in METRICS:
+            for m in METRICS:
                 out.append(dict(table=t.name, planner=r["planner"], metric=m, ours=r[m],
                                 ours_lo=r[f"{m}_lo"], ours_hi=r[f"{m}_hi"],
                                 published=r[f"paper_{m}"],
@@ -153,12 +153,14 @@ def published_interval(mean: float, std: float | None, n: int = PUBLISHED_TRIALS
 def time_target(ours: float, published: float | None, std: float | None) -> dict | None:
     """Whether our mean time is within target of a published one (None: nothing published).
 
-    ``near``: within ±25 % of the published mean; ``inside``: inside its 95 % interval."""
-    if published is None or ours is None or math.isnan(ours):
+    ``near``: within ±25 % of the published mean; ``inside``: inside its 95 % interval. Without
+    a time of ours (no successful trial) neither holds."""
+    if published is None:
         return None
     iv = published_interval(published, std)
-    near = abs(ours - published) <= TARGET * published
-    inside = iv is not None and iv[0] <= ours <= iv[1]
+    have = ours is not None and not math.isnan(ours)
+    near = have and abs(ours - published) <= TARGET * published
+    inside = have and iv is not None and iv[0] <= ours <= iv[1]
     return dict(near=bool(near), inside=bool(inside), within=bool(near or inside))
 
 
@@ -201,20 +203,21 @@ def orderings(rows: list[dict]) -> dict:
     """Pairs of planners whose published time intervals do not overlap (the gap exceeds the
     two half-widths), split by whether our mean times are in the same order.
 
-    Returns ``{matching: [...], mismatching: [...], unseparated: int}``; each pair is
-    ``(faster, slower, published faster, published slower, ours faster, ours slower)``, named
-    by the published order."""
-    out = dict(matching=[], mismatching=[], unseparated=0)
-    for i, a in enumerate(rows):
-        for b in rows[i + 1:]:
-            ia = published_interval(a["paper_time"], a["paper_time_std"]) \
-                if a["paper_time"] is not None else None
-            ib = published_interval(b["paper_time"], b["paper_time_std"]) \
-                if b["paper_time"] is not None else None
-            if ia is None or ib is None or math.isnan(a["time"]) or math.isnan(b["time"]):
-                continue
+    Returns ``{matching: [...], mismatching: [...], unseparated: int, untimed: int}``; each
+    pair is ``(faster, slower, published faster, published slower, ours faster, ours slower)``,
+    named by the published order; ``untimed``: separated pairs where one of ours has no time
+    (no successful trial). Planners without a published time and std are left out."""
+    out = dict(matching=[], mismatching=[], unseparated=0, untimed=0)
+    pub = [r for r in rows if r["paper_time"] is not None and r["paper_time_std"] is not None]
+    for i, a in enumerate(pub):
+        for b in pub[i + 1:]:
+            ia = published_interval(a["paper_time"], a["paper_time_std"])
+            ib = published_interval(b["paper_time"], b["paper_time_std"])
             if not (ia[1] < ib[0] or ib[1] < ia[0]):
                 out["unseparated"] += 1
+                continue
+            if math.isnan(a["time"]) or math.isnan(b["time"]):
+                out["untimed"] += 1
                 continue
             fast, slow = (a, b) if a["paper_time"] < b["paper_time"] else (b, a)
             pair = (fast["planner"], slow["planner"], fast["paper_time"], slow["paper_time"],
@@ -228,8 +231,11 @@ def orderings_markdown(tables: list[tuple[Table, list[dict]]]) -> str:
     for t, rows in tables:
         o = orderings(rows)
         n = len(o["matching"]) + len(o["mismatching"])
+        untimed = (f"; {o['untimed']} separated pairs without a time of ours"
+                   if o["untimed"] else "")
         out.append(f"- **{t.name}**: {len(o['matching'])} of {n} separated pairs in the "
-                   f"published order ({o['unseparated']} pairs not separated in the paper)\n")
+                   f"published order ({o['unseparated']} pairs not separated in the paper"
+                   f"{untimed})\n")
         for what in ("matching", "mismatching"):
             for f, s, pf, ps, of, os_ in o[what]:
                 out.append(f"  - {what}: {LABELS.get(f, f)} < {LABELS.get(s, s)}: published "
@@ -238,7 +244,7 @@ def orderings_markdown(tables: list[tuple[Table, list[dict]]]) -> str:
 
 
 def sweep_comparison(exp: Experiment, summaries: dict[int, dict[str, dict]]) -> list[dict]:
-    """Our sweep figures beside the published ones stated in text (``[[sweep.published]]``):
+    """Our sweep figures beside the published ones stated in text (``sweep.published``):
     one row per figure and mover count."""
     out = []
     if not exp.sweep:
