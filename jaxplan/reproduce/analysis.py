@@ -20,7 +20,8 @@ Both p-values and both verdicts are printed per comparison and per claim, with t
 
 A published mean time is *within target* when ours lies within ±25 % of it or inside its
 95 % interval. Per table, pairs of planners whose published intervals do not overlap are
-checked for the same order of our mean times.
+checked for the same order of our mean times. The sweep is compared only with what RESULTS.md
+states in words (the experiment file's ``sweep.published``); nothing is read off the figures.
 """
 
 from __future__ import annotations
