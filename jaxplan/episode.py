@@ -93,8 +93,10 @@ def plan_step(planner: Planner, params: Any, ps: Any, view, key: chex.Array,
     before = cost.units(planner.stats(ps).counters, w)
     busy = debt >= tick_budget.units
     allowed = tick_budget._replace(units=jnp.maximum(tick_budget.units - debt, 0.0))
-    ps = jax.lax.cond(busy, lambda s: s,
-                      lambda s: planner.step(params, s, view, key, allowed), ps)
+    # A select, not a cond: under vmap a cond whose branch holds the planners' compacted
+    # stages (custom_vmap) fails to batch, and a vmapped cond runs both branches anyway.
+    stepped = planner.step(params, ps, view, key, allowed)
+    ps = jax.tree.map(lambda a, b: jnp.where(busy, a, b), ps, stepped)
     spent = cost.units(planner.stats(ps).counters, w) - before
     debt = jnp.where(busy, debt - tick_budget.units,
                      jnp.maximum(debt + spent - tick_budget.units, 0.0))

@@ -72,7 +72,7 @@ class QueryResult(NamedTuple):
     raw: Path  # the RRT's path, (P, 2) points; the start alone when it failed
     short: Path  # ``raw`` after greedy shortcutting, (P, 2)
     success: chex.Array  # () bool: the trees connected and the path fits ``cfg.rrt.path_capacity``
-    counters: Counters  # RRT and shortcutting work: collision checks, nearest-neighbour lookups
+    counters: Counters  # RRT and shortcutting work: checks, lookups (scanned: 0, not priced)
 
 
 def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
@@ -95,6 +95,7 @@ def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
     else:
         state = rrt.birrt_init(start, goal, cfg.rrt)
         state, grown = rrt.grow(state, view, key, jnp.int32(cfg.max_checks), cfg.rrt)
+        grown = grown._replace(scanned=jnp.zeros_like(grown.scanned))  # queries: not priced
         raw, ok = rrt.extract_path(state, cfg.rrt)
     short, shortcut_checks = path_ops.post_process(raw, view)
     counters = grown.add(checks=shortcut_checks)
@@ -138,7 +139,7 @@ def lane_step(lane: Lane, view: View, cfg: QueryConfig, gate: chex.Array | None 
         live = live & gate
     tree, d = rrt.birrt_iteration(lane.tree, view, fastrng.fold_in(lane.key, lane.i),
                                   cfg.rrt, live)
-    return Lane(tree, lane.counters.plus(d), lane.i + live.astype(jnp.int32),
+    return Lane(tree, lane.counters.add(d.checks, d.nn), lane.i + live.astype(jnp.int32),
                 lane.key)
 
 

@@ -9,15 +9,16 @@ reported ones (``--seed 1000``; the tables use seed 0):
    scale): the multi-stage planner spends little of its budget, so its mean time is nearly
    distance / speed. The speed is rescaled until its mean time matches the published 6.62 s.
 2. ``checks_per_second`` (the compute budget, :mod:`jaxplan.cost`) and ``nn_weight`` (time
-   units per node a nearest-neighbour lookup scans): chosen on a grid to minimise the sum of
-   squared log ratios ours / published of the four baselines' mean times, with the speed of
-   step 1; then the speed is refit at the chosen budget.
+   units per node a nearest-neighbour lookup scans): chosen on a grid to minimise, over the
+   four baselines, the squared log ratio ours / published of the mean time (over successful
+   trials, as published) plus the squared success-rate miss in units of 10 points, with the
+   speed of step 1; then the speed is refit at the chosen budget.
 
 The fit's residuals (log ours / published mean time, every planner) are written beside the
 parameters into the ``[calibration]`` table of the experiment file. The other four tables and
 the mover sweep are the validation: nothing is fit on them. Run::
 
-    python scripts/calibrate.py --trials 24 --write configs/experiments/paper.toml
+    python scripts/calibrate.py --write configs/experiments/paper.toml
 """
 
 from __future__ import annotations
@@ -41,10 +42,14 @@ from jaxplan.scenario import load_scenario
 BASELINES = ("drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv")
 
 
-def mean_time(records) -> float:
-    """Mean time to goal with failures counted at the cutoff (the paper's cutoff; a failed
-    trial still cost that long), so a setting that makes planners fail is not rewarded."""
-    return float(np.mean([r["time_s"] for r in records]))
+# A 10-point miss of the success rate weighs as much as a factor e in the mean time.
+SUCCESS_SCALE = 0.10
+
+
+def summary(records) -> tuple[float, float]:
+    """``(mean time over the successful trials, success rate)``: the published statistics."""
+    ok = [r["time_s"] for r in records if r["success"]]
+    return (float(np.mean(ok)) if ok else math.inf), len(ok) / len(records)
 
 
 class Fit:
@@ -66,24 +71,29 @@ class Fit:
         recs = experiment.run_trials(sc, planner, self.trials, seed=self.seed,
                                      runner=self.runners[planner], checks_per_second=cps,
                                      nn_weight=w)
-        m = mean_time(recs)
-        line = (f"{planner:12s} speed {speed:7.2f} cps {cps:7.0f} w {w:.4f}: {m:7.2f} s "
-                f"(published {self.published[planner].time}) [{time.perf_counter() - t:.0f} s]")
+        m, sr = summary(recs)
+        pub = self.published[planner]
+        line = (f"{planner:12s} speed {speed:7.2f} cps {cps:7.0f} w {w:.4f}: {m:7.2f} s, "
+                f"S.R. {100 * sr:3.0f} % (published {pub.time} s, {pub.success} %) "
+                f"[{time.perf_counter() - t:.0f} s]")
         print(line, flush=True)
-        self.log.append(line)
-        return m
+        return m, sr
 
     def residual(self, planner, m) -> float:
         return math.log(m / self.published[planner].time)
 
+    def loss(self, planner, m, sr) -> float:
+        miss = (sr - self.published[planner].success / 100) / SUCCESS_SCALE
+        return self.residual(planner, m) ** 2 + miss ** 2
+
     def fit_speed(self, speed, cps, w, rounds=2) -> float:
         target = self.published["multistage"].time
         for _ in range(rounds):
-            speed *= self.run("multistage", speed, cps, w) / target
+            speed *= self.run("multistage", speed, cps, w)[0] / target
         return speed
 
     def objective(self, speed, cps, w) -> float:
-        return sum(self.residual(p, self.run(p, speed, cps, w)) ** 2 for p in BASELINES)
+        return sum(self.loss(p, *self.run(p, speed, cps, w)) for p in BASELINES)
 
 
 def write_calibration(path: Path, text: str) -> None:
@@ -98,10 +108,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--experiment", default="configs/experiments/paper.toml")
     ap.add_argument("--table", default="dynamic-office")
-    ap.add_argument("--trials", type=int, default=24)
+    ap.add_argument("--trials", type=int, default=16)
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--speed", type=float, default=150.0, help="starting robot speed")
-    ap.add_argument("--budgets", default="2250,4500,9000")
+    ap.add_argument("--budgets", default="6750,9000,13500")
     ap.add_argument("--weights", default="0,0.005,0.02")
     ap.add_argument("--write", help="experiment file to write the [calibration] table into")
     a = ap.parse_args(argv)
@@ -121,14 +131,14 @@ def main(argv=None) -> int:
         print(f"  objective {scores[(cps, w)]:.4f}", flush=True)
     cps, w = min(scores, key=scores.get)
     speed = fit.fit_speed(speed, cps, w, rounds=1)
-    final = {p: fit.run(p, speed, cps, w) for p in fit.exp.planners}
+    final = {p: fit.run(p, speed, cps, w)[0] for p in fit.exp.planners}
     res = {p: fit.residual(p, m) for p, m in final.items()}
     grid = "; ".join(f"({c:g}, {ww:g}) {s:.3f}" for (c, ww), s in sorted(scores.items()))
     cmd = ("python scripts/calibrate.py " + " ".join(argv if argv is not None else sys.argv[1:]))
     text = "\n".join([
         "# Written by scripts/calibrate.py: the free quantities, fit on one table only (seeds",
         "# disjoint from the reported ones). The other tables and the sweep are validation.",
-        f"# Grid (checks_per_second, nn_weight) -> sum of squared log time ratios: {grid}",
+        f"# Grid (checks_per_second, nn_weight) -> loss (log time ratios, success misses): {grid}",
         "[calibration]",
         f'table = "{a.table}"',
         f"seed = {a.seed}",

@@ -409,7 +409,7 @@ def test_unknown_walls_become_known_near_the_robot():
     np.testing.assert_array_equal(_known_static(p, st)[:n], want)
 
 
-def test_known_and_all_obstacles_are_inflated_and_include_movers(runs):
+def test_known_obstacles_are_raw_for_the_point_robot_and_all_are_inflated(runs):
     r = runs["office-dynamic-hidden"]
     p = r.p
     st = jax.tree.map(lambda a: jnp.asarray(a[1, 7]), r.states)
@@ -419,12 +419,17 @@ def test_known_and_all_obstacles_are_inflated_and_include_movers(runs):
     K = world.BORDER_ROWS
     assert boxes.shape == all_boxes.shape == (B + M + K, 4) and mask.shape == (B + M + K,)
     rh = np.float32(r.s.robot.size / 2)
+    # The paper's point robot: the planner sees the raw obstacles; contacts use the square.
+    assert r.s.robot.shape == "point" and float(p.plan_margin) == 0.0
     grow = np.array([-1, -1, 1, 1], np.float32)
-    np.testing.assert_allclose(boxes[:B], np.asarray(p.boxes) + grow * rh, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(boxes[:B], np.asarray(p.boxes), rtol=0, atol=1e-4)
+    np.testing.assert_allclose(all_boxes[:B], np.asarray(p.boxes) + grow * rh, rtol=0,
+                               atol=1e-4)
     movers = np.asarray(st.mover_pos)
-    want_movers = np.concatenate([movers, movers], 1) + grow * (r.half + rh)
-    np.testing.assert_allclose(boxes[B:B + M], want_movers, rtol=0, atol=1e-4)
-    np.testing.assert_array_equal(all_boxes, boxes)
+    np.testing.assert_allclose(boxes[B:B + M], np.concatenate([movers, movers], 1)
+                               + grow * r.half, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(all_boxes[B:B + M], np.concatenate([movers, movers], 1)
+                               + grow * (r.half + rh), rtol=0, atol=1e-4)
     # Movers are always visible; padding never is; the map border always is.
     np.testing.assert_array_equal(mask[B:B + M], np.asarray(p.mover_mask))
     np.testing.assert_array_equal(all_mask[B:B + M], np.asarray(p.mover_mask))
@@ -434,17 +439,22 @@ def test_known_and_all_obstacles_are_inflated_and_include_movers(runs):
                        [w / 2, h - rh - 0.5]], np.float32)
     near = np.array([[rh - 0.5, h / 2], [w - rh + 0.5, h / 2], [w / 2, rh - 0.5],
                      [w / 2, h - rh + 0.5]], np.float32)
-    border = jnp.asarray(boxes[B + M:])
+    border = jnp.asarray(all_boxes[B + M:])  # the square stays inside the map
     assert not np.asarray(collision.points_in_any(jnp.asarray(inside), border)).any()
     assert np.asarray(collision.points_in_any(jnp.asarray(near), border)).all()
+    point_border = jnp.asarray(boxes[B + M:])  # the point may go up to the edge
+    assert not np.asarray(collision.points_in_any(jnp.asarray(near), point_border)).any()
     n_static, n = r.s.map.num_boxes, r.s.map.num_boxes + len(r.s.hidden)
     # The robot sits at the start: walls known, hidden boxes not; all_obstacles has them.
     assert mask[:n_static].all() and not mask[n_static:B].any()
     assert all_mask[:n].all() and not all_mask[n:B].any()
-    # A point inside a known inflated box is one where the robot would overlap the obstacle.
+    # A point inside a known box is one where the point robot would be inside the obstacle.
     c = movers[0]
-    probe = jnp.asarray(c + np.array([r.half + rh - 0.5, 0.0], np.float32))
+    probe = jnp.asarray(c + np.array([r.half - 0.5, 0.0], np.float32))
     assert bool(collision.points_in_any(probe[None], jnp.asarray(boxes), jnp.asarray(mask))[0])
+    outside = jnp.asarray(c + np.array([r.half + 0.5, 0.0], np.float32))
+    assert not bool(collision.points_in_any(outside[None], jnp.asarray(boxes[B:B + M]),
+                                            jnp.asarray(mask[B:B + M]))[0])
 
 
 def test_sensing_does_not_move_movers(runs):

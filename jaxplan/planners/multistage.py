@@ -38,8 +38,9 @@ class MultiStageConfig:
     rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)
     path_capacity: int = 32
     # Reading of Algorithm 3's "drop new point2" (see docs/planners.md): "discard" keeps the
-    # path unchanged when the arc is not free. Measured on office-dynamic, 64 trials, seed 0:
-    # discard 9.19 +- 1.53 s, 13,949 checks; keep-first-if-free 15.54 +- 11.86 s, 37,733 checks.
+    # path unchanged when the arc is not free. Chosen on seeds disjoint from the reported ones
+    # (scripts/choose_defaults.py: office-dynamic, calibrated, seed 1000, 64 trials): discard
+    # 6.55 +- 0.78 s, 3,650 checks; keep-first-if-free 13.16 +- 20.74 s, 174,035 checks.
     arc_fail: str = "discard"
     # Under vmap, the RRT stage and the local search run only on the trials that need them,
     # in compacted groups of this many lanes (jaxplan.compact; results do not depend on it).
@@ -68,8 +69,10 @@ class MultiStageState(NamedTuple):
 
 
 def default_params() -> MultiStageParams:
-    # Vicinity 50 (five robot sizes): on office-dynamic (64 trials, seed 0, discard) 20 -> 9.19 s,
-    # 35 -> 8.75 s, 50 -> 8.78 s, 80 -> 8.81 s mean time to goal; the paper does not state it.
+    # Vicinity 50 (five robot sizes; the paper does not state it), chosen on seeds disjoint
+    # from the reported ones (scripts/choose_defaults.py, seed 1000, 64 trials, discard): 20 ->
+    # 6.53 s, 35 -> 6.56 s, 50 -> 6.55 s, 80 -> 6.59 s (overlapping intervals), and 50 makes
+    # the fewest checks (3,650 against 4,052-7,469).
     c = cost.default_params()
     return MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1.0),
                             checks_per_second=c.checks_per_second, nn_weight=c.nn_weight)

@@ -23,12 +23,16 @@ from jaxplan import experiment, world
 from jaxplan.errors import ConfigError
 from jaxplan.planners import get_planner
 from jaxplan.report import write_json, write_text
-from jaxplan.reproduce.config import Cell, Experiment
+from jaxplan.reproduce.config import Calibration, Cell, Experiment
 from jaxplan.scenario import Scenario, load_scenario
 
 
-def scenario_of(cell: Cell) -> Scenario:
+def scenario_of(cell: Cell, calibration: Calibration | None = None) -> Scenario:
+    """The cell's scenario, with the calibrated robot speed when there is one."""
     sc = load_scenario(cell.scenario)
+    speed = calibration.value("robot_speed") if calibration else None
+    if speed is not None:
+        sc = dataclasses.replace(sc, robot=dataclasses.replace(sc.robot, speed=speed))
     if cell.movers is None:
         return sc
     return dataclasses.replace(sc, name=f"{sc.name}-{cell.movers}-movers",
@@ -102,10 +106,13 @@ class CellRunner:
         return self._runners[key]
 
     def run(self, cell: Cell, progress=None) -> list[dict]:
-        sc = scenario_of(cell)
+        cal = self.exp.calibration
+        sc = scenario_of(cell, cal)
         runner = self.runner(cell, sc)
         cap = self.caps[sc.map.name]
         self.compile_s += runner.warm(world.make_params(sc, cap),
                                       runner.planner.default_params(), 1)
+        cost = {} if cal is None else {k: cal.value(k) for k in ("checks_per_second",
+                                                                 "nn_weight")}
         return experiment.run_trials(sc, cell.planner, self.exp.trials, seed=self.exp.seed,
-                                     capacity=cap, runner=runner, progress=progress)
+                                     capacity=cap, runner=runner, progress=progress, **cost)

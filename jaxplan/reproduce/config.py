@@ -60,13 +60,19 @@ class Sweep:
     published: tuple[SweepFigure, ...] = ()
 
 
+# The quantities a calibration may fit, and what they set: the scenario's robot speed, the
+# cost model's budget and lookup price (jaxplan.cost).
+CALIBRATED = ("robot_speed", "checks_per_second", "nn_weight")
+
+
 @dataclasses.dataclass(frozen=True)
 class Calibration:
     """What was fitted, where: the ``[calibration]`` table (every field optional).
 
     ``parameters`` maps a fitted quantity to its value, ``residuals`` a planner to
-    log(our mean time / published mean time) on ``table`` at the fit. The values are not
-    applied here; the table is reported and is part of the experiment's fingerprint.
+    log(our mean time / published mean time) on ``table`` at the fit. The cell runner
+    applies them (:data:`CALIBRATED`); the table is reported and is part of the experiment's
+    fingerprint.
     """
 
     table: str | None = None  # the one table fitted on
@@ -75,6 +81,9 @@ class Calibration:
     command: str | None = None
     parameters: tuple[tuple[str, float], ...] = ()
     residuals: tuple[tuple[str, float], ...] = ()
+
+    def value(self, name: str) -> float | None:
+        return dict(self.parameters).get(name)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -232,14 +241,14 @@ def _sweep(s: Fields, file: str, planners: tuple[str, ...]) -> Sweep:
     return out
 
 
-def _named_numbers(f: Fields, allowed: tuple[str, ...] | None = None
-                   ) -> tuple[tuple[str, float], ...]:
+def _named_numbers(f: Fields, allowed: tuple[str, ...] | None = None, what: str = "",
+                   positive: bool = False) -> tuple[tuple[str, float], ...]:
     """A table of name -> finite number, in the file's order."""
     out = []
     for key in list(f.table):
         if allowed is not None and key not in allowed:
-            raise f.error(key, f"not one of experiment.planners ({', '.join(allowed)})")
-        out.append((key, f.number(key)))
+            raise f.error(key, f"not one of {what} ({', '.join(allowed)})")
+        out.append((key, f.number(key, min=0) if positive else f.number(key)))
     f.done()
     return tuple(out)
 
@@ -261,9 +270,11 @@ def _calibration(c: Fields, exp: dict, tables: list[str]) -> Calibration:
     if c.has("command"):
         out["command"] = c.string("command")
     if c.has("parameters"):
-        out["parameters"] = _named_numbers(c.table_of("parameters"))
+        out["parameters"] = _named_numbers(c.table_of("parameters"), CALIBRATED,
+                                           "the calibrated quantities", positive=True)
     if c.has("residuals"):
-        out["residuals"] = _named_numbers(c.table_of("residuals"), exp["planners"])
+        out["residuals"] = _named_numbers(c.table_of("residuals"), exp["planners"],
+                                          "experiment.planners")
     c.done()
     return Calibration(**out)
 

@@ -1,0 +1,65 @@
+"""Choose the multi-stage planner's unstated defaults on seeds disjoint from the reported ones.
+
+The paper states neither the vicinity of the arc/mutate operators nor what Algorithm 3's "drop
+new point2" does when the arc is not free (``MultiStageConfig.arc_fail``). Both are chosen here
+on the dynamic office scenario with the experiment's calibration applied, on ``--seed 1000``
+(the reported tables use seed 0), by the mean time to goal (successful trials; the success rate
+is printed beside it). Run::
+
+    python scripts/choose_defaults.py --trials 64
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplan import experiment, stats
+from jaxplan.planners.multistage import MultiStageConfig, make_multistage
+from jaxplan.reproduce.cells import scenario_of
+from jaxplan.reproduce.config import load_experiment
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--experiment", default="configs/experiments/paper.toml")
+    ap.add_argument("--table", default="dynamic-office")
+    ap.add_argument("--trials", type=int, default=64)
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--vicinities", default="10,20,35,50,80")
+    ap.add_argument("--arc-fail", default="discard,keep-first-if-free")
+    a = ap.parse_args(argv)
+    from jaxplan.cli import _enable_compilation_cache
+    _enable_compilation_cache()
+    exp = load_experiment(a.experiment)
+    if a.seed == exp.seed:
+        raise SystemExit(f"--seed must differ from the reported seed {exp.seed}")
+    cell = next(c for c in exp.cells() if c.key.startswith(a.table + "/")
+                and c.planner == "multistage")
+    cal = exp.calibration
+    sc = scenario_of(cell, cal)
+    cost = {} if cal is None else {k: cal.value(k) for k in ("checks_per_second", "nn_weight")}
+    print(f"{sc.name}, seed {a.seed}, {a.trials} trials, calibration {dict(cal.parameters) if cal else None}")
+    print("| arc_fail | vicinity | S.R. % | time s ± std (95 % CI) | C.C. | N.N. |")
+    print("|---|---|---|---|---|---|")
+    for mode in a.arc_fail.split(","):
+        planner = make_multistage(dataclasses.replace(MultiStageConfig(), arc_fail=mode))
+        runner = experiment.Runner(planner, experiment.episode_config(sc))
+        for v in (float(x) for x in a.vicinities.split(",")):
+            params = planner.default_params()._replace(vicinity=jnp.float32(v))
+            recs = experiment.run_trials(sc, "multistage", a.trials, seed=a.seed, params=params,
+                                         runner=runner, **cost)
+            s = stats.summarize(recs)
+            t = s["time_s"]
+            print(f"| {mode} | {v:g} | {100 * s['success_rate']['mean']:.0f} | "
+                  f"{t['mean']:.2f} ± {t['std']:.2f} ({t['lo']:.2f}-{t['hi']:.2f}) | "
+                  f"{np.mean([r['collision_checks'] for r in recs]):,.0f} | "
+                  f"{np.mean([r['nn_lookups'] for r in recs]):,.0f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
