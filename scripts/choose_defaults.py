@@ -42,7 +42,8 @@ def main(argv=None) -> int:
     cal = exp.calibration
     sc = scenario_of(cell, cal)
     cost = {} if cal is None else {k: cal.value(k) for k in ("checks_per_second", "nn_weight")}
-    print(f"{sc.name}, seed {a.seed}, {a.trials} trials, calibration {dict(cal.parameters) if cal else None}")
+    fitted = dict(cal.parameters) if cal else None
+    print(f"{sc.name}, seed {a.seed}, {a.trials} trials, calibration {fitted}")
     print("| arc_fail | vicinity | S.R. % | time s ± std (95 % CI) | C.C. | N.N. |")
     print("|---|---|---|---|---|---|")
     for mode in a.arc_fail.split(","):

@@ -285,7 +285,7 @@ command = "python scripts/calibrate.py --table dynamic-office"
 
 [calibration.parameters]
 robot_speed = 190.0
-budget_per_second = 9000
+checks_per_second = 9000
 nn_weight = 0.05
 
 [calibration.residuals]
@@ -294,10 +294,15 @@ drrt-adv = -0.2
 """
 
 
+def _uncalibrated() -> str:
+    """The shipped experiment without its own calibration (written by scripts/calibrate.py)."""
+    return PAPER.read_text().split("\n# Written by scripts/calibrate.py")[0].rstrip("\n") + "\n"
+
+
 @pytest.fixture
 def calibrated(tmp_path):
     p = tmp_path / "paper.toml"
-    p.write_text(PAPER.read_text() + CALIBRATION)
+    p.write_text(_uncalibrated() + CALIBRATION)
     return p
 
 
@@ -307,11 +312,13 @@ def test_the_calibration_table_is_parsed_reported_and_fingerprinted(calibrated):
     assert c == rconfig.Calibration(
         table="dynamic-office", seed=1000, trials=40,
         command="python scripts/calibrate.py --table dynamic-office",
-        parameters=(("robot_speed", 190.0), ("budget_per_second", 9000.0),
+        parameters=(("robot_speed", 190.0), ("checks_per_second", 9000.0),
                     ("nn_weight", 0.05)),
         residuals=(("multistage", 0.01), ("drrt-adv", -0.2)))
     assert isinstance(c.parameters[1][1], float)
-    plain = load_experiment(str(PAPER))
+    bare = calibrated.parent / "bare.toml"
+    bare.write_text(_uncalibrated())
+    plain = load_experiment(str(bare))
     assert plain.calibration is None
     assert exp.fingerprint() != plain.fingerprint()
     changed = calibrated.read_text().replace("nn_weight = 0.05", "nn_weight = 0.06")
@@ -337,7 +344,7 @@ def test_the_calibration_table_is_parsed_reported_and_fingerprinted(calibrated):
 
 def test_an_empty_calibration_table_says_what_is_not_stated(tmp_path):
     p = tmp_path / "paper.toml"
-    p.write_text(PAPER.read_text() + "\n[calibration]\n")
+    p.write_text(_uncalibrated() + "\n[calibration]\n")
     exp = load_experiment(str(p))
     assert exp.calibration == rconfig.Calibration()
     md = analysis.calibration_markdown(exp)
@@ -357,7 +364,8 @@ def test_an_empty_calibration_table_says_what_is_not_stated(tmp_path):
     (("drrt-adv = -0.2", "drrt = -0.2"), "calibration.residuals.drrt: not one of"),
     (("command = ", "command = 3 #"), "calibration.command: expected a string"),
     (("[calibration.parameters]\n", "[calibration.parameters]\nx = [1]\n"),
-     "calibration.parameters.x: expected a number"),
+     "calibration.parameters.x: not one of the calibrated quantities"),
+    (("nn_weight = 0.05", "nn_weight = -0.05"), "calibration.parameters.nn_weight: must be >= 0"),
 ])
 def test_bad_calibration_tables_are_one_line_exit_2(calibrated, capsys, edit, fragment):
     text = calibrated.read_text()
@@ -428,3 +436,14 @@ def test_outputs_carry_the_cells_csv_ratios_calibration_and_paired_verdicts(cali
     before = {p: p.read_bytes() for p in written}
     write_outputs(exp, out, docs)
     assert {p: p.read_bytes() for p in written} == before  # byte-identical reruns
+
+
+def test_the_calibration_is_applied_to_every_cell(calibrated):
+    from jaxplan.reproduce.cells import scenario_of
+
+    exp = load_experiment(str(calibrated))
+    for cell in exp.cells():
+        assert scenario_of(cell, exp.calibration).robot.speed == 190.0
+        assert scenario_of(cell).robot.speed == 150.0
+    assert exp.calibration.value("checks_per_second") == 9000.0
+    assert exp.calibration.value("absent") is None

@@ -17,9 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import cost
-
-from jaxplan import episode, experiment, world
+from jaxplan import cost, episode, experiment, world
 from jaxplan import path as P
 from jaxplan.planners import PLANNERS, drrt, get_planner, mprrt
 from jaxplan.planners import treeops as T

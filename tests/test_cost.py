@@ -141,8 +141,8 @@ def test_shortcut_route_never_lengthens_and_every_new_edge_is_free():
         assert new[-1] == rte[-1] and set(new) <= set(rte)
         assert new[:first + 1] == rte[:first + 1]
         pts = np.asarray(nodes)
-        old_len = sum(np.linalg.norm(pts[a] - pts[b]) for a, b in zip(rte, rte[1:]))
-        new_len = sum(np.linalg.norm(pts[a] - pts[b]) for a, b in zip(new, new[1:]))
+        old_len = sum(np.linalg.norm(pts[a] - pts[b]) for a, b in zip(rte, rte[1:], strict=False))
+        new_len = sum(np.linalg.norm(pts[a] - pts[b]) for a, b in zip(new, new[1:], strict=False))
         assert new_len <= old_len + 1e-3
         changed = np.nonzero(par != parent)[0]
         for c in changed:  # only route nodes were rewired, each onto a free segment

@@ -78,7 +78,7 @@ def test_records_do_not_depend_on_batch_size_chunking_or_compaction(small, runne
     assert _run(small, short, 7) == base
     assert {n for n, _ in short_calls} == {7}
     assert any(mixed for _, mixed in short_calls)
-    assert min(r["time_s"] for r in base) > 2 * 25 * runner.cfg.dt
+    assert min(r["time_s"] for r in base) > 2 * 25 * small.scenario("dynamic").clock.dt
     # Tick by tick, unbatched: the same again.
     wp = small.params("dynamic")
     assert [recorder.trial(wp, i)["record"] for i in range(TRIALS)] == base
@@ -90,7 +90,6 @@ def test_records_do_not_depend_on_the_compaction_group(small, runner):
     records of the default groups and of trials run one at a time (no compaction)."""
     from jaxplan.planners import MultiStageConfig, make_multistage
 
-    sc = small.scenario("dynamic")
     planner = make_multistage(MultiStageConfig(group=3))
     threes = experiment.Runner(planner, runner.cfg, chunk_ticks=200)
     base = small.records(runner, "dynamic", TRIALS, batch=8)

@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import path as P
 from jaxplan import cost, validity
+from jaxplan import path as P
 from jaxplan.planners import MultiStageConfig, MultiStageParams
 from tests.conftest import SMALL_WALL, segments_hit
 
@@ -224,7 +224,7 @@ def test_restarts_restart_after_seconds_of_blocking(small, recorder, restart_aft
     wp = small.params("wall")
     params = MultiStageParams(vicinity=jnp.asarray(50.0),
                               restart_after=jnp.asarray(restart_after))
-    dt = recorder.cfg.dt
+    dt = 0.05  # the small scenarios' clock
     for trial in range(2):
         rec = recorder.trial(wp, trial, params=params, max_ticks=60)
         blocked = _blocked_at_tick_start(rec)

@@ -40,7 +40,7 @@ class MultiStageConfig:
     # Reading of Algorithm 3's "drop new point2" (see docs/planners.md): "discard" keeps the
     # path unchanged when the arc is not free. Chosen on seeds disjoint from the reported ones
     # (scripts/choose_defaults.py: office-dynamic, calibrated, seed 1000, 64 trials): discard
-    # 6.55 +- 0.78 s, 3,650 checks; keep-first-if-free 13.16 +- 20.74 s, 174,035 checks.
+    # 6.54 +- 2.71 s, 3,841 checks; keep-first-if-free 25.18 +- 53.99 s, 344,222 checks.
     arc_fail: str = "discard"
     # Under vmap, the RRT stage and the local search run only on the trials that need them,
     # in compacted groups of this many lanes (jaxplan.compact; results do not depend on it).
@@ -69,10 +69,10 @@ class MultiStageState(NamedTuple):
 
 
 def default_params() -> MultiStageParams:
-    # Vicinity 50 (five robot sizes; the paper does not state it), chosen on seeds disjoint
-    # from the reported ones (scripts/choose_defaults.py, seed 1000, 64 trials, discard): 20 ->
-    # 6.53 s, 35 -> 6.56 s, 50 -> 6.55 s, 80 -> 6.59 s (overlapping intervals), and 50 makes
-    # the fewest checks (3,650 against 4,052-7,469).
+    # Vicinity 50 (five robot sizes; the paper does not state it). On seeds disjoint from the
+    # reported ones (scripts/choose_defaults.py, seed 1000, 64 trials, discard) 10 -> 6.50 s,
+    # 20 -> 6.42 s, 35 -> 6.52 s, 50 -> 6.54 s, 80 -> 6.54 s, all inside each other's 95 %
+    # intervals: the data do not choose, so the earlier default is kept.
     c = cost.default_params()
     return MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1.0),
                             checks_per_second=c.checks_per_second, nn_weight=c.nn_weight)
