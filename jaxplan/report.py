@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
-import tempfile
 from pathlib import Path
 
 from rich.console import Console
@@ -14,13 +12,46 @@ from rich.table import Table
 
 from jaxplan.stats import summarize
 
+PLAIN_INTERVAL_S = 10.0
+"""When stderr is not a terminal (a log file, a pipe), progress is one plain line at the start
+and then at most every this many seconds, so a long run never looks hung."""
+
+
+@contextlib.contextmanager
+def plain_progress(label: str, unit: str = "trials"):
+    """Plain progress lines on stderr; yields ``line(done, total, extra="")``."""
+    import sys
+    import time
+
+    t0, last = time.perf_counter(), [-PLAIN_INTERVAL_S]
+
+    def line(done: int, total: int, extra: str = "", force: bool = False) -> None:
+        now = time.perf_counter() - t0
+        if force or now - last[0] >= PLAIN_INTERVAL_S:
+            last[0] = now
+            print(f"{label}: {done}/{total} {unit}{extra}, {now:.0f} s", file=sys.stderr,
+                  flush=True)
+
+    yield line
+
 
 @contextlib.contextmanager
 def progress_bar(total: int, label: str):
-    """A rich progress bar over trials; yields ``advance(done, sim_time)``."""
+    """A rich progress bar over trials; yields ``advance(done, sim_time)``.
+
+    Not on a terminal: plain lines (see :data:`PLAIN_INTERVAL_S`)."""
+    console = Console(stderr=True)
+    if not console.is_terminal:
+        with plain_progress(label) as line:
+            def plain(done: int, sim_time: float) -> None:
+                line(done, total, f" · simulated {sim_time:.1f} s")
+
+            line(0, total, force=True)
+            yield plain
+            return
     cols = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
             TextColumn("trials · simulated {task.fields[sim]:.1f} s"), TimeElapsedColumn()]
-    with Progress(*cols, console=Console(stderr=True), transient=False) as p:
+    with Progress(*cols, console=console, transient=False) as p:
         task = p.add_task(label, total=total, sim=0.0)
 
         def advance(done: int, sim_time: float) -> None:
@@ -62,16 +93,11 @@ def print_table(title: str, rows: list[dict]) -> None:
 
 
 def write_text(path: Path, text: str) -> None:
-    """Write atomically (temporary file, fsync, rename): the file is complete or absent."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be shared
-    os.replace(tmp, path)
+    """Write atomically (temporary file beside it, fsync, rename): the file is complete or
+    absent, and a failed write leaves no temporary file (see :mod:`jaxplan.outputs`)."""
+    from jaxplan import outputs
+
+    outputs.write_text(path, text)
 
 
 def write_json(path: Path, data: dict) -> None:

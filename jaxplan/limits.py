@@ -1,0 +1,69 @@
+"""The documented bounds of every size and number the command line and the config files take.
+
+Each limit is one that finishes: the largest allowed input runs, with a progress display
+(plain lines every 10 s when stderr is not a terminal). A value outside its bound is a
+:class:`~jaxplan.errors.ConfigError` (one line, exit code 2) before anything is compiled.
+"""
+
+from __future__ import annotations
+
+import math
+
+from jaxplan.errors import ConfigError
+
+MAX_SEED = 2**32 - 1
+"""Seeds are ``0 <= seed < 2**32``: ``jax.random.key`` keeps 32 bits of the seed (2**32 gives
+the same key as 0), and larger Python ints overflow."""
+MAX_TRIAL_INDEX = 2**32 - 1  # trial i uses fold_in(key, i) with a uint32 i
+MAX_TRIALS = 100_000  # per run, reproduce cell or sweep value (0.04 s each: ~1 h on 2 cores)
+MAX_BATCH = 4_096  # slots of one vmapped program
+MAX_WORKERS = 256  # threads
+MAX_GRID_VALUES = 1_000  # values of a sweep grid
+MAX_SWEEP_ITEMS = 1_000_000  # values x trials of one sweep
+MAX_CHECKS_PER_SECOND = 100_000.0  # 22x the paper's 4,500 (the tick's budget is an int32)
+MAX_RENDER_STEPS = 100_000  # ticks simulated by `jaxplan render --steps`
+MAX_FPS = 100
+MAX_SHARDS = 10_000
+
+MAX_MOVERS = 10_000
+"""Movers in one scenario: one office-dynamic trial with 10,000 movers runs in ~85 s per 300
+simulated seconds on this project's 2-core machine (200 ticks in ~3 s)."""
+MAX_ROBOT_SPEED = 100_000.0  # world units per simulated second
+MAX_MOVER_SPEED = 10.0  # speed_min / speed_max: a fraction of the robot's speed
+MIN_PLACEMENT_FRACTION = 0.01
+"""Movers must fit the map under the placement rule (inside the map, off the obstacles, a
+robot's length away from start and goal): at least this fraction of the map must be valid for
+a mover's centre, so rejection sampling (32 rounds x 64 tries) always places every mover."""
+MAX_BITMAP_PIXELS = 4096 * 4096
+MAX_BITMAP_RUNS = 100_000
+"""Runs of occupied pixels of one bitmap, in its rows and in its columns (each counted): the
+decomposition is linear in them (a 600 x 600 noise image, 90,000 runs each way, took 6 s on
+this project's busy 2-core machine). A bitmap also needs at most 20,000 boxes, as a polygon."""
+
+
+def integer(flag: str, value, lo: int, hi: int, file: str = "command line") -> int:
+    """``value`` as an int in ``[lo, hi]``, or a one-line error naming ``flag``."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(file, flag, f"expected an integer, got {value!r}")
+    if not lo <= value <= hi:
+        raise ConfigError(file, flag, f"must be in [{lo}, {hi}], got {value}")
+    return value
+
+
+def number(flag: str, value, lo: float | None = None, hi: float | None = None,
+           strict_lo: bool = False, file: str = "command line") -> float:
+    """``value`` as a finite float within its bounds, or a one-line error naming ``flag``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(file, flag, f"expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(file, flag, f"must be finite, got {v}")
+    if lo is not None and (v <= lo if strict_lo else v < lo):
+        raise ConfigError(file, flag, f"must be {'>' if strict_lo else '>='} {lo:g}, got {v:g}")
+    if hi is not None and v > hi:
+        raise ConfigError(file, flag, f"must be <= {hi:g}, got {v:g}")
+    return v
+
+
+def seed(flag: str, value, file: str = "command line") -> int:
+    return integer(flag, value, 0, MAX_SEED, file)
