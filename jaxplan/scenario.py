@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxplan import configs
+from jaxplan import configs, limits
 from jaxplan.errors import ConfigError, Fields
 from jaxplan.maps import Map, load_map
 
@@ -122,13 +122,15 @@ def parse_scenario(data: dict, file: str, base_dir: Path | None = None) -> Scena
                  movers=movers, sensing=sensing, hidden=hidden, source=file,
                  description=description)
     _check_endpoints(s, file)
+    _check_movers_fit(s, file)
     return s
 
 
 def _robot(top: Fields) -> Robot:
     t = top.table_of("robot", {})
     r = Robot(size=t.number("size", Robot.size, min=0, strict_min=True),
-              speed=t.number("speed", Robot.speed, min=0, strict_min=True))
+              speed=t.number("speed", Robot.speed, min=0, strict_min=True,
+                             max=limits.MAX_ROBOT_SPEED))
     t.done()
     return r
 
@@ -138,6 +140,8 @@ def _clock(top: Fields) -> Clock:
     c = Clock(dt=t.number("dt", Clock.dt, min=0, strict_min=True, max=10.0),
               cutoff=t.number("cutoff", Clock.cutoff, min=0, strict_min=True))
     t.done()
+    if c.dt > c.cutoff:
+        raise t.error("dt", f"must be <= cutoff ({c.cutoff:g} s), got {c.dt:g}")
     if c.cutoff / c.dt > 10_000_000:
         raise t.error("cutoff", f"cutoff / dt = {c.cutoff / c.dt:.0f} ticks is too many")
     return c
@@ -147,10 +151,12 @@ def _movers(top: Fields, robot: Robot) -> Movers:
     if not top.has("movers"):
         return Movers()
     t = top.table_of("movers")
-    m = Movers(count=t.integer("count", min=0, max=10_000),
+    m = Movers(count=t.integer("count", min=0, max=limits.MAX_MOVERS),
                size=t.number("size", robot.size, min=0, strict_min=True),
-               speed_min=t.number("speed_min", Movers.speed_min, min=0),
-               speed_max=t.number("speed_max", Movers.speed_max, min=0),
+               speed_min=t.number("speed_min", Movers.speed_min, min=0,
+                                  max=limits.MAX_MOVER_SPEED),
+               speed_max=t.number("speed_max", Movers.speed_max, min=0,
+                                  max=limits.MAX_MOVER_SPEED),
                model=t.string("model", Movers.model, choices=MOVER_MODELS),
                turn_interval=t.number("turn_interval", Movers.turn_interval, min=0,
                                       strict_min=True),
@@ -198,3 +204,42 @@ def _check_endpoints(s: Scenario, file: str) -> None:
             b = boxes[int(np.argmax(inside))]
             raise ConfigError(file, f"scenario.{field}",
                               f"{p} puts the robot inside obstacle {b.tolist()}")
+
+
+def placement_fraction(s: Scenario, grid: int = 256) -> float:
+    """The fraction of a ``grid x grid`` lattice of the map where a mover's centre may start
+    under :func:`jaxplan.world.dynamics`' placement rule: inside the map by its half-size, off
+    every obstacle (hidden ones too) inflated by its half-size, and farther than its half-size
+    plus 1.5 robot sizes from the start and the goal (in the max norm)."""
+    h = s.movers.size / 2
+    xs = (np.arange(grid) + 0.5) / grid * s.map.width
+    ys = (np.arange(grid) + 0.5) / grid * s.map.height
+    ok = np.ones((grid, grid), bool)  # [y, x]
+    ok[:, (xs < h) | (xs > s.map.width - h)] = False
+    ok[(ys < h) | (ys > s.map.height - h), :] = False
+    keep = h + 1.5 * s.robot.size
+    rects = [(*p, *p) for p in (s.start, s.goal)]
+    grow = [keep] * 2
+    for b in np.concatenate([s.map.boxes, s.hidden]).reshape(-1, 4):
+        rects.append(tuple(b))
+        grow.append(h)
+    for (x0, y0, x1, y1), g in zip(rects, grow, strict=True):
+        i0, i1 = np.searchsorted(xs, x0 - g), np.searchsorted(xs, x1 + g, side="right")
+        j0, j1 = np.searchsorted(ys, y0 - g), np.searchsorted(ys, y1 + g, side="right")
+        ok[j0:j1, i0:i1] = False
+    return float(ok.mean())
+
+
+def _check_movers_fit(s: Scenario, file: str) -> None:
+    m = s.movers
+    if not m.count:
+        return
+    if m.size >= min(s.map.width, s.map.height):
+        raise ConfigError(file, "movers.size", f"a mover of size {m.size:g} does not fit the "
+                          f"{s.map.width:g} x {s.map.height:g} map")
+    frac = placement_fraction(s)
+    if frac < limits.MIN_PLACEMENT_FRACTION:
+        raise ConfigError(file, "movers.size",
+                          f"movers of size {m.size:g} fit on only {100 * frac:.2f} % of the "
+                          f"map (off the obstacles, away from start and goal); the placement "
+                          f"needs at least {100 * limits.MIN_PLACEMENT_FRACTION:g} %")

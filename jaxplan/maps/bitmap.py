@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from jaxplan.errors import ConfigError
+from jaxplan.limits import MAX_BITMAP_PIXELS, MAX_BITMAP_RUNS
 from jaxplan.maps.shapes import (
+    MAX_BOXES,
     Bounds,
     Slab,
     chains_to_boxes,
@@ -64,6 +66,9 @@ def _ascii_body(data: bytes, pos: int) -> str:
 def _check_size(width: int, height: int, file: str) -> None:
     if width < 1 or height < 1:
         raise ConfigError(file, "", f"image dimensions must be positive, got {width} x {height}")
+    if width * height > MAX_BITMAP_PIXELS:
+        raise ConfigError(file, "", f"a {width} x {height} image has more than "
+                          f"{MAX_BITMAP_PIXELS} pixels (limit)")
 
 
 def parse_netpbm(data: bytes, file: str = "<image>") -> tuple[np.ndarray, int, bool]:
@@ -130,6 +135,7 @@ def _read_png(path: str) -> tuple[np.ndarray, int]:
                           "(pip install pillow), or convert the image to PGM") from None
     try:
         with Image.open(path) as img:
+            _check_size(*img.size, path)
             if img.mode.startswith("I;16"):
                 return np.asarray(img).astype(np.int64), 65535
             return np.asarray(img.convert("L")).astype(np.int64), 255
@@ -181,6 +187,15 @@ def row_slabs(occ_up: np.ndarray) -> list[Slab]:
     return slabs
 
 
+def _runs(occ: np.ndarray) -> int:
+    """Runs of occupied pixels along the rows of ``occ``."""
+    occ = np.asarray(occ, bool)
+    if occ.size == 0:
+        return 0
+    starts = occ[:, 0].sum() + (occ[:, 1:] & ~occ[:, :-1]).sum()
+    return int(starts)
+
+
 def occupancy_to_boxes(occ: np.ndarray, origin: Sequence[float] = (0.0, 0.0),
                        resolution: float = 1.0, tolerance: float = 0.0,
                        bounds: Bounds | None = None) -> np.ndarray:
@@ -199,13 +214,31 @@ def occupancy_to_boxes(occ: np.ndarray, origin: Sequence[float] = (0.0, 0.0),
     if not resolution > 0:
         raise ValueError(f"resolution must be > 0, got {resolution}")
     tol_px = float(tolerance) / resolution
-    limit = max(1, int(occ_up.sum()))
+    runs = max(_runs(occ_up), _runs(occ_up.T))
+    if runs > MAX_BITMAP_RUNS:
+        raise ValueError(f"the image has {runs} runs of occupied pixels in its "
+                         f"{'rows' if _runs(occ_up) >= _runs(occ_up.T) else 'columns'}; more "
+                         f"than {MAX_BITMAP_RUNS} (limit; use a coarser or cleaner image)")
+    limit = MAX_BOXES
 
     def make(grid: np.ndarray) -> np.ndarray:
         return merge_exact(chains_to_boxes(link_chains(row_slabs(grid)), tol_px, None, limit))
 
-    direct = make(occ_up)
-    other = swap_xy(make(np.ascontiguousarray(occ_up.T)))
-    px = other if len(other) < len(direct) else direct
+    def attempt(grid: np.ndarray) -> np.ndarray | None:
+        try:
+            return make(grid)
+        except ValueError as e:
+            if "needs more than" not in str(e):
+                raise
+            return None
+
+    direct = attempt(occ_up)
+    other = attempt(np.ascontiguousarray(occ_up.T))
+    if direct is None and other is None:
+        raise ValueError(f"needs more than {MAX_BOXES} boxes at tolerance {tolerance:g} "
+                         "(limit; raise the tolerance or use a coarser image)")
+    other = None if other is None else swap_xy(other)
+    px = direct if other is None or (direct is not None and len(direct) <= len(other)) \
+        else other
     world = px * resolution + np.array([origin[0], origin[1], origin[0], origin[1]])
     return clip_boxes(world, bounds)

@@ -13,6 +13,7 @@ import json
 
 from jaxplan import configs
 from jaxplan.errors import ConfigError, Fields
+from jaxplan.limits import MAX_MOVERS, MAX_SEED, MAX_TRIALS
 from jaxplan.planners import PLANNERS
 
 ENVIRONMENTS = ("dynamic", "partial", "unknown")
@@ -98,7 +99,7 @@ def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
     file = str(path)
     top = Fields(file, "", configs.read_toml(path))
     ex = top.table_of("experiment")
-    exp_trials = ex.integer("trials", 100, min=1)
+    exp_trials = ex.integer("trials", 100, min=1, max=MAX_TRIALS)
     planners = ex.raw("planners", list(PLANNERS))
     if not isinstance(planners, list) or not planners:
         raise ex.error("planners", "expected a non-empty list of planner names")
@@ -107,7 +108,7 @@ def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
             raise ConfigError(file, f"experiment.planners[{i}]",
                               f"unknown planner {p!r} (available: {', '.join(PLANNERS)})")
     exp = dict(name=ex.string("name", path.stem), trials=trials or exp_trials,
-               seed=ex.integer("seed", 0, min=0), planners=tuple(planners))
+               seed=ex.integer("seed", 0, min=0, max=MAX_SEED), planners=tuple(planners))
     ex.done()
     tables = tuple(_table(t, file) for t in top.list_of_tables("table"))
     names = [t.name for t in tables]
@@ -156,8 +157,9 @@ def _table(t: Fields, file: str) -> Table:
 def _sweep(s: Fields, file: str) -> Sweep:
     movers = s.raw("movers")
     if (not isinstance(movers, list) or not movers
-            or not all(isinstance(m, int) and not isinstance(m, bool) and m >= 0 for m in movers)):
-        raise s.error("movers", "expected a non-empty list of integers >= 0")
+            or not all(isinstance(m, int) and not isinstance(m, bool) and 0 <= m <= MAX_MOVERS
+                       for m in movers)):
+        raise s.error("movers", f"expected a non-empty list of integers in [0, {MAX_MOVERS}]")
     name = s.string("name", "sweep")
     out = Sweep(name=name, title=s.string("title", name), scenario=_scenario(s, "scenario", file),
                 movers=tuple(movers))
