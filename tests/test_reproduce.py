@@ -87,14 +87,14 @@ def test_resume_after_an_interruption_is_byte_identical(exp_file, make_runner, t
     reproduce.reproduce(exp, whole, progress=False, make_runner=make_runner, log=lambda s: None)
     reproduce.write_outputs(exp, whole)
 
-    real, calls = cells.write_jsonl, []
+    real, calls = cells.write_cell, []
 
-    def dying(path, records):  # the run is killed right after the first cell was written
-        real(path, records)
+    def dying(path, *a):  # the run is interrupted right after the first cell was written
+        real(path, *a)
         calls.append(path)
         raise experiment.Interrupted([])
 
-    monkeypatch.setattr(reproduce, "write_jsonl", dying)
+    monkeypatch.setattr(reproduce, "write_cell", dying)
     with pytest.raises(experiment.Interrupted):
         reproduce.reproduce(exp, broken, progress=False, make_runner=make_runner,
                             log=lambda s: None)
@@ -105,7 +105,7 @@ def test_resume_after_an_interruption_is_byte_identical(exp_file, make_runner, t
     stray = cells.cell_path(broken, exp.cells()[1])
     stray.parent.mkdir(parents=True, exist_ok=True)
     (stray.parent / (stray.name + "x1.tmp")).write_text('{"trial": 0, "succ')
-    monkeypatch.setattr(reproduce, "write_jsonl", lambda p, r: (calls.append(p), real(p, r)))
+    monkeypatch.setattr(reproduce, "write_cell", lambda p, *a: (calls.append(p), real(p, *a)))
     timing = reproduce.reproduce(exp, broken, resume=True, progress=False,
                                  make_runner=make_runner, log=lambda s: None)
     assert timing["cells_run"] == 2 and len(calls) == 3
@@ -118,6 +118,8 @@ def test_resume_after_an_interruption_is_byte_identical(exp_file, make_runner, t
     # The records are the experiment's trials, as run_trials gives them.
     recs = cells.read_jsonl(whole / "cells/t-static/multistage.jsonl")
     assert [r["trial"] for r in recs] == [0, 1, 2] and all(r["success"] for r in recs)
+    assert recs == cells.read_cell(whole / "cells/t-static/multistage.jsonl", exp,
+                                   exp.cells()[0])
 
 
 def test_resume_refuses_a_folder_of_another_experiment(exp_file, make_runner, tmp_path,
@@ -216,3 +218,72 @@ def test_records_are_the_same_on_one_and_two_devices(small, runner):
     want = small.records(runner, "dynamic", 4, batch=8)
     assert got["threads"] == want
     assert got["batch"] == want
+
+
+def _claims(exp, cell, records):
+    return cells.cell_text(exp, cell, records)
+
+
+@pytest.mark.parametrize(("damage", "fragment"), [
+    (lambda t: "".join(t.splitlines(True)[:-2] + t.splitlines(True)[-1:]), "checksum"),
+    (lambda t: "".join(t.splitlines(True)[:-1]), "no closing record"),
+    (lambda t: "", "empty"),
+    (lambda t: t[:-25], "cut off"),
+    (lambda t: t.replace('"success": true', '"success": false', 1), "checksum"),
+    (lambda t: t + "\n", "no closing record"),
+    (lambda t: b"\xff\xfe".decode("latin-1") + t, "checksum"),
+])
+def test_incomplete_or_corrupt_cells_are_never_used(exp_file, tmp_path, damage, fragment):
+    exp = load_experiment(str(exp_file))
+    cell = exp.cells()[0]
+    p = cells.cell_path(tmp_path, cell)
+    cells.write_cell(p, exp, cell, _records([1.0] * 3, [10] * 3, [5] * 3))
+    assert cells.cell_problem(p, exp, cell) is None
+    p.write_text(damage(p.read_text()))
+    problem = cells.cell_problem(p, exp, cell)
+    assert problem is not None and fragment in problem, problem
+
+
+@pytest.mark.parametrize(("records", "fragment"), [
+    (_records([1.0] * 2, [10] * 2, [5] * 2), "2 records, expected 3"),
+    ([dict(r, seed=7) for r in _records([1.0] * 3, [10] * 3, [5] * 3)], "of seed 7"),
+    ([dict(r, trial=2 - r["trial"]) for r in _records([1.0] * 3, [10] * 3, [5] * 3)],
+     "line 1 is trial 2"),
+    ([{"trial": 0}, {"trial": 1}, {"trial": 2}], "not a trial record"),
+])
+def test_a_cell_must_hold_what_its_experiment_claims(exp_file, tmp_path, records, fragment):
+    exp = load_experiment(str(exp_file))
+    cell = exp.cells()[0]
+    p = cells.cell_path(tmp_path, cell)
+    cells.write_cell(p, exp, cell, records)
+    assert fragment in cells.cell_problem(p, exp, cell)
+
+
+def test_resume_reruns_a_damaged_cell_and_says_so(exp_file, make_runner, tmp_path):
+    exp = load_experiment(str(exp_file))
+    out = tmp_path / "r"
+    reproduce.reproduce(exp, out, progress=False, make_runner=make_runner, log=lambda s: None)
+    p = cells.cell_path(out, exp.cells()[1])
+    good = p.read_bytes()
+    p.write_bytes(good[:-1])  # a half-written last line
+    logged = []
+    timing = reproduce.reproduce(exp, out, resume=True, progress=False,
+                                 make_runner=make_runner, log=logged.append)
+    assert timing["cells_run"] == 1 and p.read_bytes() == good
+    assert logged[0] == f"{p}: its last line is cut off; running the cell again"
+
+
+def test_resume_checks_the_fingerprint_from_the_cells(exp_file, tmp_path, capsys,
+                                                      monkeypatch):
+    """experiment.json deleted, --resume --trials 2 on 3-trial cells: refused, not relabelled."""
+    exp = load_experiment(str(exp_file))
+    out = tmp_path / "r"
+    for c in exp.cells():
+        cells.write_cell(cells.cell_path(out, c), exp, c, _records([1.0] * 3, [10] * 3, [5] * 3))
+    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    rc = cli.main(["reproduce", "--experiment", str(exp_file), "--out", str(out), "--resume",
+                   "--trials", "2"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "different experiment (3 trials, seed 0" in err
+    assert not (out / "experiment.json").exists()  # the folder is left as it was

@@ -13,18 +13,42 @@ import subprocess
 import time
 from pathlib import Path
 
+from jaxplan.outputs import write_bytes, write_text
 from jaxplan.reproduce import analysis
 from jaxplan.reproduce.cells import (
+    BadCell,
     CellRunner,
     cell_path,
+    cell_problem,
+    mark,
     prepare,
-    read_jsonl,
+    read_cell,
     shard_of,
-    write_jsonl,
+    write_cell,
 )
 from jaxplan.reproduce.config import Experiment, load_experiment
 
-__all__ = ["Experiment", "load_experiment", "reproduce", "write_outputs"]
+__all__ = ["Experiment", "load_experiment", "lock_folder", "reproduce", "write_outputs"]
+
+
+@contextlib.contextmanager
+def lock_folder(out: Path, shard: tuple[int, int] = (0, 1)):
+    """Refuse a second concurrent writer of ``out`` (one line, exit code 2).
+
+    One host's run takes ``out/.jaxplan.lock`` exclusively; a shard ``I/N`` takes it shared
+    (the other shards may run beside it) and ``out/.jaxplan-shard-I-of-N.lock`` exclusively.
+    (``flock``: on a shared file system this needs its lock support.)"""
+    from jaxplan import outputs
+
+    out = Path(out)
+    if shard[1] == 1:
+        with outputs.lock(out / ".jaxplan.lock", what=str(out)):
+            yield
+        return
+    with outputs.lock(out / ".jaxplan.lock", shared=True, what=str(out)), \
+            outputs.lock(out / f".jaxplan-shard-{shard[0]}-of-{shard[1]}.lock",
+                         what=f"{out} (shard {shard[0]}/{shard[1]})"):
+        yield
 
 
 @contextlib.contextmanager
@@ -34,6 +58,26 @@ def _progress(cells: int, trials: int, enabled: bool):
         yield lambda **kw: None
         return
     from rich.console import Console
+
+    if not Console(stderr=True).is_terminal:  # a log file or a pipe: plain lines
+        from jaxplan.report import plain_progress
+
+        with plain_progress("reproduce", "trials") as line:
+            state = dict(cells=0, base=0, done=0, label="")
+
+            def plain(cell=None, done=None, finished=False, label=None):
+                if label:
+                    state["label"] = label
+                if done is not None:
+                    state["done"] = done
+                if finished:
+                    state.update(cells=state["cells"] + 1, base=state["base"] + trials, done=0)
+                line(state["base"] + state["done"], cells * trials,
+                     f" ({state['cells']} of {cells} cells done; {state['label']})",
+                     force=bool(label))
+
+            yield plain
+        return
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -67,9 +111,16 @@ def reproduce(exp: Experiment, out: Path, resume: bool = False, shard: tuple[int
               progress: bool = True, make_runner=None, log=print) -> dict:
     """Run the cells of this host's shard that have no result file yet; returns timings."""
     out = Path(out)
-    prepare(exp, out, resume)
     cells = shard_of(exp.cells(), *shard)
-    todo = [c for c in cells if not cell_path(out, c).exists()]
+    prepare(exp, out, resume, cells if shard[1] > 1 else None)
+    todo = []
+    for c in cells:
+        problem = cell_problem(cell_path(out, c), exp, c)
+        if problem is not None:
+            todo.append(c)
+            if problem != "missing":  # incomplete or corrupt: never used
+                log(f"{cell_path(out, c)}: {problem}; running the cell again")
+    mark(exp, out)
     log(f"{exp.name}: {len(cells)} cells x {exp.trials} trials on this host; "
         f"{len(cells) - len(todo)} already done")
     runner = CellRunner(exp, make_runner)
@@ -80,7 +131,7 @@ def reproduce(exp: Experiment, out: Path, resume: bool = False, shard: tuple[int
             update(label=c.key)
             t, compiled = time.perf_counter(), runner.compile_s
             records = runner.run(c, progress=lambda n, _t: update(done=n))
-            write_jsonl(cell_path(out, c), records)
+            write_cell(cell_path(out, c), exp, c, records)
             per_cell[c.key] = dict(wall_s=round(time.perf_counter() - t, 2),
                                    compile_s=round(runner.compile_s - compiled, 2))
             update(finished=True)
@@ -96,7 +147,11 @@ def _results(exp: Experiment, out: Path) -> tuple[dict, dict, list[str]]:
         if not p.exists():
             missing.append(cell.key)
             return []
-        return read_jsonl(p)
+        try:
+            return read_cell(p, exp, cell)
+        except BadCell as e:
+            missing.append(f"{cell.key} ({e})")
+            return []
 
     from jaxplan.reproduce.config import Cell
 
@@ -117,7 +172,7 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
     out = Path(out)
     tables, sweep, missing = _results(exp, out)
     if missing:
-        raise FileNotFoundError(f"{len(missing)} cells have no results yet (first: "
+        raise FileNotFoundError(f"{len(missing)} cells have no complete results yet (first: "
                                 f"{missing[0]}); run with --resume to finish them")
     written = []
     tdir, fdir = out / "tables", out / "plots"
@@ -127,22 +182,22 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
         rows = analysis.table_rows(t, tables[t.name])
         md = analysis.markdown(t, rows)
         for ext, text in (("md", md), ("csv", analysis.csv_text(rows))):
-            (tdir / f"{t.name}.{ext}").write_text(text)
+            write_text(tdir / f"{t.name}.{ext}", text)
             written.append(tdir / f"{t.name}.{ext}")
         md_tables.append((t, md, rows))
     figs = _plots(exp, tables, sweep, md_tables, fdir)
     verdicts = analysis.claims(exp, tables)
     text = _report(exp, md_tables, sweep, verdicts, "plots")
-    (out / "reproduction.md").write_text(text)
+    write_text(out / "reproduction.md", text)
     written.append(out / "reproduction.md")
     if docs is not None:
         docs = Path(docs)
         fig_dir = docs / "figures" / "reproduction"
         fig_dir.mkdir(parents=True, exist_ok=True)
         for name in figs:
-            (fig_dir / name).write_bytes((fdir / name).read_bytes())
-        (docs / "reproduction.md").write_text(
-            _report(exp, md_tables, sweep, verdicts, "figures/reproduction"))
+            write_bytes(fig_dir / name, (fdir / name).read_bytes())
+        write_text(docs / "reproduction.md",
+                   _report(exp, md_tables, sweep, verdicts, "figures/reproduction"))
         written.append(docs / "reproduction.md")
     return written
 

@@ -7,14 +7,20 @@ Layout of an output folder::
                              path, lines=True) reads it)
 
 A cell's file appears only when the cell is complete (written to a temporary file and renamed),
-so after a kill at any moment every file present is whole; ``resume`` recomputes the cells
-whose file is missing. Trial ``i`` draws from ``fold_in(key(seed), i)``, so a resumed run is
+so after a kill at any moment every file present is whole. Each file carries what it claims:
+its records (trial ``i`` of seed ``s`` on line ``i``), then a closing record
+``{"end": {"cell", "fingerprint", "trials", "seed", "sha256"}}`` with the experiment's
+fingerprint and the SHA-256 of the lines before it. ``resume`` recomputes the cells whose file
+is missing, incomplete or corrupt (said in one line each), and refuses a folder whose cells
+were made by another experiment (checked from the cells themselves, not only from
+``experiment.json``). Trial ``i`` draws from ``fold_in(key(seed), i)``, so a resumed run is
 byte-identical to an uninterrupted one.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -49,34 +55,124 @@ def cell_path(out: Path, cell: Cell) -> Path:
     return Path(out) / "cells" / f"{cell.key}.jsonl"
 
 
-def write_jsonl(path: Path, records: list[dict]) -> None:
+END = "end"
+"""Key of a cell file's closing record (its last line)."""
+
+
+class BadCell(Exception):
+    """A cell file that is incomplete or corrupt (its cell runs again); ``str()`` says why."""
+
+
+def cell_text(exp: Experiment, cell: Cell, records: list[dict]) -> str:
+    """The cell file: one JSON line per record, then the closing record."""
+    body = "".join(json.dumps(r, sort_keys=True) + "\n" for r in records)
+    end = dict(cell=cell.key, fingerprint=exp.fingerprint(), trials=len(records),
+               seed=exp.seed, sha256=hashlib.sha256(body.encode()).hexdigest())
+    return body + json.dumps({END: end}, sort_keys=True) + "\n"
+
+
+def write_cell(path: Path, exp: Experiment, cell: Cell, records: list[dict]) -> None:
     """Atomically: the file is complete or absent."""
-    write_text(path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
+    write_text(path, cell_text(exp, cell, records))
 
 
 def read_jsonl(path: Path) -> list[dict]:
-    return [json.loads(line) for line in Path(path).read_text().splitlines() if line]
+    """The records of a cell file (without its closing record); no checks (see
+    :func:`read_cell`)."""
+    rows = [json.loads(line) for line in Path(path).read_text().splitlines() if line]
+    return [r for r in rows if not (isinstance(r, dict) and END in r)]
 
 
-def prepare(exp: Experiment, out: Path, resume: bool) -> None:
-    """Create ``out``; check that a resumed folder was made by the same experiment."""
+def read_cell(path: Path, exp: Experiment, cell: Cell) -> list[dict]:
+    """The records of ``cell``'s file, checked against what it claims and against ``exp``.
+
+    Raises :class:`BadCell` for a file that is incomplete or corrupt (no closing record, a
+    cut-off or edited line, a wrong trial count, trial index or seed) and
+    :class:`ConfigError` for a whole file made by another experiment (another fingerprint).
+    """
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except OSError as e:
+        raise BadCell(f"unreadable ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise BadCell("not UTF-8 text") from None
+    if not text:
+        raise BadCell("empty")
+    if not text.endswith("\n"):
+        raise BadCell("its last line is cut off")
+    body, _, last = text[:-1].rpartition("\n")
+    body = body + "\n" if body else ""
+    try:
+        end = json.loads(last)[END]
+        claims = (end["cell"], end["fingerprint"], end["trials"], end["seed"], end["sha256"])
+    except (ValueError, KeyError, TypeError):
+        raise BadCell("no closing record (incomplete)") from None
+    if hashlib.sha256(body.encode()).hexdigest() != claims[4]:
+        raise BadCell("its lines do not match the closing record's checksum")
+    if claims[0] != cell.key:
+        raise BadCell(f"it is the file of cell {claims[0]!r}")
+    if claims[1] != exp.fingerprint():
+        raise ConfigError(str(path), "fingerprint", f"this cell was made by a different "
+                          f"experiment ({claims[2]} trials, seed {claims[3]}, fingerprint "
+                          f"{claims[1]}); use another --out, or run without --resume")
+    try:
+        records = [json.loads(line) for line in body.splitlines()]
+    except ValueError:
+        raise BadCell("a line is not JSON") from None
+    if claims[2] != exp.trials or len(records) != exp.trials:
+        raise BadCell(f"{len(records)} records, expected {exp.trials}")
+    for i, r in enumerate(records):
+        if not isinstance(r, dict) or sorted(r) != sorted(experiment.RECORD_FIELDS):
+            raise BadCell(f"line {i + 1} is not a trial record")
+        if r["trial"] != i or r["seed"] != exp.seed:
+            raise BadCell(f"line {i + 1} is trial {r['trial']} of seed {r['seed']}, expected "
+                          f"trial {i} of seed {exp.seed}")
+    return records
+
+
+def cell_problem(path: Path, exp: Experiment, cell: Cell) -> str | None:
+    """None if ``cell``'s file is present and whole; else why it must run (again)."""
+    if not Path(path).exists():
+        return "missing"
+    try:
+        read_cell(path, exp, cell)
+    except BadCell as e:
+        return str(e)
+    return None
+
+
+def prepare(exp: Experiment, out: Path, resume: bool, cells: Sequence[Cell] | None = None
+            ) -> None:
+    """Check that a resumed folder was made by the same experiment (``experiment.json``;
+    the cells are checked by :func:`read_cell`). A fresh run removes the files of ``cells``
+    (default: every cell); both remove the temporary files a kill left behind."""
     out = Path(out)
     meta = out / "experiment.json"
-    want = dict(fingerprint=exp.fingerprint(), experiment=dataclasses.asdict(
-        dataclasses.replace(exp, file="")))
+    want = dict(fingerprint=exp.fingerprint())
     if meta.exists():
         try:
             have = json.loads(meta.read_text()).get("fingerprint")
-        except (OSError, ValueError):
+        except (OSError, ValueError, AttributeError):
             have = None
         if resume and have != want["fingerprint"]:
             raise ConfigError(str(meta), "fingerprint", "this folder holds results of a "
                               "different experiment (or trial count); use another --out")
-    if not resume and (out / "cells").exists():
-        for p in sorted((out / "cells").rglob("*.jsonl")):  # a fresh run starts clean
-            p.unlink()
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(meta, want)
+    for c in exp.cells() if cells is None else cells:
+        p = cell_path(out, c)
+        if p.parent.is_dir():
+            for tmp in p.parent.glob(f".{p.name}.*.tmp"):  # left by a kill while writing
+                tmp.unlink(missing_ok=True)
+        if not resume:
+            p.unlink(missing_ok=True)  # a fresh run starts clean
+
+
+def mark(exp: Experiment, out: Path) -> None:
+    """Write ``experiment.json`` (after the cells were checked: a refused resume leaves the
+    folder as it was)."""
+    Path(out).mkdir(parents=True, exist_ok=True)
+    write_json(Path(out) / "experiment.json", dict(
+        fingerprint=exp.fingerprint(),
+        experiment=dataclasses.asdict(dataclasses.replace(exp, file=""))))
 
 
 def shard_of(cells: list[Cell], index: int, count: int) -> list[Cell]:
