@@ -126,3 +126,50 @@ def test_cli_sweep_table_file_plot_resume_and_refusal(small, runner, threaded, t
                        "--trials", str(TRIALS), *extra])
         err = capsys.readouterr().err
         assert rc == 2 and frag in err and len(err.strip().splitlines()) == 1, err
+
+
+def _fake(spec):
+    return {i: experiment.trial_record(t, spec.seed, dict(
+        success=True, time_s=1.0 + i, collision_checks=1, nn_lookups=1, contacts=0,
+        path_length=1.0, restarts=0, waited_ticks=0, motion_checks=0))
+        for i, (_, t) in enumerate(spec.items())}
+
+
+def test_resume_drops_corrupt_items_and_says_so(tmp_path):
+    spec = sweep.SweepSpec("s", "multistage", "vicinity", VALUES, TRIALS)
+    out, done = tmp_path / "s.json", _fake(spec)
+    sweep_report.write(out, spec, done, complete=True)
+    assert sweep_report.load_done(out, spec, log=pytest.fail) == done
+    data = json.loads(out.read_text())
+    data["items"]["2"] = "oops"  # an item replaced by a string
+    data["items"]["3"]["time_s"] = 99.0  # an edited number
+    out.write_text(json.dumps(data))
+    logged = []
+    got = sweep_report.load_done(out, spec, log=logged.append)
+    assert sorted(got) == [0, 1, 4, 5] and len(logged) == 1
+    assert "2 items are corrupt (first: item 2 is not a record (str)); they run again" in logged[0]
+    out.write_text(out.read_text()[:100])  # a truncated file
+    logged = []
+    assert sweep_report.load_done(out, spec, log=logged.append) == {}
+    assert len(logged) == 1 and "unreadable" in logged[0] and "run again" in logged[0]
+
+
+def test_the_journal_keeps_every_finished_item_and_skips_a_torn_line(tmp_path):
+    spec = sweep.SweepSpec("s", "multistage", "vicinity", VALUES, TRIALS)
+    out, done = tmp_path / "s.json", _fake(spec)
+    j = sweep_report.Journal(out, spec, {0: done[0]})
+    j[1] = done[1]
+    raw = {k: v for k, v in done[2].items() if k not in ("trial", "seed")}
+    j[2] = raw  # raw results from the runner become records
+    assert j[2] == done[2]
+    j.close()
+    path = sweep_report.journal_path(out)
+    assert len(path.read_text().splitlines()) == 4  # header + 3 items, on disk
+    path.write_bytes(path.read_bytes() + b'{"item": 3, "rec')  # killed mid-line
+    logged = []
+    assert sweep_report.load_done(out, spec, log=logged.append) == {i: done[i] for i in range(3)}
+    assert logged == [f"{path}: 1 lines are incomplete or corrupt (first: line 5 was cut off); "
+                      "those items run again"]
+    other = sweep.SweepSpec("s", "multistage", "vicinity", (1.0,), TRIALS)
+    with pytest.raises(ConfigError, match="different sweep"):
+        sweep_report.load_done(out, other)

@@ -6,9 +6,11 @@ table, the plot and the resumable results file; ``docs/vicinity.md`` for the vic
 
 from jaxplan.sweep.core import (
     OBJECTIVE,
+    PARAM_DOMAINS,
     STATIC_PARAMS,
     SweepSpec,
     best_value,
+    check_values,
     param_names,
     parse_values,
     records_by_value,
@@ -17,5 +19,6 @@ from jaxplan.sweep.core import (
     summarize,
 )
 
-__all__ = ["OBJECTIVE", "STATIC_PARAMS", "SweepSpec", "best_value", "param_names",
+__all__ = ["OBJECTIVE", "PARAM_DOMAINS", "STATIC_PARAMS", "SweepSpec", "best_value",
+           "check_values", "param_names",
            "parse_values", "records_by_value", "run_sweep", "stacked_params", "summarize"]

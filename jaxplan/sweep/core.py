@@ -28,6 +28,7 @@ import numpy as np
 
 from jaxplan import experiment, world
 from jaxplan.errors import ConfigError
+from jaxplan.limits import MAX_CHECKS_PER_SECOND, MAX_GRID_VALUES
 from jaxplan.planners import get_planner
 from jaxplan.scenario import Scenario
 from jaxplan.stats import mean_ci, wilson
@@ -56,7 +57,14 @@ class SweepSpec:
 
 def parse_values(text: str, field: str = "--values") -> tuple[float, ...]:
     """``start:stop:num`` (``num`` evenly spaced values, both ends included, like
-    ``numpy.linspace``) or a comma-separated list ``10,20,50``."""
+    ``numpy.linspace``) or a comma-separated list ``10,20,50``: non-empty, every item a finite
+    number (an empty item such as ``10,,30`` is an error), at most
+    :data:`jaxplan.limits.MAX_GRID_VALUES` values."""
+    def bad(problem: str) -> ConfigError:
+        return ConfigError("command line", field, f"{text!r}: {problem}")
+
+    if not text.strip():
+        raise bad("empty; expected start:stop:num or a comma list")
     try:
         if ":" in text:
             parts = text.split(":")
@@ -64,16 +72,54 @@ def parse_values(text: str, field: str = "--values") -> tuple[float, ...]:
                 raise ValueError
             start, stop, num = float(parts[0]), float(parts[1]), int(parts[2])
             if num < 1:
-                raise ConfigError("command line", field, f"{text!r}: num must be >= 1")
+                raise bad("num must be >= 1")
+            if num > MAX_GRID_VALUES:
+                raise bad(f"num must be <= {MAX_GRID_VALUES} (grid values), got {num}")
+            if not (math.isfinite(start) and math.isfinite(stop)):
+                raise bad("expected finite values")
             vals = np.linspace(start, stop, num)
         else:
-            vals = np.array([float(x) for x in text.split(",") if x.strip()])
+            items = text.split(",")
+            for i, x in enumerate(items):
+                if not x.strip():
+                    raise bad(f"item {i + 1} is empty")
+            if len(items) > MAX_GRID_VALUES:
+                raise bad(f"{len(items)} values; at most {MAX_GRID_VALUES}")
+            vals = np.array([float(x) for x in items])
+    except ConfigError:
+        raise
     except ValueError:
-        raise ConfigError("command line", field,
-                          f"{text!r}: expected start:stop:num or a comma list") from None
+        raise bad("expected start:stop:num or a comma list") from None
     if len(vals) == 0 or not np.all(np.isfinite(vals)):
-        raise ConfigError("command line", field, f"{text!r}: expected finite values")
+        raise bad("expected finite values")
     return tuple(float(v) for v in vals)
+
+
+PARAM_DOMAINS = {
+    # name: (lowest, highest, lowest excluded)
+    "vicinity": (0.0, 1e6, True),
+    "restart_after": (0.0, 1e6, False),
+    "goal_bias": (0.0, 1.0, False),
+    "waypoint_bias": (0.0, 1.0, False),
+    "forest_bias": (0.0, 1.0, False),
+    "waypoint_radius": (0.0, 1e6, False),
+    "checks_per_second": (0.0, MAX_CHECKS_PER_SECOND, True),
+}
+"""Each sweepable parameter's domain: vicinity > 0 (world units), restart_after >= 0 (s),
+probabilities in [0, 1], waypoint_radius >= 0, checks_per_second in (0, 100000]."""
+
+
+def check_values(param: str, values, field: str = "--values") -> None:
+    """Every value inside ``param``'s domain (:data:`PARAM_DOMAINS`), or a one-line error."""
+    lo, hi, strict = PARAM_DOMAINS.get(param, (None, None, False))
+    for v in values:
+        if not math.isfinite(v):
+            raise ConfigError("command line", field, f"{param} must be finite, got {v}")
+        if lo is not None and (v <= lo if strict else v < lo):
+            raise ConfigError("command line", field,
+                              f"{param} must be {'>' if strict else '>='} {lo:g}, got {v:g}")
+        if hi is not None and v > hi:
+            raise ConfigError("command line", field, f"{param} must be <= {hi:g}, got {v:g}")
 
 
 def param_names(planner_name: str) -> tuple[str, ...]:
@@ -128,8 +174,7 @@ def run_sweep(spec: SweepSpec, scenario: Scenario, batch: int = 1, workers: int 
     todo = np.array([i for i in range(len(items)) if i not in done], int)
     if spec.param not in param_names(spec.planner):
         stacked_params(spec.planner, spec.param, spec.values, 1)  # raises the clear error
-    if spec.param in STATIC_PARAMS and min(spec.values) <= 0:
-        raise ConfigError("command line", "--values", f"{spec.param} must be > 0")
+    check_values(spec.param, spec.values)
     if len(todo) == 0:
         return done
     planner = get_planner(spec.planner, scenario.clock.dt)

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import hashlib
 import json
+import os
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -90,31 +94,216 @@ def plot(spec: SweepSpec, rows: list[dict], best: dict, path: Path,
     fig.suptitle(f"{spec.planner} on {spec.scenario}: {spec.trials} trials per value "
                  f"(95 % CIs; shaded: bootstrap interval of the best value)", fontsize=10)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, metadata={"Software": None})
+    from jaxplan import outputs
+
+    with outputs.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", metadata={"Software": None})
     plt.close(fig)
+
+
+def fingerprint(spec: SweepSpec) -> str:
+    """A hash of the sweep's spec: every item and journal line carries it."""
+    return hashlib.sha256(json.dumps(dataclasses.asdict(spec), sort_keys=True).encode()
+                          ).hexdigest()[:16]
+
+
+def _record_sha(rec: dict) -> str:
+    return hashlib.sha256(json.dumps(rec, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _canonical(rec: dict) -> dict:
+    """A record's fields in :data:`~jaxplan.experiment.RECORD_FIELDS` order, however it was
+    built or read back (so a resumed sweep's file is byte-identical)."""
+    from jaxplan.experiment import RECORD_FIELDS
+
+    if isinstance(rec, dict) and sorted(rec) == sorted(RECORD_FIELDS):
+        return {k: rec[k] for k in RECORD_FIELDS}
+    return rec
 
 
 def write(path: Path, spec: SweepSpec, done: dict[int, dict], complete: bool,
           extra: dict | None = None) -> None:
-    """The sweep file: the spec, every finished item's record (by item index), and, when
-    complete, the summary rows and the best value."""
-    data = dict(spec=dataclasses.asdict(spec), complete=complete,
-                items={str(k): v for k, v in sorted(dict(done).items())})
+    """The sweep file (atomically): the spec and its fingerprint, every finished item's record
+    (by item index) with a checksum per item, and, when complete, the summary rows and the
+    best value."""
+    items = {str(k): _canonical(v) for k, v in sorted(dict(done).items())}
+    data = dict(spec=dataclasses.asdict(spec), fingerprint=fingerprint(spec),
+                complete=complete, items=items,
+                item_sha256={k: _record_sha(v) for k, v in items.items()})
     report.write_json(path, dict(data, **(extra or {})))
 
 
-def load_done(path: Path, spec: SweepSpec) -> dict[int, dict]:
-    """Finished items of an earlier run of the same sweep (resume); refuses another spec."""
+def journal_path(path: Path) -> Path:
+    path = Path(path)
+    return path.with_name(path.name + ".items.jsonl")
+
+
+def _item_problem(spec: SweepSpec, i: int, rec) -> str | None:
+    """Why ``rec`` is not a valid record of item ``i`` of ``spec`` (None: it is)."""
+    from jaxplan.experiment import RECORD_FIELDS
+
+    if not 0 <= i < len(spec.values) * spec.trials:
+        return f"item {i} is not an item of this sweep"
+    if not isinstance(rec, dict):
+        return f"item {i} is not a record ({type(rec).__name__})"
+    if sorted(rec) != sorted(RECORD_FIELDS):
+        return f"item {i} has the wrong fields"
+    if rec["trial"] != i % spec.trials or rec["seed"] != spec.seed:
+        return f"item {i} is trial {rec['trial']} of seed {rec['seed']}, expected trial " \
+               f"{i % spec.trials} of seed {spec.seed}"
+    for k in RECORD_FIELDS:
+        v = rec[k]
+        want = bool if k == "success" else float if k in ("time_s", "path_length") else int
+        if (want is float and (isinstance(v, bool) or not isinstance(v, (int, float)))) or (
+                want is not float and type(v) is not want):
+            return f"item {i}: {k} is not a {want.__name__}"
+    return None
+
+
+class Journal(dict):
+    """The finished items of a running sweep, each appended to ``<out>.items.jsonl`` as it
+    finishes (one JSON line with its index, value, trial, seed, the sweep's fingerprint and a
+    checksum of the record; flushed and fsynced), so a kill at any moment loses only the
+    items still running. Raw results set by the runner become trial records here."""
+
+    def __init__(self, out: Path, spec: SweepSpec, done: dict[int, dict]):
+        super().__init__(done)
+        self.spec, self.path = spec, journal_path(out)
+        self.fp = fingerprint(spec)
+        self._lock = threading.Lock()
+        self._items = spec.items()
+        # Start from what resume kept (rewritten atomically: no torn line to append after).
+        lines = [dict(sweep=dataclasses.asdict(spec), fingerprint=self.fp)]
+        lines += [self._line(i, rec) for i, rec in sorted(self.items())]
+        from jaxplan import outputs
+
+        outputs.write_text(self.path, "".join(json.dumps(x, sort_keys=True) + "\n"
+                                              for x in lines))
+        try:
+            self._f = open(self.path, "a")  # noqa: SIM115
+        except OSError as e:
+            raise ConfigError(str(self.path), "", f"cannot write: {e.strerror or e}") from None
+
+    def _line(self, i: int, rec: dict) -> dict:
+        v, t = self._items[i]
+        return dict(item=i, value=self.spec.values[v], trial=t, seed=self.spec.seed,
+                    fingerprint=self.fp, record=rec, sha256=_record_sha(rec))
+
+    def _append(self, obj: dict) -> None:
+        self._f.write(json.dumps(obj, sort_keys=True) + "\n")
+        self._f.flush()
+        os.fsync(self._f.fileno())
+
+    def __setitem__(self, i, raw) -> None:
+        from jaxplan.experiment import trial_record
+
+        i = int(i)
+        rec = raw if "trial" in raw else trial_record(self._items[i][1], self.spec.seed, raw)
+        with self._lock:
+            super().__setitem__(i, rec)
+            if not self._f.closed:
+                self._append(self._line(i, rec))
+
+    def close(self) -> None:
+        with self._lock:
+            self._f.close()
+
+    def remove(self) -> None:
+        """The sweep file is complete: the journal is no longer needed."""
+        self.close()
+        with contextlib.suppress(OSError):
+            self.path.unlink()
+
+
+def _read_file(path: Path, spec: SweepSpec, problems: list[str]) -> dict[int, dict]:
+    """Valid items of the sweep file; refuses another sweep's file."""
     try:
         data = json.loads(Path(path).read_text())
         old = data["spec"]
-        items = {int(k): v for k, v in data["items"].items()}
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise ConfigError(path, "", f"cannot resume from this file ({e})") from None
-    old["values"] = tuple(old["values"])
-    if old != dataclasses.asdict(spec):
-        diff = [k for k in old if old[k] != dataclasses.asdict(spec).get(k)]
+        raw_items = data["items"]
+        sums = data.get("item_sha256", {})
+        if not isinstance(raw_items, dict) or not isinstance(sums, dict):
+            raise TypeError("items is not a table")
+        old = dict(old, values=tuple(old["values"]))
+    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError) as e:
+        problems.append(f"{path}: unreadable ({type(e).__name__}: {str(e)[:60]}); its items "
+                        "run again")
+        return {}
+    want = dataclasses.asdict(spec)
+    if old != want:
+        diff = [k for k in want if old.get(k) != want[k]]
         raise ConfigError(path, "spec", "was written by a different sweep (differs in "
                           f"{', '.join(diff) or 'fields'}); use another --out")
-    return items
+    out, bad = {}, []
+    for k, rec in raw_items.items():
+        try:
+            i = int(k)
+        except ValueError:
+            bad.append(f"item {k!r} is not an item index")
+            continue
+        why = _item_problem(spec, i, rec)
+        if why is None and sums.get(k) != _record_sha(rec):
+            why = f"item {i} does not match its checksum"
+        if why is None:
+            out[i] = rec
+        else:
+            bad.append(why)
+    if bad:
+        problems.append(f"{path}: {len(bad)} items are corrupt (first: {bad[0]}); they run "
+                        "again")
+    return out
+
+
+def _read_journal(path: Path, spec: SweepSpec, problems: list[str]) -> dict[int, dict]:
+    """Valid items of the journal (a line cut off by a kill, or damaged, is skipped)."""
+    try:
+        lines = path.read_bytes().split(b"\n")
+    except OSError as e:
+        problems.append(f"{path}: unreadable ({e.strerror or e}); its items run again")
+        return {}
+    fp, out, bad = fingerprint(spec), {}, []
+    torn = lines[-1] != b""  # the last line has no newline: cut off by a kill
+    for n, line in enumerate(lines[:-1]):
+        try:
+            obj = json.loads(line)
+        except ValueError:
+            bad.append(f"line {n + 1} is not JSON")
+            continue
+        if n == 0 and isinstance(obj, dict) and "sweep" in obj:
+            if obj.get("fingerprint") != fp:
+                raise ConfigError(path, "fingerprint", "was written by a different sweep; "
+                                  "use another --out")
+            continue
+        if not isinstance(obj, dict) or obj.get("fingerprint") != fp:
+            bad.append(f"line {n + 1} is not an item of this sweep")
+            continue
+        i, rec = obj.get("item"), obj.get("record")
+        why = (_item_problem(spec, i, rec) if isinstance(i, int) and not isinstance(i, bool)
+               else f"line {n + 1} has no item index")
+        if why is None and obj.get("sha256") != _record_sha(rec):
+            why = f"item {i} does not match its checksum"
+        if why is None:
+            out[i] = rec
+        else:
+            bad.append(why)
+    if torn:
+        bad.append(f"line {len(lines)} was cut off")
+    if bad:
+        problems.append(f"{path}: {len(bad)} lines are incomplete or corrupt (first: {bad[0]}); "
+                        "those items run again")
+    return out
+
+
+def load_done(path: Path, spec: SweepSpec, log=None) -> dict[int, dict]:
+    """Finished items of an earlier run of the same sweep (resume): the valid items of the
+    sweep file and of its journal (``<out>.items.jsonl``). An incomplete or corrupt item is
+    dropped (it runs again) and said in one line through ``log``; another sweep's file is
+    refused."""
+    path, problems = Path(path), []
+    done = _read_file(path, spec, problems) if path.exists() else {}
+    jp = journal_path(path)
+    if jp.exists():
+        done.update(_read_journal(jp, spec, problems))
+    for p in problems:
+        (log or print)(p)
+    return done
