@@ -7,9 +7,11 @@ stderr, ``file: field: problem``, with exit code 2 and no traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
+from jaxplan import limits, outputs
 from jaxplan.errors import ConfigError
 
 DEFAULT_SCENARIO = "office-dynamic"
@@ -26,8 +28,15 @@ def _scenario_arg(p: argparse.ArgumentParser) -> None:
                         f"(default: {DEFAULT_SCENARIO})")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block): ``jaxplan: error: ...``, exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"jaxplan: error: {self.prog}: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="jaxplan", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="jaxplan", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("render", help="draw a scenario (map, start, goal, robot, obstacles)")
@@ -119,7 +128,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # --help, or a one-line argparse error (already printed)
+        return e.code if isinstance(e.code, int) else 2
     try:
         if args.command == "render":
             return _render(args)
@@ -136,6 +148,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "tune-vicinity":
             from jaxplan.tuning import command as tune_command
 
+            limits.seed("--seed", args.seed)
+            if args.out is not None:
+                outputs.check_file(args.out)
+                with outputs.lock_file(args.out):
+                    return tune_command.run(args)
             return tune_command.run(args)
     except ConfigError as e:
         print(f"jaxplan: error: {e}", file=sys.stderr)
@@ -149,9 +166,10 @@ def main(argv: list[str] | None = None) -> int:
 def _render(args) -> int:
     from jaxplan.scenario import load_scenario
 
-    if args.steps < 0:
-        raise ConfigError("--steps", "", f"must be >= 0, got {args.steps}")
+    limits.integer("--steps", args.steps, 0, limits.MAX_RENDER_STEPS)
+    _seed_trial(args)
     scenario = load_scenario(args.scenario)
+    out = outputs.check_file(args.out or Path(f"{scenario.name}.png"), "--out")
     from jaxplan import render  # import matplotlib only once the input is valid
 
     render.require_matplotlib()
@@ -159,39 +177,56 @@ def _render(args) -> int:
     from jaxplan.simulate import simulate_world
 
     frames = simulate_world(scenario, seed=args.seed, trial=args.trial, steps=args.steps)
-    out = args.out or Path(f"{scenario.name}.png")
     fig, ax = render.figure_for(scenario)
     title = f"{scenario.name}" + (f" after {args.steps} ticks "
                                   f"({args.steps * scenario.clock.dt:g} s)" if args.steps else "")
     render.draw_scene(ax, scenario, robot=frames.robot[-1], movers=frames.mover_pos[-1],
                       sensed=frames.sensed[-1],
                       traces=frames.mover_pos if args.steps else None, title=title)
-    _save(fig, out)
+    with outputs.lock_file(out):
+        _save(fig, out)
     print(f"wrote {out}")
     return 0
 
 
-def _positive(name: str, value, allow_none: bool = False) -> None:
-    if value is None and allow_none:
-        return
-    if value is None or value <= 0:
-        raise ConfigError(name, "", f"must be > 0, got {value}")
+def _seed_trial(args) -> None:
+    limits.seed("--seed", args.seed)
+    if getattr(args, "trial", None) is not None:
+        limits.integer("--trial", args.trial, 0, limits.MAX_TRIAL_INDEX)
+
+
+def _sizes(args) -> None:
+    """--trials, --batch and --workers within their documented limits (jaxplan.limits)."""
+    if getattr(args, "trials", None) is not None:
+        limits.integer("--trials", args.trials, 1, limits.MAX_TRIALS)
+    if getattr(args, "batch", None) is not None:
+        limits.integer("--batch", args.batch, 1, limits.MAX_BATCH)
+    if getattr(args, "workers", None) is not None:
+        limits.integer("--workers", args.workers, 1, limits.MAX_WORKERS)
 
 
 def _run(args) -> int:
+    from jaxplan.planners import get_planner
+    from jaxplan.scenario import load_scenario
+
+    _sizes(args)
+    limits.seed("--seed", args.seed)
+    if args.checks_per_second is not None:
+        limits.number("--checks-per-second", args.checks_per_second, 0,
+                      limits.MAX_CHECKS_PER_SECOND, strict_lo=True)
+    out = outputs.check_file(args.out) if args.out else None
+    scenario = load_scenario(args.scenario)
+    get_planner(args.planner)  # validate the name before compiling anything
+    with outputs.lock_file(out) if out else contextlib.nullcontext():
+        return _run_locked(args, scenario)
+
+
+def _run_locked(args, scenario) -> int:
     import time
 
     from jaxplan import report
     from jaxplan.experiment import Interrupted, run_trials
-    from jaxplan.planners import get_planner
-    from jaxplan.scenario import load_scenario
 
-    _positive("--trials", args.trials)
-    _positive("--batch", args.batch, allow_none=True)
-    _positive("--workers", args.workers, allow_none=True)
-    _positive("--checks-per-second", args.checks_per_second, allow_none=True)
-    scenario = load_scenario(args.scenario)
-    get_planner(args.planner)  # validate the name before compiling anything
     _enable_compilation_cache()
     t0 = time.perf_counter()
     meta = dict(scenario=scenario.name, planner=args.planner, seed=args.seed)
@@ -222,15 +257,20 @@ def _animate(args) -> int:
     from jaxplan.planners import get_planner
     from jaxplan.scenario import load_scenario
 
+    _seed_trial(args)
+    limits.integer("--fps", args.fps, 1, limits.MAX_FPS)
+    out = outputs.check_file(args.out, "--out")
     scenario = load_scenario(args.scenario)
     get_planner(args.planner)
     from jaxplan import render
 
     render.require_matplotlib()
-    _enable_compilation_cache()
-    frames = animate.record(scenario, args.planner, args.seed, args.trial)
-    n = animate.write_gif(scenario, frames, args.out, fps=args.fps,
-                          title=f"{args.planner} on {scenario.name}, trial {args.trial}")
+    with outputs.lock_file(out):
+        _enable_compilation_cache()
+        frames = animate.record(scenario, args.planner, args.seed, args.trial)
+        with outputs.atomic_path(out, keep_suffix=True) as tmp:
+            n = animate.write_gif(scenario, frames, tmp, fps=args.fps,
+                                  title=f"{args.planner} on {scenario.name}, trial {args.trial}")
     t = float(frames["time"][-1])
     ok = bool(frames["done"][-1]) and t < scenario.clock.cutoff
     print(f"trial {args.trial}: {'reached the goal' if ok else 'did not reach the goal'} "
@@ -250,11 +290,12 @@ def _enable_compilation_cache() -> None:
 
 
 def _save(fig, out: Path) -> None:
+    """Save a figure atomically (the format from the suffix, default PNG)."""
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out)
-    except OSError as e:
-        raise ConfigError(str(out), "", f"cannot write: {e.strerror or e}") from None
+        with outputs.atomic_path(out) as tmp:
+            fig.savefig(tmp, format=out.suffix[1:].lower() or "png")
+    except ValueError as e:  # an unknown image format
+        raise ConfigError(str(out), "", f"cannot write: {e}") from None
 
 
 def _shard(args) -> tuple[int, int]:
@@ -269,90 +310,118 @@ def _shard(args) -> tuple[int, int]:
         i, n = (int(x) for x in args.shard.split("/"))
     except ValueError:
         raise ConfigError("--shard", "", f"expected I/N, got {args.shard!r}") from None
+    if n > limits.MAX_SHARDS:
+        raise ConfigError("--shard", "", f"N must be <= {limits.MAX_SHARDS}, got {n}")
     if not 0 <= i < n:
         raise ConfigError("--shard", "", f"need 0 <= I < N, got {args.shard!r}")
     return i, n
 
 
 def _reproduce(args) -> int:
-    from jaxplan import experiment, reproduce
+    from jaxplan import reproduce
 
-    _positive("--trials", args.trials, allow_none=True)
+    _sizes(args)
+    out = outputs.check_folder(args.out, "--out")
+    docs = outputs.check_folder(args.docs, "--docs") if args.docs is not None else None
     exp = reproduce.load_experiment(args.experiment, args.trials)
     shard = _shard(args)
+    with reproduce.lock_folder(out, shard):
+        return _reproduce_locked(args, exp, out, docs, shard)
+
+
+def _reproduce_locked(args, exp, out: Path, docs: Path | None, shard) -> int:
+    from jaxplan import experiment, reproduce
+
     _enable_compilation_cache()
     try:
-        timing = reproduce.reproduce(exp, args.out, resume=args.resume, shard=shard)
+        timing = reproduce.reproduce(exp, out, resume=args.resume, shard=shard)
     except experiment.Interrupted:
-        print(f"jaxplan: interrupted; finished cells are in {args.out}, "
+        print(f"jaxplan: interrupted; finished cells are in {out}, "
               "continue with --resume", file=sys.stderr)
         return 130
     if shard[1] > 1:
         print(f"shard {shard[0]}/{shard[1]} done: {timing['cells_run']} cells in "
               f"{timing['wall_s']:.1f} s; once every shard is done, `jaxplan reproduce "
-              f"--resume --out {args.out}` writes the tables")
+              f"--resume --out {out}` writes the tables")
         return 0
     try:
-        written = reproduce.write_outputs(exp, args.out, args.docs)
+        written = reproduce.write_outputs(exp, out, docs)
     except FileNotFoundError as e:
         print(f"jaxplan: {e}", file=sys.stderr)
         return 3
-    reproduce.write_timing(args.out, timing)
+    reproduce.write_timing(out, timing)
     print(f"wall time {timing['wall_s']:.1f} s, of which compilation "
           f"{timing['compile_s']:.1f} s ({timing['cells_run']} cells run)")
-    print(f"wrote {len(written)} files under {args.out}"
-          + (f" and {args.docs}" if args.docs else ""))
+    print(f"wrote {len(written)} files under {out}"
+          + (f" and {docs}" if docs else ""))
     return 0
 
 
 def _sweep(args) -> int:
-    import time
-
-    from jaxplan import report, sweep
+    from jaxplan import sweep
     from jaxplan.scenario import load_scenario
     from jaxplan.sweep import report as sweep_report
 
-    _positive("--trials", args.trials)
-    _positive("--batch", args.batch, allow_none=True)
-    _positive("--workers", args.workers, allow_none=True)
+    _sizes(args)
+    limits.seed("--seed", args.seed)
+    if args.out is not None:
+        outputs.check_file(args.out)
+    if args.plot is not None:
+        outputs.check_file(args.plot, "--plot")
     scenario = load_scenario(args.scenario)
     if args.param not in sweep.param_names(args.planner):
         sweep.stacked_params(args.planner, args.param, (0.0,), 1)  # one-line error
     if args.values is None and args.param != "vicinity":
         raise ConfigError("command line", "--values", f"give the values of {args.param}")
-    values = sweep.parse_values(args.values or DEFAULT_VICINITY_GRID)
+    values = sweep.parse_values(DEFAULT_VICINITY_GRID if args.values is None else args.values)
+    sweep.check_values(args.param, values)
+    if len(values) * args.trials > limits.MAX_SWEEP_ITEMS:
+        raise ConfigError("command line", "--trials", f"{len(values)} values x {args.trials} "
+                          f"trials is {len(values) * args.trials} items; the limit is "
+                          f"{limits.MAX_SWEEP_ITEMS}")
     spec = sweep.SweepSpec(scenario.name, args.planner, args.param, values, args.trials,
                            args.seed)
-    out = args.out or Path(f"results/sweep-{scenario.name}-{args.planner}-{args.param}.json")
-    png = args.plot or out.with_suffix(".png")
-    done = sweep_report.load_done(out, spec) if args.resume and out.exists() else {}
-    if args.resume and done:
-        print(f"resuming: {len(done)} of {len(spec.items())} items already in {out}")
-    _enable_compilation_cache()
-    t0, last = time.perf_counter(), [time.perf_counter()]
-    total = len(spec.items())
-    try:
-        with report.progress_bar(total, f"{args.param} sweep, {len(values)} values") as bar:
-            def progress(n):
-                bar(n, 0.0)
-                if time.perf_counter() - last[0] > 30:  # checkpoint: lose little on a kill
-                    sweep_report.write(out, spec, done, complete=False)
-                    last[0] = time.perf_counter()
+    out = outputs.check_file(args.out or Path(f"results/sweep-{scenario.name}-{args.planner}-"
+                                              f"{args.param}.json"))
+    png = outputs.check_file(args.plot or out.with_suffix(".png"), "--plot")
+    with outputs.lock_file(out):
+        done = sweep_report.load_done(out, spec, log=print) if args.resume else {}
+        return _sweep_locked(args, spec, scenario, out, png, done)
 
+
+def _sweep_locked(args, spec, scenario, out: Path, png: Path, done: dict) -> int:
+    import time
+
+    from jaxplan import report, sweep
+    from jaxplan.sweep import report as sweep_report
+
+    total = len(spec.items())
+    if args.resume and done:
+        print(f"resuming: {len(done)} of {total} items already in {out}")
+    _enable_compilation_cache()
+    t0 = time.perf_counter()
+    journal = sweep_report.Journal(out, spec, done)  # every finished item, fsynced
+    try:
+        with report.progress_bar(total, f"{spec.param} sweep, {len(spec.values)} values"
+                                 ) as bar:
             sweep.run_sweep(spec, scenario, batch=args.batch or 1, workers=args.workers,
-                            done=done, progress=progress)
+                            done=journal, progress=lambda n: bar(n, 0.0))
     except KeyboardInterrupt:
-        sweep_report.write(out, spec, done, complete=False)
-        print(f"interrupted: {len(done)} of {total} items are in {out}; continue with "
+        journal.close()
+        sweep_report.write(out, spec, dict(journal), complete=False)
+        print(f"interrupted: {len(journal)} of {total} items are in {out}; continue with "
               "--resume", file=sys.stderr)
         raise
+    journal.close()
+    done = dict(journal)
     wall = time.perf_counter() - t0
     recs = sweep.records_by_value(spec, done)
     rows = sweep.summarize(spec, recs)
     best = sweep.best_value(spec, recs)
     sweep_report.print_table(spec, rows, best)
-    sweep_report.write(out, spec, done, complete=True,
-                       extra=dict(wall_s=wall, summary=rows, best=best))
+    # No wall time in the file: a resumed sweep's file is byte-identical to an uninterrupted one.
+    sweep_report.write(out, spec, done, complete=True, extra=dict(summary=rows, best=best))
+    journal.remove()
     print(f"wall time {wall:.1f} s; wrote {out}")
     try:
         sweep_report.plot(spec, rows, best, png)
