@@ -16,6 +16,7 @@ from jaxplan.errors import ConfigError
 
 DEFAULT_SCENARIO = "office-dynamic"
 DEFAULT_VICINITY_GRID = "2:60:15"
+SEED_HELP = "random seed, 0 <= seed < 2**32 (default 0)"
 
 
 PLANNER_HELP = ("multistage, drrt-noadv, drrt-adv, mprrt-noadv or mprrt-adv (default multistage; "
@@ -45,14 +46,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output PNG (default: <scenario>.png)")
     r.add_argument("--steps", type=int, default=0,
                    help="simulate N ticks and draw the movers' traces (default 0)")
-    r.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    r.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     r.add_argument("--trial", type=int, default=0, help="trial index within the seed")
 
     run = sub.add_parser("run", help="run N trials of a planner on a scenario, print a table")
     _scenario_arg(run)
     run.add_argument("--planner", default="multistage", help=PLANNER_HELP)
     run.add_argument("--trials", type=int, default=100, help="number of trials (default 100)")
-    run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    run.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     run.add_argument("--batch", type=int, default=None,
                      help="trials per vmapped program (default 1: one trial per program; "
                           "for many multistage trials --batch 128 --workers 2 is ~2x "
@@ -102,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="start:stop:num (evenly spaced, ends included) or a comma list "
                          f"(default for vicinity: {DEFAULT_VICINITY_GRID})")
     sw.add_argument("--trials", type=int, default=100, help="trials per value (default 100)")
-    sw.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sw.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     sw.add_argument("--batch", type=int, default=None,
                     help="slots of the vmapped program over (value, trial) pairs (default 1: "
                          "one-trial programs on threads); results do not depend on it")
@@ -110,7 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="threads when --batch is 1 (default: one per core)")
     sw.add_argument("--out", type=Path, default=None,
                     help="results JSON (default results/sweep-<scenario>-<planner>-<param>"
-                         ".json); written as items finish")
+                         ".json); every item is appended to <out>.items.jsonl (fsynced) as "
+                         "it finishes")
     sw.add_argument("--plot", type=Path, default=None,
                     help="PNG (default: --out with .png)")
     sw.add_argument("--resume", action="store_true",
@@ -169,6 +171,11 @@ def _render(args) -> int:
     limits.integer("--steps", args.steps, 0, limits.MAX_RENDER_STEPS)
     _seed_trial(args)
     scenario = load_scenario(args.scenario)
+    states = (args.steps + 1) * max(1, scenario.movers.count)
+    if args.steps and states > limits.MAX_RENDER_STATES:
+        raise ConfigError("command line", "--steps", f"{args.steps} ticks x "
+                          f"{scenario.movers.count} movers keeps {states} positions for the "
+                          f"traces; the limit is {limits.MAX_RENDER_STATES}")
     out = outputs.check_file(args.out or Path(f"{scenario.name}.png"), "--out")
     from jaxplan import render  # import matplotlib only once the input is valid
 
@@ -402,8 +409,8 @@ def _sweep_locked(args, spec, scenario, out: Path, png: Path, done: dict) -> int
     t0 = time.perf_counter()
     journal = sweep_report.Journal(out, spec, done)  # every finished item, fsynced
     try:
-        with report.progress_bar(total, f"{spec.param} sweep, {len(spec.values)} values"
-                                 ) as bar:
+        with report.progress_bar(total, f"{spec.param} sweep, {len(spec.values)} values",
+                                 unit="items", sim=False) as bar:
             sweep.run_sweep(spec, scenario, batch=args.batch or 1, workers=args.workers,
                             done=journal, progress=lambda n: bar(n, 0.0))
     except KeyboardInterrupt:

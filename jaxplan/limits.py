@@ -15,19 +15,25 @@ MAX_SEED = 2**32 - 1
 """Seeds are ``0 <= seed < 2**32``: ``jax.random.key`` keeps 32 bits of the seed (2**32 gives
 the same key as 0), and larger Python ints overflow."""
 MAX_TRIAL_INDEX = 2**32 - 1  # trial i uses fold_in(key, i) with a uint32 i
-MAX_TRIALS = 100_000  # per run, reproduce cell or sweep value (0.04 s each: ~1 h on 2 cores)
+MAX_TRIALS = 100_000
+"""Trials per run, reproduce cell or sweep value: `jaxplan run --trials 100000` ran ~47
+office-dynamic trials per second on this project's 2-core machine (~35 min for all)."""
 MAX_BATCH = 4_096  # slots of one vmapped program
 MAX_WORKERS = 256  # threads
 MAX_GRID_VALUES = 1_000  # values of a sweep grid
-MAX_SWEEP_ITEMS = 1_000_000  # values x trials of one sweep
+MAX_SWEEP_ITEMS = 200_000
+"""Values x trials of one sweep: office-dynamic items ran at ~30 per second on this project's
+2-core machine (one-trial programs on 2 threads), so the largest sweep takes ~2 hours."""
 MAX_CHECKS_PER_SECOND = 100_000.0  # 22x the paper's 4,500 (the tick's budget is an int32)
 MAX_RENDER_STEPS = 100_000  # ticks simulated by `jaxplan render --steps`
+MAX_RENDER_STATES = 10_000_000  # (steps + 1) x movers positions kept for the traces (~80 MB)
 MAX_FPS = 100
 MAX_SHARDS = 10_000
 
 MAX_MOVERS = 10_000
-"""Movers in one scenario: one office-dynamic trial with 10,000 movers runs in ~85 s per 300
-simulated seconds on this project's 2-core machine (200 ticks in ~3 s)."""
+"""Movers in one scenario: `jaxplan run --trials 1` of office-dynamic with 10,000 movers ran
+to its 300 s cutoff in 123 s on this project's 2-core machine (compilation included), with a
+progress line every ~10 s."""
 MAX_ROBOT_SPEED = 100_000.0  # world units per simulated second
 MAX_MOVER_SPEED = 10.0  # speed_min / speed_max: a fraction of the robot's speed
 MIN_PLACEMENT_FRACTION = 0.01

@@ -36,21 +36,23 @@ def plain_progress(label: str, unit: str = "trials"):
 
 
 @contextlib.contextmanager
-def progress_bar(total: int, label: str):
-    """A rich progress bar over trials; yields ``advance(done, sim_time)``.
+def progress_bar(total: int, label: str, unit: str = "trials", sim: bool = True):
+    """A rich progress bar over trials (or other ``unit``s); yields ``advance(done, sim_time)``
+    (``sim``: show the simulated time).
 
     Not on a terminal: plain lines (see :data:`PLAIN_INTERVAL_S`)."""
     console = Console(stderr=True)
     if not console.is_terminal:
-        with plain_progress(label) as line:
+        with plain_progress(label, unit) as line:
             def plain(done: int, sim_time: float) -> None:
-                line(done, total, f" · simulated {sim_time:.1f} s")
+                line(done, total, f" · simulated {sim_time:.1f} s" if sim else "")
 
             line(0, total, force=True)
             yield plain
             return
     cols = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-            TextColumn("trials · simulated {task.fields[sim]:.1f} s"), TimeElapsedColumn()]
+            TextColumn(f"{unit} · simulated {{task.fields[sim]:.1f}} s" if sim else unit),
+            TimeElapsedColumn()]
     with Progress(*cols, console=console, transient=False) as p:
         task = p.add_task(label, total=total, sim=0.0)
 

@@ -226,7 +226,7 @@ def test_the_same_shard_twice_is_refused(capsys, tmp_path, holder):
      "checks_per_second must be > 0"),
     (["sweep", "--param", "checks_per_second", "--values", "1e12"],
      "checks_per_second must be <= 100000"),
-    (["sweep", "--trials", "100000", "--values", "1:60:100"], "limit is 1000000"),
+    (["sweep", "--trials", "100000", "--values", "1:60:100"], "limit is 200000"),
     (["sweep", "--seed", str(2**32)], "--seed"),
     (["sweep", "--values", "-5,10"], "expected one argument"),  # argparse: write --values=-5
 ])
@@ -257,6 +257,12 @@ def test_numeric_flags(capsys, tmp_path, argv, fragment):
 def test_scenario_cross_field_rules(capsys, tmp_path, scenario_file, text, fragment):
     p = scenario_file(text)
     _one_line_exit_2(capsys, ["run", "--scenario", p, "--trials", "2"], str(p), fragment)
+
+
+def test_render_steps_times_movers_is_bounded(capsys, tmp_path, scenario_file):
+    p = scenario_file(set_field(OFFICE, "movers", "count", "1000"))
+    _one_line_exit_2(capsys, ["render", "--scenario", p, "--steps", "100000", "-o",
+                              tmp_path / "x.png"], "--steps", "limit is 10000000")
 
 
 def test_the_largest_mover_count_is_accepted():

@@ -169,12 +169,19 @@ def _sweep_outputs(out: Path) -> tuple[bytes, bytes]:
     return out.read_bytes(), out.with_suffix(".png").read_bytes()
 
 
-def test_sweep_killed_after_and_inside_a_journal_line_resumes_byte_identical(small, env,
-                                                                             tmp_path):
+@pytest.fixture(scope="module")
+def whole_sweep(small, env, tmp_path_factory):
+    """The uninterrupted sweep's file and plot."""
     pytest.importorskip("matplotlib")
+    out = tmp_path_factory.mktemp("whole") / "s.json"
+    _ok(_jaxplan(env, "sweep", "--scenario", small.paths["dynamic"], *SWEEP, "--out", out))
+    return _sweep_outputs(out)
+
+
+def test_sweep_killed_after_and_inside_a_journal_line_resumes_byte_identical(
+        small, env, tmp_path, whole_sweep):
     sc = small.paths["dynamic"]
-    whole, broken = tmp_path / "whole" / "s.json", tmp_path / "broken" / "s.json"
-    _ok(_jaxplan(env, "sweep", "--scenario", sc, *SWEEP, "--out", whole))
+    broken = tmp_path / "broken" / "s.json"
     journal = broken.with_name("s.json.items.jsonl")
 
     _killed(_jaxplan(env, "sweep", "--scenario", sc, *SWEEP, "--out", broken, kill="item:2"))
@@ -192,32 +199,28 @@ def test_sweep_killed_after_and_inside_a_journal_line_resumes_byte_identical(sma
     assert "resuming: 3 of 6 items" in proc.stdout
     assert "lines are incomplete or corrupt (first: line 5 was cut off); those items run " \
            "again" in proc.stdout
-    assert _sweep_outputs(broken) == _sweep_outputs(whole)
+    assert _sweep_outputs(broken) == whole_sweep
     assert not journal.exists()
 
 
-def test_sweep_killed_from_outside_resumes_byte_identical(small, env, tmp_path):
-    pytest.importorskip("matplotlib")
-    sc = small.paths["wall"]  # blocked until the cutoff: every item takes a while
-    argv = ("--values", "8,50", "--trials", "4", "--workers", "1")
-    whole, broken = tmp_path / "whole" / "s.json", tmp_path / "broken" / "s.json"
-    _ok(_jaxplan(env, "sweep", "--scenario", sc, *argv, "--out", whole))
+def test_sweep_killed_from_outside_resumes_byte_identical(small, env, tmp_path, whole_sweep):
+    sc = small.paths["dynamic"]
+    broken = tmp_path / "broken" / "s.json"
     journal = broken.with_name("s.json.items.jsonl")
-    e = dict(env)
-    p = subprocess.Popen([sys.executable, "-c", DRIVER, "sweep", "--scenario", str(sc), *argv,
-                          "--out", str(broken)], env=e, cwd=ROOT, stdout=subprocess.PIPE,
+    p = subprocess.Popen([sys.executable, "-c", DRIVER, "sweep", "--scenario", str(sc), *SWEEP,
+                          "--out", str(broken)], env=env, cwd=ROOT, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and p.poll() is None:
-        if journal.exists() and journal.read_bytes().count(b"\n") >= 3:  # header + 2 items
+        if journal.exists() and journal.read_bytes().count(b"\n") >= 2:  # header + 1 item
             p.send_signal(signal.SIGKILL)
             break
-        time.sleep(0.005)
+        time.sleep(0.002)
     p.communicate(timeout=60)
     assert p.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
     assert not broken.exists()
     done = journal.read_bytes().count(b"\n") - 1
-    assert 2 <= done < 8
-    proc = _ok(_jaxplan(env, "sweep", "--scenario", sc, *argv, "--out", broken, "--resume"))
-    assert "resuming:" in proc.stdout
-    assert _sweep_outputs(broken) == _sweep_outputs(whole)
+    assert 1 <= done < 6
+    proc = _ok(_jaxplan(env, "sweep", "--scenario", sc, *SWEEP, "--out", broken, "--resume"))
+    assert f"resuming: {done} of 6 items" in proc.stdout
+    assert _sweep_outputs(broken) == whole_sweep
