@@ -18,14 +18,18 @@ MAX_TRIAL_INDEX = 2**32 - 1  # trial i uses fold_in(key, i) with a uint32 i
 MAX_TRIALS = 100_000
 """Trials per run, reproduce cell or sweep value: `jaxplan run --trials 100000` ran ~47
 office-dynamic trials per second on this project's 2-core machine (~35 min for all)."""
-MAX_BATCH = 4_096  # slots of one vmapped program
+MAX_BATCH = 1_024
+"""Slots of one vmapped program: `jaxplan run --trials 1024 --batch 1024 --workers 1` ran in
+58 s with a 977 MB peak on this project's 2-core machine."""
 MAX_WORKERS = 256  # threads
 MAX_GRID_VALUES = 1_000  # values of a sweep grid
 MAX_SWEEP_ITEMS = 200_000
 """Values x trials of one sweep: office-dynamic items ran at ~30 per second on this project's
 2-core machine (one-trial programs on 2 threads), so the largest sweep takes ~2 hours."""
-MAX_CHECKS_PER_SECOND = 100_000.0  # 22x the paper's 4,500 (the tick's budget is an int32)
-MAX_RENDER_STEPS = 100_000  # ticks simulated by `jaxplan render --steps`
+MAX_CHECKS_PER_SECOND = 100_000.0
+"""22x the paper's 4,500 (the tick's budget is an int32): `jaxplan run --trials 2
+--checks-per-second 100000` took 16 s."""
+MAX_RENDER_STEPS = 100_000  # `jaxplan render --steps 100000` (office-dynamic): 12 s
 MAX_RENDER_STATES = 10_000_000  # (steps + 1) x movers positions kept for the traces (~80 MB)
 MAX_FPS = 100
 MAX_SHARDS = 10_000

@@ -122,7 +122,7 @@ def read_cell(path: Path, exp: Experiment, cell: Cell) -> list[dict]:
     if claims[2] != exp.trials or len(records) != exp.trials:
         raise BadCell(f"{len(records)} records, expected {exp.trials}")
     for i, r in enumerate(records):
-        if not isinstance(r, dict) or sorted(r) != sorted(experiment.RECORD_FIELDS):
+        if not isinstance(r, dict) or not set(experiment.RECORD_FIELDS) <= set(r):
             raise BadCell(f"line {i + 1} is not a trial record")
         if r["trial"] != i or r["seed"] != exp.seed:
             raise BadCell(f"line {i + 1} is trial {r['trial']} of seed {r['seed']}, expected "

@@ -116,8 +116,8 @@ def _canonical(rec: dict) -> dict:
     built or read back (so a resumed sweep's file is byte-identical)."""
     from jaxplan.experiment import RECORD_FIELDS
 
-    if isinstance(rec, dict) and sorted(rec) == sorted(RECORD_FIELDS):
-        return {k: rec[k] for k in RECORD_FIELDS}
+    if isinstance(rec, dict) and set(RECORD_FIELDS) <= set(rec):
+        return {k: rec[k] for k in (*RECORD_FIELDS, *sorted(set(rec) - set(RECORD_FIELDS)))}
     return rec
 
 
@@ -146,8 +146,8 @@ def _item_problem(spec: SweepSpec, i: int, rec) -> str | None:
         return f"item {i} is not an item of this sweep"
     if not isinstance(rec, dict):
         return f"item {i} is not a record ({type(rec).__name__})"
-    if sorted(rec) != sorted(RECORD_FIELDS):
-        return f"item {i} has the wrong fields"
+    if not set(RECORD_FIELDS) <= set(rec):
+        return f"item {i} lacks record fields"
     if rec["trial"] != i % spec.trials or rec["seed"] != spec.seed:
         return f"item {i} is trial {rec['trial']} of seed {rec['seed']}, expected trial " \
                f"{i % spec.trials} of seed {spec.seed}"
