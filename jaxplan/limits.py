@@ -45,6 +45,8 @@ MIN_PLACEMENT_FRACTION = 0.01
 robot's length away from start and goal): at least this fraction of the map must be valid for
 a mover's centre, so rejection sampling (32 rounds x 64 tries) always places every mover."""
 MAX_BITMAP_PIXELS = 4096 * 4096
+"""Pixels of one bitmap (checked from the header): `jaxplan info` of a 4096 x 4096 map whose
+image holds 300 rectangles and a wall took 2.6 s (343 MB peak)."""
 MAX_BITMAP_RUNS = 100_000
 """Runs of occupied pixels of one bitmap, in its rows and in its columns (each counted): the
 decomposition is linear in them (a 600 x 600 noise image, 90,000 runs each way, took 6 s on
