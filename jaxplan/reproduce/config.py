@@ -16,6 +16,7 @@ import json
 
 from jaxplan import configs
 from jaxplan.errors import ConfigError, Fields
+from jaxplan.limits import MAX_MOVERS, MAX_SEED, MAX_TRIALS
 from jaxplan.planners import PLANNERS
 
 ENVIRONMENTS = ("dynamic", "partial", "unknown")
@@ -149,7 +150,7 @@ def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
     file = str(path)
     top = Fields(file, "", configs.read_toml(path))
     ex = top.table_of("experiment")
-    exp_trials = ex.integer("trials", 100, min=1)
+    exp_trials = ex.integer("trials", 100, min=1, max=MAX_TRIALS)
     planners = ex.raw("planners", list(PLANNERS))
     if not isinstance(planners, list) or not planners:
         raise ex.error("planners", "expected a non-empty list of planner names")
@@ -158,7 +159,7 @@ def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
             raise ConfigError(file, f"experiment.planners[{i}]",
                               f"unknown planner {p!r} (available: {', '.join(PLANNERS)})")
     exp = dict(name=ex.string("name", path.stem), trials=trials or exp_trials,
-               seed=ex.integer("seed", 0, min=0), planners=tuple(planners))
+               seed=ex.integer("seed", 0, min=0, max=MAX_SEED), planners=tuple(planners))
     ex.done()
     tables = tuple(_table(t, file) for t in top.list_of_tables("table"))
     names = [t.name for t in tables]
@@ -206,16 +207,17 @@ def _table(t: Fields, file: str) -> Table:
     return Table(published=tuple(pub), **out)
 
 
-def _int_list(f: Fields, key: str) -> tuple[int, ...]:
+def _int_list(f: Fields, key: str, most: int) -> tuple[int, ...]:
     v = f.raw(key)
     if (not isinstance(v, list) or not v
-            or not all(isinstance(m, int) and not isinstance(m, bool) and m >= 0 for m in v)):
-        raise f.error(key, "expected a non-empty list of integers >= 0")
+            or not all(isinstance(m, int) and not isinstance(m, bool) and 0 <= m <= most
+                       for m in v)):
+        raise f.error(key, f"expected a non-empty list of integers in [0, {most}]")
     return tuple(v)
 
 
 def _sweep(s: Fields, file: str, planners: tuple[str, ...]) -> Sweep:
-    movers = _int_list(s, "movers")
+    movers = _int_list(s, "movers", MAX_MOVERS)
     name = s.string("name", "sweep")
     figures = []
     for f in s.list_of_tables("published"):
