@@ -226,7 +226,7 @@ def _sweep(s: Fields, file: str, planners: tuple[str, ...]) -> Sweep:
             raise f.error("planner", f"{planner!r} is not one of experiment.planners "
                           f"({', '.join(planners)})")
         metric = f.string("metric", choices=("time", "success"))
-        at = _int_list(f, "movers")
+        at = _int_list(f, "movers", MAX_MOVERS)
         for m in at:
             if m not in movers:
                 raise f.error("movers", f"{m} is not a point of the sweep (sweep.movers)")
