@@ -175,3 +175,26 @@ def test_connect_extends_toward_the_forest_root_until_it_stops_advancing():
     assert int(c2.checks) == int(t2.count) - 1 + 1  # one per extend, the trapped one too
     t3, st3, _, c3 = connect(tree1, st, i, c, jnp.bool_(False))  # not this tree's subtree
     assert int(t3.count) == int(tree1.count) and int(c3.checks) == int(c.checks)
+
+
+@pytest.mark.parametrize("mode", ["near", "all", "path", "tree"])
+def test_validation_charges_follow_the_mode(mode):
+    cfg = replan.ReplanConfig(rrt=rrt.RRTConfig(capacity=8, path_capacity=4), validation=mode)
+    planner = replan.make_replan(cfg, get_planner("drrt-adv").default_params())
+    view = validity.make_view(jnp.zeros((1, 4)), jnp.zeros(1, bool), jnp.asarray([10.0, 10.0]))
+    state = planner.init(planner.default_params(), jax.random.key(0), jnp.asarray([1.0, 1.0]),
+                         jnp.asarray([9.0, 9.0]), view)
+    # Robot tree: 0 <- 1 <- 2 <- 3 and 0 <- 4 (5 nodes); goal tree: its root and one child.
+    start = rrt.Tree(state.start.nodes, jnp.asarray([-1, 0, 1, 2, 0, -1, -1, -1], jnp.int32),
+                     jnp.int32(5))
+    gtree = rrt.Tree(state.goal_tree.nodes, jnp.asarray([-1, 0, -1, -1, -1, -1, -1, -1],
+                                                        jnp.int32), jnp.int32(2))
+    state = state._replace(start=start, goal_tree=gtree, route=jnp.asarray([0, 1, 2, 2]),
+                           route_len=jnp.int32(3), has_plan=jnp.bool_(True))
+    near_s = jnp.asarray([False, False, False, True, True, False, False, False])
+    near_g = jnp.zeros(8, bool).at[1].set(True)
+    for changed, want in ((True, {"near": 3, "all": 5, "path": 5, "tree": 7}),
+                          (False, {"near": 3, "all": 0, "path": 5, "tree": 7})):
+        got = replan._validation_checks(cfg, state, jnp.asarray([changed]), near_s, near_g)
+        # "path": the route's edges 1, 2 plus the near edges 3, 4 of the robot tree, 1 of goal.
+        assert int(got) == want[mode], (changed, int(got))

@@ -11,8 +11,9 @@ from its root to that goal node. Every tick (one ``step``):
    hidden obstacle was sensed) now cuts are found (:func:`treeops.near_changed`, a broad phase
    that skips edges whose answer cannot change); cut edges split the trees into components.
    What is charged is what the original algorithm validates (``ReplanConfig.validation``,
-   :mod:`jaxplan.cost`): DRRT its solution path every tick plus the edges near changed
-   obstacles, MP-RRT every node and edge of both trees and the forest every tick.
+   :mod:`jaxplan.cost`): DRRT every edge of its trees whenever the known obstacles changed
+   (Ferguson et al.'s InvalidateNodes), MP-RRT every node and edge of both trees and the
+   forest every tick (Zucker et al.'s PruneAndPrepend).
 2. **Prune.** DRRT trims every component cut off from a root (Ferguson et al.'s TrimRRT) and
    caches the trimmed nodes as waypoints; MP-RRT keeps the ones with at least
    ``forest_min_nodes`` nodes as its forest (Zucker et al.'s PruneAndPrepend, at most
