@@ -67,6 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "second (default 4500; jaxplan.cost)")
     run.add_argument("--nn-weight", type=float, default=None,
                      help="time units per node a nearest-neighbour lookup scans (default 0)")
+    run.add_argument("--calibration", default=None, metavar="EXPERIMENT",
+                     help="apply an experiment's [calibration] (robot speed, budget, lookup "
+                          "price), e.g. 'paper' for the reproduction's; explicit "
+                          "--checks-per-second / --nn-weight win")
     run.add_argument("--out", type=Path, default=None, help="write summary and trials as JSON")
 
     an = sub.add_parser("animate", help="draw one trial as an animated GIF")
@@ -229,9 +233,32 @@ def _run(args) -> int:
         limits.number("--nn-weight", args.nn_weight, 0, limits.MAX_NN_WEIGHT)
     out = outputs.check_file(args.out) if args.out else None
     scenario = load_scenario(args.scenario)
+    if args.calibration is not None:
+        scenario = _calibrated(args, scenario)
     get_planner(args.planner)  # validate the name before compiling anything
     with outputs.lock_file(out) if out else contextlib.nullcontext():
         return _run_locked(args, scenario)
+
+
+def _calibrated(args, scenario):
+    """``--calibration``: the experiment's fitted robot speed on the scenario, its budget and
+    lookup price into ``args`` where the command line left them unset."""
+    import dataclasses
+
+    from jaxplan.reproduce.config import load_experiment
+
+    cal = load_experiment(args.calibration).calibration
+    if cal is None:
+        raise ConfigError(args.calibration, "calibration", "the experiment has no "
+                          "[calibration] table")
+    speed = cal.value("robot_speed")
+    if speed is not None:
+        scenario = dataclasses.replace(scenario, robot=dataclasses.replace(scenario.robot,
+                                                                           speed=speed))
+    for name in ("checks_per_second", "nn_weight"):
+        if getattr(args, name) is None:
+            setattr(args, name, cal.value(name))
+    return scenario
 
 
 def _run_locked(args, scenario) -> int:

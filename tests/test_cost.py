@@ -198,3 +198,25 @@ def test_validation_charges_follow_the_mode(mode):
         got = replan._validation_checks(cfg, state, jnp.asarray([changed]), near_s, near_g)
         # "path": the route's edges 1, 2 plus the near edges 3, 4 of the robot tree, 1 of goal.
         assert int(got) == want[mode], (changed, int(got))
+
+
+def test_run_calibration_applies_the_experiments_fit_unless_overridden(tmp_path):
+    import argparse
+
+    from jaxplan import cli
+    from jaxplan.errors import ConfigError
+    from jaxplan.reproduce.config import load_experiment
+
+    cal = load_experiment("paper").calibration
+    sc = load_scenario("office-dynamic")
+    args = argparse.Namespace(calibration="paper", checks_per_second=None, nn_weight=0.5)
+    out = cli._calibrated(args, sc)
+    assert out.robot.speed == cal.value("robot_speed") != sc.robot.speed
+    assert args.checks_per_second == cal.value("checks_per_second")
+    assert args.nn_weight == 0.5  # the command line wins
+    bare = tmp_path / "bare.toml"
+    with open(load_experiment("paper").file) as f:
+        bare.write_text(f.read().split("\n# Written by scripts/calibrate.py")[0])
+    with pytest.raises(ConfigError, match="no \\[calibration\\] table"):
+        cli._calibrated(argparse.Namespace(calibration=str(bare), checks_per_second=None,
+                                           nn_weight=None), sc)
