@@ -57,8 +57,11 @@ def integer(flag: str, value, lo: int, hi: int, file: str = "command line") -> i
     """``value`` as an int in ``[lo, hi]``, or a one-line error naming ``flag``."""
     if isinstance(value, bool) or not isinstance(value, int):
         raise ConfigError(file, flag, f"expected an integer, got {value!r}")
-    if not lo <= value <= hi:
-        raise ConfigError(file, flag, f"must be in [{lo}, {hi}], got {value}")
+    if value < lo:
+        raise ConfigError(file, flag, (f"must be > {lo - 1}" if lo == 1 else f"must be >= {lo}")
+                          + f", got {value}")
+    if value > hi:
+        raise ConfigError(file, flag, f"must be <= {hi}, got {value}")
     return value
 
 

@@ -183,14 +183,14 @@ def test_the_same_shard_twice_is_refused(capsys, tmp_path, holder):
 
 @pytest.mark.parametrize(("argv", "fragment"), [
     (["run", "--seed", "9223372036854775808"], "--seed"),
-    (["run", "--seed", "-1"], "--seed"),
-    (["run", "--seed", str(2**32)], "--seed: must be in [0, 4294967295]"),
+    (["run", "--seed", "-1"], "--seed: must be >= 0, got -1"),
+    (["run", "--seed", str(2**32)], "--seed: must be <= 4294967295, got 4294967296"),
     (["run", "--checks-per-second", "nan"], "--checks-per-second: must be finite"),
     (["run", "--checks-per-second", "inf"], "--checks-per-second: must be finite"),
     (["run", "--checks-per-second", "-5"], "--checks-per-second: must be > 0"),
     (["run", "--checks-per-second", "1e9"], "--checks-per-second: must be <= 100000"),
-    (["run", "--trials", "10000000"], "--trials: must be in [1, 100000]"),
-    (["run", "--trials", "0"], "--trials"),
+    (["run", "--trials", "10000000"], "--trials: must be <= 100000, got 10000000"),
+    (["run", "--trials", "0"], "--trials: must be > 0, got 0"),
     (["run", "--trials", "abc"], "invalid int value"),
     (["run", "--batch", "0"], "--batch"),
     (["run", "--batch", "1000000"], "--batch"),
