@@ -192,8 +192,12 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
     summaries = analysis.sweep_summaries(exp, sweep) if exp.sweep else {}
     figs = _plots(exp, summaries, md_tables, fdir)
     verdicts = analysis.claims(exp, tables)
+    cal = exp.calibration
+    cost_md = analysis.cost_markdown(analysis.cost_rows(exp, tables),
+                                     cal.value("checks_per_second") if cal else None)
     cells_csv = analysis.cells_csv(analysis.cell_rows([(t, rows) for t, _, rows in md_tables]))
-    write_text(out / "reproduction.md", _report(exp, md_tables, summaries, verdicts, "plots"))
+    write_text(out / "reproduction.md",
+               _report(exp, md_tables, summaries, verdicts, "plots", cost_md))
     write_text(out / CELLS_CSV, cells_csv)
     written += [out / "reproduction.md", out / CELLS_CSV]
     if docs is not None:
@@ -203,7 +207,8 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
         for name in figs:
             write_bytes(fig_dir / name, (fdir / name).read_bytes())
         write_text(docs / "reproduction.md",
-                   _report(exp, md_tables, summaries, verdicts, "figures/reproduction"))
+                   _report(exp, md_tables, summaries, verdicts, "figures/reproduction",
+                           cost_md))
         write_text(docs / CELLS_CSV, cells_csv)
         written += [docs / "reproduction.md", docs / CELLS_CSV]
     return written
@@ -239,23 +244,34 @@ def _sweep_md(exp, summaries) -> str:
 
 
 DIFFERENCES = """\
-Why our figures differ from the published ones (see docs/scenarios.md and docs/planners.md):
+Why our figures differ from the published ones (docs/planners.md, docs/scenarios.md):
 
-- **The time model.** The paper ran in real time on a 2009 PC. We simulate: each 0.05 s tick
-  the planner gets 225 collision checks (4,500 per simulated second, the rate implied by the
-  paper's DRRT-noadv row), then the robot moves 150 units/s along its plan. Times therefore
-  measure how far the plan makes the robot travel and how long it waits for a plan, not the
-  CPU speed.
+- **The time model** (`jaxplan.cost`). The paper ran in real time on a 2009 PC; we simulate.
+  Every planner gets the same budget of time units per simulated second and pays for every
+  check, every nearest-neighbour scan (`nn_weight` per node) and the validation its original
+  does; an overrun keeps it busy. The robot's speed, the budget and `nn_weight` were fit on
+  the dynamic office table alone (Calibration, above); everything else is validation.
+- **The baselines as published.** DRRT validates every edge whenever the world changed
+  (Ferguson et al.'s InvalidateNodes), MP-RRT every node and edge of its trees and forest every
+  tick (PruneAndPrepend) and CONNECTs toward forest roots; both smooth a new solution greedily
+  inside the tree (docs/planners.md gives the published evidence for each choice).
+- **What one honest model cannot fit at once.** In the published dynamic office table every
+  baseline spends about 4,400-4,500 checks per second (C.C. / time) and takes 20-27 s. In ours
+  DRRT, which only regrows while its solution is broken and trims what movers cut, spends about
+  half the budget and repairs within a tick or two, so it is 2-7x faster than published on the
+  dynamic maps; MP-RRT spends nearly all of it validating its trees and forest (the *Where the
+  compute went* table) and waits for plans, so its checks are 2.5-5x the published ones. A
+  smaller budget slows DRRT toward the paper but starves MP-RRT further (the calibration's grid
+  in `configs/experiments/paper.toml`), so the fit settles between them.
 - **The unit of a collision check.** Ours is one segment against the whole known obstacle set.
-  The paper's RRT variants report about 20 checks per nearest-neighbour lookup where one EXTEND
-  makes one check and one lookup in ours, so their unit was finer (per obstacle or per
-  discretisation step). Absolute counts are not comparable; ratios between planners are.
+  The paper's multi-stage planner reports 20 checks per nearest-neighbour lookup on the
+  dynamic office map, ours about 4: their unit was finer (per obstacle or per discretisation
+  step). Absolute counts are not comparable; ratios between planners are.
 - **Maps measured off renders** (IoU 1.000 for office, 0.996 for 800), with the 800 map in 400
   boxes where the paper's framework used 1,588.
-- **Parameters the paper does not state:** the robot's speed, the movers' motion model, the
-  sensing radius, the time step, the vicinity (50 units), the DRRT waypoint vicinity (20 units),
-  and how the baselines' invalidation is charged (edges near a changed obstacle are re-checked,
-  one check each; `recheck="all"` re-checks every edge).
+- **Parameters the paper does not state:** the movers' motion model, the sensing radius, the
+  time step, the vicinity (50 units), the DRRT waypoint vicinity (20 units); the robot plans as
+  the paper's point, and contacts are measured with its 10-unit square.
 """
 
 
@@ -263,7 +279,7 @@ def _verdict(ok: bool) -> str:
     return "holds" if ok else "does not hold"
 
 
-def _report(exp, md_tables, summaries, claims, figdir) -> str:
+def _report(exp, md_tables, summaries, claims, figdir, cost_md="") -> str:
     out = [f"# Reproduction: {exp.name}\n\n",
            "Made by `jaxplan reproduce` from the cell files alone (trial records under "
            "`cells/`); rerun it to check. ", f"{exp.trials} trials per cell, seed {exp.seed}. "
@@ -301,6 +317,12 @@ def _report(exp, md_tables, summaries, claims, figdir) -> str:
         out += [f"### {c['claim']}: unpaired **{_verdict(c['holds'])}**, paired "
                 f"**{_verdict(c['holds_paired'])}**\n\n",
                 f"Criterion: {c['criterion']}.\n\n"] + [f"- {e}\n" for e in c["evidence"]] + ["\n"]
+    if cost_md:
+        out += ["## Where the compute went\n\n", "Per cell, from the records' cost breakdown "
+                "(`jaxplan.cost`): time units spent per simulated second of the trial, the share "
+                "of collision checks spent validating what the planner had, seconds the planner "
+                "was busy paying for an overrun, seconds the robot waited, and the path length "
+                "driven (means over all trials).\n\n", cost_md, "\n"]
     out += ["## Where we differ, and why\n\n", DIFFERENCES]
     return "".join(out)
 

@@ -35,6 +35,7 @@ import numpy as np
 from scipy import stats as st
 
 from jaxplan.reproduce.config import Experiment, Table
+from jaxplan.scenario import load_scenario
 from jaxplan.stats import summarize
 
 ALPHA = 0.01
@@ -573,3 +574,42 @@ def table_plot(table: Table, rows: list[dict], folder) -> str:
     fig.savefig(folder / name, metadata={"Software": None})
     plt.close(fig)
     return name
+
+
+COST_FIELDS = ("cost_units", "validation_checks", "collision_checks", "busy_ticks",
+               "waited_ticks", "path_length", "time_s")
+
+
+def cost_rows(exp: Experiment, tables: dict[str, dict[str, list[dict]]]) -> list[dict]:
+    """Where each cell's compute went (the records' cost breakdown, :mod:`jaxplan.cost`):
+    time units spent per simulated second, the share of checks spent validating, ticks busy,
+    seconds waited, path length. Cells whose records predate the breakdown are left out."""
+    dt = {t.name: load_scenario(t.scenario).clock.dt for t in exp.tables}
+    rows = []
+    for t in exp.tables:
+        for planner, recs in tables[t.name].items():
+            if not recs or any(f not in r for r in recs for f in COST_FIELDS):
+                continue
+            col = {f: np.array([r[f] for r in recs], float) for f in COST_FIELDS}
+            checks = col["collision_checks"].sum()
+            rows.append(dict(
+                table=t.name, planner=planner,
+                units_per_s=float(np.mean(col["cost_units"] / col["time_s"])),
+                validation=float(col["validation_checks"].sum() / checks) if checks else 0.0,
+                busy_s=float(np.mean(col["busy_ticks"]) * dt[t.name]),
+                waited_s=float(np.mean(col["waited_ticks"]) * dt[t.name]),
+                path=float(np.mean(col["path_length"]))))
+    return rows
+
+
+def cost_markdown(rows: list[dict], budget: float | None) -> str:
+    if not rows:
+        return ""
+    head = f"Budget: {budget:,.0f} time units per simulated second.\n" if budget else ""
+    lines = [head, "| Table | Algorithm | units spent / s | checks validating | busy s | "
+             "waited s | path length |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['table']} | {LABELS.get(r['planner'], r['planner'])} | "
+                     f"{r['units_per_s']:,.0f} | {100 * r['validation']:.0f} % | "
+                     f"{r['busy_s']:.2f} | {r['waited_s']:.2f} | {r['path']:,.0f} |")
+    return "\n".join(lines) + "\n"
