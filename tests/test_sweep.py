@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from jaxplan import cli, experiment, sweep
+from jaxplan import cli, experiment, stats, sweep
 from jaxplan.errors import ConfigError
 from jaxplan.sweep import report as sweep_report
 
@@ -94,6 +94,20 @@ def test_best_value_and_its_interval_on_synthetic_records():
     clear = [[{"time_s": mean[v] + n} for n in noise] for v in spec.values]
     b = sweep.best_value(spec, clear)
     assert (b["value"], b["lo"], b["hi"]) == (2.0, 2.0, 2.0)
+
+
+def test_sweep_count_intervals_stay_in_range():
+    """Skewed counts (mostly 0, a few large) get intervals inside [min, max], never below 0,
+    where a t interval of the same values goes negative."""
+    spec = sweep.SweepSpec("s", "p", "vicinity", (1.0,), 12)
+    counts = [0] * 10 + [5000, 9000]
+    recs = [[{"success": True, "time_s": 5.0 + i, "collision_checks": c, "nn_lookups": c,
+              "contacts": c, "restarts": 0} for i, c in enumerate(counts)]]
+    row = sweep.summarize(spec, recs)[0]
+    assert stats.mean_ci(counts)["lo"] < 0
+    for k in ("collision_checks", "nn_lookups", "contacts"):
+        assert 0 <= row[k]["lo"] <= row[k]["mean"] <= row[k]["hi"] <= max(counts), row[k]
+    assert row["time_s"]["lo"] < row["time_s"]["mean"] < row["time_s"]["hi"]
 
 
 def test_cli_sweep_table_file_plot_resume_and_refusal(small, runner, threaded, tmp_path,

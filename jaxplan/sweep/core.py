@@ -32,7 +32,7 @@ from jaxplan.errors import ConfigError
 from jaxplan.limits import MAX_CHECKS_PER_SECOND, MAX_GRID_VALUES, MAX_NN_WEIGHT
 from jaxplan.planners import get_planner
 from jaxplan.scenario import Scenario
-from jaxplan.stats import mean_ci, wilson
+from jaxplan.stats import count_ci, mean_ci, wilson
 
 """Sweepable parameters that are not traced (one compiled program per value)."""
 
@@ -250,14 +250,16 @@ def records_by_value(spec: SweepSpec, done: dict[int, dict]) -> list[list[dict]]
 
 
 def summarize(spec: SweepSpec, recs: list[list[dict]]) -> list[dict]:
-    """One row per value: success (Wilson), objective, checks, NN, contacts (t intervals)."""
+    """One row per value: success (Wilson), the objective (t interval), checks, NN, contacts,
+    restarts (bootstrap intervals of the mean, never below 0: :func:`jaxplan.stats.count_ci`)."""
     rows = []
     for value, rs in zip(spec.values, recs, strict=True):
         ok = sum(r["success"] for r in rs)
         lo, hi = wilson(ok, len(rs))
         row = dict(value=value, trials=len(rs), success=dict(mean=ok / len(rs), lo=lo, hi=hi))
-        for k in (OBJECTIVE, "collision_checks", "nn_lookups", "contacts", "restarts"):
-            row[k] = mean_ci([r[k] for r in rs])
+        row[OBJECTIVE] = mean_ci([r[OBJECTIVE] for r in rs])
+        for k in ("collision_checks", "nn_lookups", "contacts", "restarts"):
+            row[k] = count_ci([r[k] for r in rs])
         rows.append(row)
     return rows
 
