@@ -16,7 +16,7 @@ from jaxplan import cli
 from jaxplan.errors import ConfigError
 from jaxplan.reproduce import analysis, write_outputs
 from jaxplan.reproduce import config as rconfig
-from jaxplan.reproduce.cells import cell_path, write_jsonl
+from jaxplan.reproduce.cells import cell_path, write_cell
 from jaxplan.reproduce.config import Experiment, Published, Table, load_experiment
 from jaxplan.stats import count_ci, mean_ci, summarize
 from tests.conftest import ROOT
@@ -32,7 +32,8 @@ def _recs(times, checks=None, nn=None, success=None, trials=None):
     trials = range(n) if trials is None else trials
     return [dict(trial=int(i), seed=0, success=bool(s), time_s=float(t),
                  collision_checks=float(c), nn_lookups=float(k), contacts=0, path_length=1.0,
-                 restarts=0, waited_ticks=0, motion_checks=0)
+                 restarts=0, waited_ticks=0, motion_checks=0, nn_scanned=10 * int(k),
+                 validation_checks=int(c) // 2, cost_units=float(c), busy_ticks=0)
             for i, t, c, k, s in zip(trials, times, checks, nn, success, strict=True)]
 
 
@@ -415,10 +416,10 @@ def test_outputs_carry_the_cells_csv_ratios_calibration_and_paired_verdicts(cali
     out, docs = tmp_path / "out", tmp_path / "docs"
     for c in exp.cells():
         base = 7.0 if c.planner == "multistage" else 20.0
-        write_jsonl(cell_path(out, c), _recs(base + rng.gamma(2, 1, 6),
-                                             checks=rng.poisson(5, 6) * 100,
-                                             nn=rng.poisson(2, 6) * 10,
-                                             success=rng.random(6) < 0.9))
+        write_cell(cell_path(out, c), exp, c, _recs(base + rng.gamma(2, 1, 6),
+                                                    checks=rng.poisson(5, 6) * 100,
+                                                    nn=rng.poisson(2, 6) * 10,
+                                                    success=rng.random(6) < 0.9))
     written = write_outputs(exp, out, docs)
     assert out / "reproduction-cells.csv" in written and docs / "reproduction-cells.csv" in written
     text = (docs / "reproduction-cells.csv").read_text()
@@ -431,6 +432,11 @@ def test_outputs_carry_the_cells_csv_ratios_calibration_and_paired_verdicts(cali
                  "about 66 %", "unpaired **", "paired **", "Wilcoxon p = "):
         assert part in md, part
     assert md.index("## Calibration") < md.index("## Tables")
+    # The cost breakdown: one row per table x planner; 50 % of the checks validate (_recs).
+    assert "## Where the compute went" in md and "Budget: 9,000 time units" in md
+    section = md[md.index("## Where the compute went"):md.index("## Where we differ")]
+    cost = [line for line in section.splitlines() if line.startswith("| dynamic-office | ")]
+    assert len(cost) == 5 and all("| 50 % |" in line for line in cost), cost
     assert all(float(r["ours_lo"]) >= 0 for r in csv.DictReader(io.StringIO(text))
                if r["metric"] in ("checks", "nn") and r["ours_lo"])
     before = {p: p.read_bytes() for p in written}
