@@ -292,3 +292,30 @@ def test_cli_animate_writes_a_gif(small, shared_runner, tmp_path, capsys):
             frames.append(np.asarray(img.convert("RGB")))
     assert not np.array_equal(frames[0], frames[-1])  # the robot moved
     assert f"({img.n_frames} frames)" in stdout
+
+
+def test_the_cost_model_is_traced_a_new_budget_compiles_nothing(small, runner):
+    """checks_per_second and nn_weight are traced params: changing them reuses the compiled
+    programs, and they do change what a trial does."""
+    sc = small.scenario("dynamic")
+
+    def go(**cost):
+        return experiment.run_trials(sc, "multistage", 2, seed=3, batch=1, workers=1,
+                                     capacity=small.capacity, runner=runner, **cost)
+
+    base = go()
+    compiles = []
+
+    def listen(event, duration, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        starved = go(checks_per_second=300.0, nn_weight=0.5)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert compiles == []
+    assert [r["time_s"] for r in starved] != [r["time_s"] for r in base]
+    assert all(s["cost_units"] > s["collision_checks"] for s in starved)  # scans are priced
+    assert all(b["cost_units"] == b["collision_checks"] for b in base)  # free by default
