@@ -413,7 +413,9 @@ class Recorder:
             collision_checks=int(s.counters.checks), nn_lookups=int(s.counters.nn),
             contacts=int(m.contacts), path_length=float(m.path_length),
             restarts=int(s.restarts), waited_ticks=int(m.waited),
-            motion_checks=int(m.motion_checks))
+            motion_checks=int(m.motion_checks), nn_scanned=int(s.counters.scanned),
+            validation_checks=int(s.validation), cost_units=round(float(m.spent), 3),
+            busy_ticks=int(m.busy))
         rec["finished"] = bool(final.done)
         rec["initial"] = dict(checks=int(initial[0].checks), nn=int(initial[0].nn),
                               restarts=int(initial[1]))

@@ -169,7 +169,9 @@ def test_shards_partition_the_cells():
 
 def _records(times, checks, nn, success=True):
     return [dict(trial=i, seed=0, success=success, time_s=t, collision_checks=c, nn_lookups=n,
-                 contacts=0, path_length=1.0, restarts=0, waited_ticks=0, motion_checks=0)
+                 contacts=0, path_length=1.0, restarts=0, waited_ticks=0, motion_checks=0,
+                 nn_scanned=10 * n, validation_checks=c // 2, cost_units=float(c),
+                 busy_ticks=0)
             for i, (t, c, n) in enumerate(zip(times, checks, nn, strict=True))]
 
 

@@ -145,7 +145,8 @@ def test_cli_sweep_table_file_plot_resume_and_refusal(small, runner, threaded, t
 def _fake(spec):
     return {i: experiment.trial_record(t, spec.seed, dict(
         success=True, time_s=1.0 + i, collision_checks=1, nn_lookups=1, contacts=0,
-        path_length=1.0, restarts=0, waited_ticks=0, motion_checks=0))
+        path_length=1.0, restarts=0, waited_ticks=0, motion_checks=0, nn_scanned=3,
+        validation_checks=0, cost_units=1.0, busy_ticks=0))
         for i, (_, t) in enumerate(spec.items())}
 
 

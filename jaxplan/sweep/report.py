@@ -138,6 +138,9 @@ def journal_path(path: Path) -> Path:
     return path.with_name(path.name + ".items.jsonl")
 
 
+FLOAT_FIELDS = ("time_s", "path_length", "cost_units")  # the record's non-integer numbers
+
+
 def _item_problem(spec: SweepSpec, i: int, rec) -> str | None:
     """Why ``rec`` is not a valid record of item ``i`` of ``spec`` (None: it is)."""
     from jaxplan.experiment import RECORD_FIELDS
@@ -153,7 +156,7 @@ def _item_problem(spec: SweepSpec, i: int, rec) -> str | None:
                f"{i % spec.trials} of seed {spec.seed}"
     for k in RECORD_FIELDS:
         v = rec[k]
-        want = bool if k == "success" else float if k in ("time_s", "path_length") else int
+        want = bool if k == "success" else float if k in FLOAT_FIELDS else int
         if (want is float and (isinstance(v, bool) or not isinstance(v, (int, float)))) or (
                 want is not float and type(v) is not want):
             return f"item {i}: {k} is not a {want.__name__}"
