@@ -58,12 +58,8 @@ def check_file(path: str | os.PathLike, flag: str = "--out") -> Path:
     path = Path(path)
     if str(path) == "" or path.name in ("", ".", ".."):
         raise ConfigError(f"{flag} {str(path)!r}", "", "expected a file path")
-    if os.path.lexists(path):
-        try:
-            st = os.stat(path)
-        except OSError as e:
-            raise ConfigError(str(path), "", f"cannot use as {flag}: {e.strerror or e}"
-                              ) from None
+    st = _stat(path, flag)
+    if st is not None:
         if stat.S_ISDIR(st.st_mode):
             raise ConfigError(str(path), "", f"is a folder; {flag} needs a file path")
         if not stat.S_ISREG(st.st_mode):
@@ -73,17 +69,24 @@ def check_file(path: str | os.PathLike, flag: str = "--out") -> Path:
     return path
 
 
+def _stat(path: Path, flag: str) -> os.stat_result | None:
+    """``os.stat`` of an existing path (None when there is nothing there), or a one-line
+    error when it cannot be read (a dangling link, no permission)."""
+    if not os.path.lexists(path):
+        return None
+    try:
+        return os.stat(path)
+    except OSError as e:
+        raise ConfigError(str(path), "", f"cannot use as {flag}: {e.strerror or e}") from None
+
+
 def check_folder(path: str | os.PathLike, flag: str = "--out") -> Path:
     """``path`` as a writable output folder (existing or to be created)."""
     path = Path(path)
     if str(path) == "":
         raise ConfigError(f"{flag} ''", "", "expected a folder path")
-    if os.path.lexists(path):
-        try:
-            st = os.stat(path)
-        except OSError as e:
-            raise ConfigError(str(path), "", f"cannot use as {flag}: {e.strerror or e}"
-                              ) from None
+    st = _stat(path, flag)
+    if st is not None:
         if not stat.S_ISDIR(st.st_mode):
             raise ConfigError(str(path), "", f"is not a folder; {flag} needs a folder "
                               "(it holds one file per cell)")

@@ -141,6 +141,17 @@ def journal_path(path: Path) -> Path:
 FLOAT_FIELDS = ("time_s", "path_length", "cost_units")  # the record's non-integer numbers
 
 
+def _keep(out: dict, bad: list, i, rec, why: str | None, sha) -> None:
+    """Item ``i``'s record into ``out`` if it is valid (``why`` None) and matches its
+    checksum ``sha``; else the reason into ``bad``."""
+    if why is None and sha != _record_sha(rec):
+        why = f"item {i} does not match its checksum"
+    if why is None:
+        out[i] = rec
+    else:
+        bad.append(why)
+
+
 def _item_problem(spec: SweepSpec, i: int, rec) -> str | None:
     """Why ``rec`` is not a valid record of item ``i`` of ``spec`` (None: it is)."""
     from jaxplan.experiment import RECORD_FIELDS
@@ -244,13 +255,7 @@ def _read_file(path: Path, spec: SweepSpec, problems: list[str]) -> dict[int, di
         except ValueError:
             bad.append(f"item {k!r} is not an item index")
             continue
-        why = _item_problem(spec, i, rec)
-        if why is None and sums.get(k) != _record_sha(rec):
-            why = f"item {i} does not match its checksum"
-        if why is None:
-            out[i] = rec
-        else:
-            bad.append(why)
+        _keep(out, bad, i, rec, _item_problem(spec, i, rec), sums.get(k))
     if bad:
         problems.append(f"{path}: {len(bad)} items are corrupt (first: {bad[0]}); they run "
                         "again")
@@ -283,12 +288,7 @@ def _read_journal(path: Path, spec: SweepSpec, problems: list[str]) -> dict[int,
         i, rec = obj.get("item"), obj.get("record")
         why = (_item_problem(spec, i, rec) if isinstance(i, int) and not isinstance(i, bool)
                else f"line {n + 1} has no item index")
-        if why is None and obj.get("sha256") != _record_sha(rec):
-            why = f"item {i} does not match its checksum"
-        if why is None:
-            out[i] = rec
-        else:
-            bad.append(why)
+        _keep(out, bad, i, rec, why, obj.get("sha256"))
     if torn:
         bad.append(f"line {len(lines)} was cut off")
     if bad:
