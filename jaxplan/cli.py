@@ -243,7 +243,6 @@ def _run(args) -> int:
 def _calibrated(args, scenario):
     """``--calibration``: the experiment's fitted robot speed on the scenario, its budget and
     lookup price into ``args`` where the command line left them unset."""
-    import dataclasses
 
     from jaxplan.reproduce.config import load_experiment
 
@@ -251,14 +250,10 @@ def _calibrated(args, scenario):
     if cal is None:
         raise ConfigError(args.calibration, "calibration", "the experiment has no "
                           "[calibration] table")
-    speed = cal.value("robot_speed")
-    if speed is not None:
-        scenario = dataclasses.replace(scenario, robot=dataclasses.replace(scenario.robot,
-                                                                           speed=speed))
-    for name in ("checks_per_second", "nn_weight"):
+    for name, value in cal.cost().items():
         if getattr(args, name) is None:
-            setattr(args, name, cal.value(name))
-    return scenario
+            setattr(args, name, value)
+    return cal.scenario(scenario)
 
 
 def _run_locked(args, scenario) -> int:

@@ -10,8 +10,9 @@ from it by the same rule:
 * a **nearest-neighbour lookup** is a linear scan (the paper's framework had no spatial
   index) and costs ``nn_weight`` units per node it scans;
 * the **validation** each original algorithm does is charged as segment checks: the
-  multi-stage planner re-checks its path every tick, DRRT its solution path and the edges near
-  changed obstacles, MP-RRT every node and edge of its trees and forest (PruneAndPrepend).
+  multi-stage planner re-checks its path every tick, DRRT every edge of its trees whenever the
+  known obstacles changed (InvalidateNodes), MP-RRT every node and edge of its trees and forest
+  every tick (PruneAndPrepend).
 
 A broad phase may skip work whose answer cannot change, but what is charged is what the
 original algorithm pays. The model's two traced parameters live in :class:`CostParams`
@@ -51,11 +52,9 @@ class Budget(NamedTuple):
     dt: chex.Array  # () float32 simulated seconds per tick (the scenario's clock)
 
 
-def default_params(checks_per_second: float | None = None,
-                   nn_weight: float | None = None) -> CostParams:
-    cps = DEFAULT_CHECKS_PER_SECOND if checks_per_second is None else checks_per_second
-    w = DEFAULT_NN_WEIGHT if nn_weight is None else nn_weight
-    return CostParams(jnp.asarray(cps, jnp.float32), jnp.asarray(w, jnp.float32))
+def default_params() -> CostParams:
+    return CostParams(jnp.asarray(DEFAULT_CHECKS_PER_SECOND, jnp.float32),
+                      jnp.asarray(DEFAULT_NN_WEIGHT, jnp.float32))
 
 
 def of(params) -> CostParams:
@@ -70,18 +69,14 @@ def tick_budget(params: CostParams, dt: chex.Array) -> Budget:
     return Budget(units, jnp.asarray(params.nn_weight, jnp.float32), dt)
 
 
-def checks_only(units, dt: float = 0.05) -> Budget:
-    """A budget of ``units`` segment checks with free lookups (tests, static queries)."""
-    return Budget(jnp.asarray(units, jnp.float32), jnp.zeros((), jnp.float32),
-                  jnp.asarray(dt, jnp.float32))
-
-
 def units(counters: Counters, nn_weight: chex.Array) -> chex.Array:
     """``() float32`` time units the work in ``counters`` costs."""
     return (counters.checks.astype(jnp.float32)
             + jnp.asarray(nn_weight, jnp.float32) * counters.scanned.astype(jnp.float32))
 
 
-def spend(used: chex.Array, counters: Counters, nn_weight: chex.Array) -> chex.Array:
-    """``used`` plus what ``counters`` cost."""
-    return used + units(counters, nn_weight)
+def iteration_bound(count_a: chex.Array, count_b: chex.Array, nn_weight: chex.Array
+                    ) -> chex.Array:
+    """``() float32``: the most one bidirectional RRT iteration costs: 2 checks and 2 lookups
+    that scan at most the two trees' ``count_a`` and ``count_b`` nodes."""
+    return 2.0 + jnp.asarray(nn_weight, jnp.float32) * (count_a + count_b).astype(jnp.float32)

@@ -20,7 +20,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import validity
+from jaxplan import cost, validity
 from jaxplan.path import Path
 from jaxplan.validity import Counters, View
 
@@ -286,16 +286,12 @@ def grow(state: BiRRT, view: View, key: chex.Array, max_checks: chex.Array, cfg:
     """
     max_checks = jnp.asarray(max_checks)
     chex.assert_shape(max_checks, ())
-    w = jnp.zeros((), jnp.float32) if nn_weight is None else jnp.asarray(nn_weight, jnp.float32)
-    priced = nn_weight is not None
+    w = jnp.zeros((), jnp.float32) if nn_weight is None else nn_weight
 
     def cond(c):
         st, cnt, i = c
-        if priced:
-            nxt = 2.0 + w * (st.start.count + st.goal.count).astype(jnp.float32)
-            within = cnt.checks + w * cnt.scanned.astype(jnp.float32) + nxt <= max_checks
-        else:
-            within = cnt.checks + 2 <= max_checks
+        nxt = cost.iteration_bound(st.start.count, st.goal.count, w)
+        within = cost.units(cnt, w) + nxt <= max_checks
         return ~st.connected & ~_exhausted(st) & within & (i < max_checks)
 
     def body(c):

@@ -41,7 +41,7 @@ def main(argv=None) -> int:
                 and c.planner == "multistage")
     cal = exp.calibration
     sc = scenario_of(cell, cal)
-    cost = {} if cal is None else {k: cal.value(k) for k in ("checks_per_second", "nn_weight")}
+    cost = {} if cal is None else cal.cost()
     fitted = dict(cal.parameters) if cal else None
     print(f"{sc.name}, seed {a.seed}, {a.trials} trials, calibration {fitted}")
     print("| arc_fail | vicinity | S.R. % | time s ± std (95 % CI) | C.C. | N.N. |")

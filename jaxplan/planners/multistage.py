@@ -219,7 +219,7 @@ def _rrt_stage(cfg, state, view, key, budget, used, first):
         counters=state.counters.plus(c).add(checks=c_extra),
         restarts=state.restarts + over.astype(jnp.int32),
     )
-    used = cost.spend(used, c, budget.nn_weight) + c_extra
+    used = used + cost.units(c, budget.nn_weight) + c_extra
     return state, used, jnp.where(take, new_first, first)
 
 

@@ -366,8 +366,7 @@ def _grow(cfg, params, state, view, key, allowance, nn_weight):
     def cond(c):
         start, up_s, gtree, _, _, met, _, cnt, i = c
         full = (start.count >= n) | (gtree.count >= n)
-        # An iteration makes 2 checks and 2 lookups scanning at most both trees.
-        nxt = 2.0 + w * (start.count + gtree.count).astype(jnp.float32)
+        nxt = cost.iteration_bound(start.count, gtree.count, w)
         # The first iteration always runs: a planner whose validation ate the tick's budget
         # still grows once and pays for it with busy ticks (jaxplan.episode.plan_step), as a
         # real-time loop would take longer per iteration.

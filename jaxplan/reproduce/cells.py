@@ -36,9 +36,8 @@ from jaxplan.scenario import Scenario, load_scenario
 def scenario_of(cell: Cell, calibration: Calibration | None = None) -> Scenario:
     """The cell's scenario, with the calibrated robot speed when there is one."""
     sc = load_scenario(cell.scenario)
-    speed = calibration.value("robot_speed") if calibration else None
-    if speed is not None:
-        sc = dataclasses.replace(sc, robot=dataclasses.replace(sc.robot, speed=speed))
+    if calibration is not None:
+        sc = calibration.scenario(sc)
     if cell.movers is None:
         return sc
     return dataclasses.replace(sc, name=f"{sc.name}-{cell.movers}-movers",
@@ -208,7 +207,6 @@ class CellRunner:
         cap = self.caps[sc.map.name]
         self.compile_s += runner.warm(world.make_params(sc, cap),
                                       runner.planner.default_params(), 1)
-        cost = {} if cal is None else {k: cal.value(k) for k in ("checks_per_second",
-                                                                 "nn_weight")}
+        cost = {} if cal is None else cal.cost()
         return experiment.run_trials(sc, cell.planner, self.exp.trials, seed=self.exp.seed,
                                      capacity=cap, runner=runner, progress=progress, **cost)

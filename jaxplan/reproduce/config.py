@@ -86,6 +86,18 @@ class Calibration:
     def value(self, name: str) -> float | None:
         return dict(self.parameters).get(name)
 
+    def scenario(self, sc):
+        """``sc`` with the fitted robot speed (unchanged when none was fitted)."""
+        speed = self.value("robot_speed")
+        if speed is None:
+            return sc
+        return dataclasses.replace(sc, robot=dataclasses.replace(sc.robot, speed=speed))
+
+    def cost(self) -> dict[str, float]:
+        """The fitted cost-model values, as ``run_trials`` keywords (those fitted)."""
+        return {k: v for k in ("checks_per_second", "nn_weight")
+                if (v := self.value(k)) is not None}
+
 
 @dataclasses.dataclass(frozen=True)
 class Cell:
