@@ -16,7 +16,8 @@ from it by the same rule:
 
 A broad phase may skip work whose answer cannot change, but what is charged is what the
 original algorithm pays. The model's two traced parameters live in :class:`CostParams`
-(sweepable and differentiable without recompiling); :func:`tick_budget` turns them into one
+(sweepable without recompiling; they enter through budget comparisons, so they have no useful
+gradient); :func:`tick_budget` turns them into one
 tick's :class:`Budget`, which every planner's ``step`` receives.
 
 A planner step that spends more than its tick's budget keeps the planner busy: the overrun is

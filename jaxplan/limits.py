@@ -28,7 +28,8 @@ MAX_SWEEP_ITEMS = 200_000
 2-core machine (one-trial programs on 2 threads), so the largest sweep takes ~2 hours."""
 MAX_CHECKS_PER_SECOND = 100_000.0
 """The cost model's budget (time units per simulated second; jaxplan.cost), 11x the calibrated
-9,000: `jaxplan run --trials 2 --checks-per-second 100000` took 16 s."""
+9,000: `jaxplan run --trials 2 --checks-per-second 100000` took 15 s (multi-stage) and 17 s
+(MP-RRT-adv, `--calibration paper`), compilation included."""
 MAX_NN_WEIGHT = 1_000.0
 """Time units per node a nearest-neighbour lookup scans (the calibrated value is 0.08)."""
 MAX_RENDER_STEPS = 100_000  # `jaxplan render --steps 100000` (office-dynamic): 12 s

@@ -21,7 +21,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision
+from jaxplan import collision, validity
 from jaxplan.collision.segment import _EMPTY
 from jaxplan.rrt import Tree
 
@@ -110,8 +110,8 @@ def on_route(n: int, rte: chex.Array, length: chex.Array) -> chex.Array:
     return jnp.zeros((n,), bool).at[at].set(True, mode="drop")
 
 
-def shortcut_route(tree: Tree, rte: chex.Array, length: chex.Array, view, first: chex.Array
-                   ) -> tuple[Tree, chex.Array]:
+def shortcut_route(tree: Tree, rte: chex.Array, length: chex.Array, view: validity.View,
+                   first: chex.Array) -> tuple[Tree, chex.Array]:
     """The paper's greedy shortening (Algorithm 5, as :func:`jaxplan.path.post_process`) of
     the route ``rte[first:length]``, written into the tree.
 
@@ -127,10 +127,9 @@ def shortcut_route(tree: Tree, rte: chex.Array, length: chex.Array, view, first:
 
     def body(c):
         parent, a, k, checks = c
-        na, nk = tree.nodes[rte[a]], tree.nodes[rte[jnp.clip(k, 0, cap - 1)]]
-        free = ~collision.segment_hits_any_set(na, nk, view.boxes)
-        parent = parent.at[jnp.where(free, rte[jnp.clip(k, 0, cap - 1)], parent.shape[0])].set(
-            rte[a], mode="drop")
+        node = rte[jnp.clip(k, 0, cap - 1)]
+        free = validity.segment_free(view, tree.nodes[rte[a]], tree.nodes[node])
+        parent = parent.at[jnp.where(free, node, parent.shape[0])].set(rte[a], mode="drop")
         return parent, jnp.where(free, a, k - 1), k + 1, checks + 1
 
     init = (tree.parent, first, first + 2, jnp.zeros((), jnp.int32))
