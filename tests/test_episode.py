@@ -9,7 +9,7 @@ import pytest
 
 from jaxplan.episode import GOAL_TOLERANCE
 from jaxplan.errors import ConfigError
-from jaxplan.planners import MultiStageParams
+from jaxplan.planners.multistage import default_params
 from tests.conftest import segments_hit
 
 TRIALS = 8
@@ -120,7 +120,8 @@ def test_a_trial_that_times_out_fails_at_the_cutoff(small, runner):
     """Behind the hidden wall the goal is out of reach: every trial runs to the cutoff
     (waiting on its blocked path: restart_after is huge)."""
     cutoff = small.scenario("wall").clock.cutoff
-    patient = MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1e6))
+    patient = default_params()._replace(vicinity=jnp.asarray(50.0),
+                                        restart_after=jnp.asarray(1e6))
     records = small.records(runner, "wall", TRIALS, params=patient)
     for r in records:
         assert not r["success"], r

@@ -21,7 +21,7 @@ from scipy import stats as st
 
 from jaxplan import cli, experiment
 from jaxplan.experiment import RECORD_FIELDS, run_trials, trial_keys
-from jaxplan.planners import MultiStageParams
+from jaxplan.planners.multistage import default_params
 from jaxplan.stats import count_ci, mean_ci, summarize, wilson
 
 TRIALS = 8
@@ -179,7 +179,8 @@ def _wilson(k, n):
 
 
 def test_summary_statistics(small, runner):
-    patient = MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1e6))
+    patient = default_params()._replace(vicinity=jnp.asarray(50.0),
+                                        restart_after=jnp.asarray(1e6))
     records = (small.records(runner, "dynamic", TRIALS, batch=64)
                + small.records(runner, "wall", TRIALS, params=patient))  # all time out
     s = summarize(records)

@@ -17,7 +17,8 @@ import pytest
 
 from jaxplan import cost, validity
 from jaxplan import path as P
-from jaxplan.planners import MultiStageConfig, MultiStageParams
+from jaxplan.planners import MultiStageConfig
+from jaxplan.planners.multistage import default_params
 from tests.conftest import SMALL_WALL, segments_hit
 
 # One tick's budget at the default cost model (the small scenarios' dt is 0.05 s).
@@ -119,7 +120,8 @@ def instrumented(small, recorder):
     """Trials with every geometry call counted: movers block paths (local search) in the
     dynamic one; the wall one is blocked for good, restarts (after 0.25 s blocked, at tick 9)
     and regrows its RRT."""
-    quick = MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(0.25))
+    quick = default_params()._replace(vicinity=jnp.asarray(50.0),
+                                      restart_after=jnp.asarray(0.25))
     return [recorder.trial(small.params("dynamic"), 1, instrument=True),
             recorder.trial(small.params("wall"), 0, params=quick, instrument=True,
                            max_ticks=16)]
@@ -222,8 +224,8 @@ def _blocked_at_tick_start(rec):
 @pytest.mark.parametrize("restart_after", [1.0, 0.5])
 def test_restarts_restart_after_seconds_of_blocking(small, recorder, restart_after):
     wp = small.params("wall")
-    params = MultiStageParams(vicinity=jnp.asarray(50.0),
-                              restart_after=jnp.asarray(restart_after))
+    params = default_params()._replace(vicinity=jnp.asarray(50.0),
+                                       restart_after=jnp.asarray(restart_after))
     dt = 0.05  # the small scenarios' clock
     for trial in range(2):
         rec = recorder.trial(wp, trial, params=params, max_ticks=60)
@@ -254,7 +256,8 @@ def test_blocked_for_good_restarts_unless_restart_after_is_huge(small, runner, r
     small.records(runner, "dynamic", TRIALS)  # compiled for batch 8
     sizes = (runner._init._cache_size(), runner._run._cache_size())
     traces = recorder.traces
-    never = MultiStageParams(vicinity=jnp.asarray(50.0), restart_after=jnp.asarray(1e6))
+    never = default_params()._replace(vicinity=jnp.asarray(50.0),
+                                      restart_after=jnp.asarray(1e6))
     patient = small.records(runner, "wall", TRIALS, params=never)
     assert all(r["restarts"] == 0 and not r["success"] for r in patient), patient
     rec = recorder.trial(wp, 0, params=never, max_ticks=60)
@@ -271,7 +274,8 @@ def test_vicinity_is_traced_and_used(small, runner, recorder):
     default = small.records(runner, "dynamic", TRIALS)
     sizes = (runner._init._cache_size(), runner._run._cache_size())
     traces = recorder.traces
-    narrow = MultiStageParams(vicinity=jnp.asarray(5.0), restart_after=jnp.asarray(1.0))
+    narrow = default_params()._replace(vicinity=jnp.asarray(5.0),
+                                       restart_after=jnp.asarray(1.0))
     other = small.records(runner, "dynamic", TRIALS, params=narrow)
     recorder.trial(small.params("dynamic"), 1, params=narrow)
     assert (runner._init._cache_size(), runner._run._cache_size()) == sizes

@@ -52,8 +52,8 @@ class MultiStageParams(NamedTuple):
 
     vicinity: chex.Array  # () half-width of the arc/mutate offset range, world units
     restart_after: chex.Array  # () seconds blocked by the same obstacle before restarting
-    checks_per_second: chex.Array = cost.DEFAULT_CHECKS_PER_SECOND  # () the compute budget
-    nn_weight: chex.Array = cost.DEFAULT_NN_WEIGHT  # () units per node a lookup scans
+    checks_per_second: chex.Array  # () the compute budget (jaxplan.cost), units per second
+    nn_weight: chex.Array  # () units per node scanned by a nearest-neighbour lookup
 
 
 class MultiStageState(NamedTuple):
