@@ -77,3 +77,34 @@ def segment_contact(view: View, a: chex.Array, b: chex.Array
 def sample_free_space(key: chex.Array, view: View) -> chex.Array:
     """A uniform sample of the map's rectangle, ``(2,)`` (obstacles are not excluded)."""
     return jax.random.uniform(key, (2,), dtype=view.bounds.dtype) * view.bounds
+
+
+def segments_hit_counts(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
+    """``(S,) int32`` known obstacles each segment ``a[i] -> b[i]`` intersects: S checks.
+
+    The same test as :func:`segments_free` (a segment against the whole known set), reporting
+    how many boxes it crosses rather than whether it crosses any (EP/N's infeasibility rank).
+    """
+    hits = jax.vmap(collision.segment_hits_set, in_axes=(0, 0, None))(a, b, view.boxes)
+    return jnp.sum(hits.astype(jnp.int32), axis=-1)
+
+
+def points_blocked(view: View, p: chex.Array) -> chex.Array:
+    """``(S,) bool``: point ``p[i]`` (``(S, 2)``) lies in a known obstacle: S checks."""
+    bs = view.boxes
+    x, y = p[:, :1], p[:, 1:]
+    inside = (bs.lox <= x) & (x <= bs.hix) & (bs.loy <= y) & (y <= bs.hiy)
+    return jnp.any(inside, axis=-1)
+
+
+def segments_gap(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
+    """``(S,)`` distance from each segment to the nearest known obstacle, for segments known
+    to be free (:func:`jaxplan.collision.segment_gap_set`): S queries of the whole known set
+    (charged as S checks by the planners that use it)."""
+    return jax.vmap(collision.segment_gap_set, in_axes=(0, 0, None))(a, b, view.boxes)
+
+
+def box_of(view: View, index: chex.Array) -> chex.Array:
+    """``(4,)`` the known obstacle ``index`` as ``(x_lo, y_lo, x_hi, y_hi)`` (not a check)."""
+    bs = view.boxes
+    return jnp.stack([bs.lox[index], bs.loy[index], bs.hix[index], bs.hiy[index]])

@@ -25,6 +25,7 @@ from jaxplan.collision.distance import (
     point_clearance,
     segment_box_distance,
     segment_clearance,
+    segment_gap_set,
 )
 from jaxplan.collision.segment import (
     BoxSet,
@@ -53,6 +54,7 @@ __all__ = [
     "segment_box_distance",
     "segment_clearance",
     "segment_first_contact",
+    "segment_gap_set",
     "segment_first_contact_set",
     "segment_hits_any",
     "segment_hits_any_set",

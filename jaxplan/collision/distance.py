@@ -95,3 +95,41 @@ def _masked_min(d: chex.Array, mask: chex.Array | None) -> chex.Array:
     if mask is not None:
         d = jnp.where(mask, d, FAR)
     return jnp.min(d, initial=FAR)
+
+
+def segment_gap_set(p0: chex.Array, p1: chex.Array, bs) -> chex.Array:
+    """Unsigned distance from a segment ``p0 -> p1`` (each ``(2,)``) to the nearest box of a
+    prepared set (:class:`jaxplan.collision.BoxSet`; padding rows are never nearest).
+
+    Exact for a segment that crosses none of the boxes (then the nearest points are an end
+    point and a box, or a box corner and the segment), which is the only case it is meant for:
+    the clearance of a path already known to be free. Cheaper than :func:`segment_clearance`
+    (six distances per box instead of sixteen candidates) and written on scalar coordinates,
+    so under ``vmap`` every term is an elementwise op on ``(B,)`` columns. For a segment that
+    crosses a box the result is not its distance (0): callers use it on free segments only.
+    """
+    chex.assert_shape([p0, p1], (2,))
+    x0, y0, x1, y1 = p0[0], p0[1], p1[0], p1[1]
+    live = bs.lox <= bs.hix
+
+    def point_box(x, y):
+        gx = jnp.maximum(jnp.maximum(bs.lox - x, x - bs.hix), 0.0)
+        gy = jnp.maximum(jnp.maximum(bs.loy - y, y - bs.hiy), 0.0)
+        return gx * gx + gy * gy
+
+    dx, dy = x1 - x0, y1 - y0
+    dd = dx * dx + dy * dy
+    inv = jnp.where(dd > 0, 1.0 / jnp.where(dd > 0, dd, 1.0), 0.0)
+
+    def corner_seg(cx, cy):
+        t = jnp.clip(((cx - x0) * dx + (cy - y0) * dy) * inv, 0.0, 1.0)
+        ex, ey = cx - (x0 + t * dx), cy - (y0 + t * dy)
+        return ex * ex + ey * ey
+
+    d2 = jnp.minimum(point_box(x0, y0), point_box(x1, y1))
+    for cx in (bs.lox, bs.hix):
+        for cy in (bs.loy, bs.hiy):
+            d2 = jnp.minimum(d2, corner_seg(cx, cy))
+    d2 = jnp.min(jnp.where(live, d2, FAR), initial=FAR)
+    pos = d2 > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, d2, 1.0)), 0.0)
