@@ -76,8 +76,11 @@ def test_experiment_expands_into_cells_and_the_sweep_reuses_the_table_cell(exp_f
     assert load_experiment(str(exp_file)).fingerprint() != load_experiment(
         str(exp_file), trials=7).fingerprint()
     paper = load_experiment("paper")
-    assert len(paper.cells()) == 5 * 5 + 4 * 5  # five tables, four new sweep points
+    n = len(paper.planners)
+    assert n == 6 and "rrt-epn" in paper.planners
+    assert len(paper.cells()) == 5 * n + 4 * n  # five tables, four new sweep points
     assert dict(paper.tables[0].published)["drrt-noadv"].checks == 91644
+    assert dict(paper.tables[4].published)["rrt-epn"].checks == 260688
 
 
 def test_resume_after_an_interruption_is_byte_identical(exp_file, make_runner, tmp_path,

@@ -87,9 +87,15 @@ def evaluate(path: Path, view: validity.View, w: Weights) -> Evaluation:
     mu = jnp.sum(hits) + jnp.sum(blocked)
     eta = jnp.sum(hits) / jnp.maximum(jnp.sum(hits > 0), 1)
     score = jnp.where(feasible, good, INFEASIBLE + mu + eta).astype(jnp.float32)
+    return Evaluation(score, feasible, hits.astype(jnp.int32), blocked,
+                      evaluate_checks(path, feasible))
+
+
+def evaluate_checks(path: Path, feasible: chex.Array) -> chex.Array:
+    """``() int32`` checks :func:`evaluate` charges: one per segment and per interior node,
+    and one per segment for the clearance of a feasible path."""
     n_seg = jnp.maximum(path.length - 1, 0)
-    checks = n_seg + jnp.sum(interior) + jnp.where(feasible, n_seg, 0)
-    return Evaluation(score, feasible, hits.astype(jnp.int32), blocked, _i32(checks))
+    return _i32(n_seg + jnp.maximum(path.length - 2, 0) + jnp.where(feasible, n_seg, 0))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -165,7 +165,9 @@ def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, chex.
                        jnp.zeros((cfg.population, cfg.capacity - 1), jnp.int32),
                        jnp.zeros((cfg.population, cfg.capacity), bool))
     fresh, c_fresh = _evaluate_all(fresh, view, w)
-    ev = E.evaluate(first, view, w)
+    # The RRT's path is row 0 of the fresh population; on a restart it alone is charged.
+    ev = E.Evaluation(fresh.score[0], fresh.feasible[0], fresh.hits[0], fresh.blocked[0],
+                      E.evaluate_checks(first, fresh.feasible[0]))
     kept = _put(state.pop, jnp.argmax(state.pop.score), first, ev)
     pop = jax.tree.map(lambda a, b: jnp.where(state.has_pop, a, b), kept, fresh)
     return state._replace(pop=pop, has_pop=jnp.ones((), bool)), jnp.where(

@@ -43,8 +43,8 @@ FAR = 2.0  # "far fewer": at least this ratio of means
 PUBLISHED_TRIALS = 100  # runs per published cell
 Z95 = 1.96
 TARGET = 0.25  # "within target": ours within this fraction of the published mean time
-LABELS = {"multistage": "Multi-stage", "drrt-noadv": "DRRT-noadv", "drrt-adv": "DRRT-adv",
-          "mprrt-noadv": "MP-RRT-noadv", "mprrt-adv": "MP-RRT-adv"}
+LABELS = {"multistage": "Multi-stage", "rrt-epn": "RRT-EP/N", "drrt-noadv": "DRRT-noadv",
+          "drrt-adv": "DRRT-adv", "mprrt-noadv": "MP-RRT-noadv", "mprrt-adv": "MP-RRT-adv"}
 
 
 def _f(x, d=0):
