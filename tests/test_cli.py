@@ -140,8 +140,10 @@ def test_info_lists_all_scenarios(capsys):
     assert [h.split()[1].rstrip(":") for h in heads] == sorted(SHIPPED_SCENARIOS)
     for name in SHIPPED_SCENARIOS:
         assert load_scenario(name).summary() in out
-    assert out.splitlines()[-1] == ("planners: multistage, drrt-noadv, drrt-adv, mprrt-noadv, "
-                                    "mprrt-adv")
+    from jaxplan.planners import PLANNERS
+
+    assert out.splitlines()[-1] == "planners: " + ", ".join(PLANNERS)
+    assert {"multistage", "rrt-epn", "drrt-adv", "mprrt-noadv"} <= set(PLANNERS)
 
 
 def test_info_one_scenario(capsys):
