@@ -15,6 +15,8 @@ from jaxplan.scenario import Scenario
 
 TREE_COLOR = (0.6, 0.75, 0.6)  # the planner's trees
 FOREST_COLOR = (0.95, 0.6, 0.2)  # MP-RRT's forest (subtrees cut off from the trees)
+POPULATION_COLOR = (0.45, 0.35, 0.8)  # RRT-EP/N's population (drawn faintly; the plan boldly)
+_NO_POPULATION = (jnp.zeros((0, 2, 2)), jnp.zeros((0,), jnp.int32))
 
 
 def _frame(planner, s: episode.EpisodeState) -> dict:
@@ -22,7 +24,8 @@ def _frame(planner, s: episode.EpisodeState) -> dict:
     vis = planner.visual(s.planner)
     return dict(robot=s.world.robot, movers=s.world.mover_pos, sensed=s.world.sensed,
                 path=path.points, path_len=jnp.where(has, path.length, 0), done=s.done,
-                time=s.world.time, trees=vis["trees"], forest=vis.get("forest", []))
+                time=s.world.time, trees=vis["trees"], forest=vis.get("forest", []),
+                population=vis.get("population", _NO_POPULATION))
 
 
 def record(scenario: Scenario, planner_name: str, seed: int, trial: int,
@@ -75,6 +78,11 @@ def write_gif(scenario: Scenario, frames: dict, out, fps: int = 20, max_frames: 
                 seg = [(nodes[j], nodes[parent[j]]) for j in range(c) if parent[j] >= 0]
                 for a, b in seg:
                     ax.plot([a[0], b[0]], [a[1], b[1]], color=color, linewidth=0.5)
+        points, lengths = f["population"]
+        for pts, n in zip(points, lengths, strict=True):
+            if int(n) >= 2:
+                ax.plot(pts[: int(n), 0], pts[: int(n), 1], color=POPULATION_COLOR,
+                        linewidth=0.6, alpha=0.35)
         k = int(f["path_len"])
         render.draw_scene(ax, scenario, robot=f["robot"], movers=f["movers"],
                           sensed=f["sensed"], path=f["path"][:k] if k else None,

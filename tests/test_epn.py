@@ -154,3 +154,20 @@ def test_restarts_after_two_seconds_without_a_feasible_individual(small, epn_run
     for r in records:
         assert not r["success"]
         assert 2 <= r["restarts"] <= cutoff / 2.0, r
+
+
+def test_after_a_move_every_individual_starts_at_the_robot_without_passed_waypoints():
+    best = _path([[20, 20], [50, 150], [100, 150], [180, 180]])
+    sharer = _path([[20, 20], [50, 150], [100, 40], [180, 180]])  # shares waypoint (50, 150)
+    other = _path([[20, 20], [120, 20], [180, 180]])
+    pop = jax.tree.map(lambda *x: jnp.stack(x), best, sharer, other)
+    pop = R.Population(pop.points, pop.length, jnp.zeros(3), jnp.ones(3, bool),
+                       jnp.zeros((3, C - 1), jnp.int32), jnp.zeros((3, C), bool))
+    left = _path([[70, 150], [100, 150], [180, 180]])  # the robot passed (50, 150)
+    out = R._follow(pop, jnp.int32(0), left)
+    np.testing.assert_array_equal(np.asarray(out.length), [3, 3, 3])
+    pts = np.asarray(out.points)
+    np.testing.assert_array_equal(pts[:, 0], [[70, 150]] * 3)
+    np.testing.assert_array_equal(pts[1, :3], [[70, 150], [100, 40], [180, 180]])
+    np.testing.assert_array_equal(pts[2, :3], [[70, 150], [120, 20], [180, 180]])
+    np.testing.assert_array_equal(pts[0, :3], np.asarray(left.points[:3]))

@@ -267,6 +267,33 @@ def _epn_stage(cfg, params, state, view, key, budget, used):
                           counters=state.counters.add(checks=checks)), used
 
 
+def _follow(pop: Population, best: chex.Array, path: P.Path) -> Population:
+    """The robot moved along individual ``best``; ``path`` is what is left of it.
+
+    Every individual then starts at the robot: the waypoints the robot passed are dropped
+    from the front of every individual that shares them (crossover spreads the best's head
+    through the population), and every first node is moved to the robot's position.
+    """
+    n, c = pop.length.shape[0], pop.points.shape[1]
+    i = jnp.arange(c)
+    old = pop.points[best]
+    passed = (i >= 1) & (i <= pop.length[best] - path.length)  # rows of the old best
+    px, py = pop.points[..., 0], pop.points[..., 1]
+    same = ((px[:, :, None] == old[None, None, :, 0]) & (py[:, :, None] == old[None, None, :, 1])
+            & passed[None, None, :])
+    match = jnp.any(same, axis=-1) & (i >= 1)[None] & (i < pop.length[:, None] - 1)
+    drop = jnp.sum(jnp.cumprod(match[:, 1:].astype(jnp.int32), axis=1), axis=1)  # (N,)
+    length = pop.length - drop
+    src = jnp.where(i[None] >= 1, i[None] + drop[:, None], 0)
+    src = jnp.minimum(src, pop.length[:, None] - 1)
+    points = jnp.take_along_axis(pop.points, src[..., None], axis=1)
+    points = points.at[:, 0].set(path.points[0])
+    rows = (jnp.arange(n) == best)
+    points = jnp.where(rows[:, None, None], path.points[None], points)
+    length = jnp.where(rows, path.length, length)
+    return pop._replace(points=points, length=length.astype(jnp.int32))
+
+
 def make_rrt_epn(cfg: EPNConfig = EPNConfig()) -> Planner:
     """RRT-EP/N as a :class:`Planner` bundle."""
     if cfg.population < 2 or cfg.capacity < 4:
@@ -316,11 +343,7 @@ def make_rrt_epn(cfg: EPNConfig = EPNConfig()) -> Planner:
 
     def moved(params, state, path):
         del params
-        robot = path.points[0]
-        pop = state.pop._replace(points=state.pop.points.at[:, 0].set(robot))
-        rows = jnp.arange(cfg.population) == state.best
-        pop = pop._replace(points=jnp.where(rows[:, None, None], path.points[None], pop.points),
-                           length=jnp.where(rows, path.length, pop.length))
+        pop = _follow(state.pop, state.best, path)
         return state._replace(pop=pop)
 
     def stats(state):
