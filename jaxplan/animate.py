@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplan import episode, world
-from jaxplan.experiment import episode_config, trial_keys
+from jaxplan.experiment import episode_config, trial_keys, with_cost
 from jaxplan.planners import get_planner
 from jaxplan.scenario import Scenario
 
@@ -29,12 +29,14 @@ def _frame(planner, s: episode.EpisodeState) -> dict:
 
 
 def record(scenario: Scenario, planner_name: str, seed: int, trial: int,
-           chunk: int = 200) -> dict:
-    """Per-tick frames (NumPy, leading axis = tick) of one trial until it ends."""
+           chunk: int = 200, checks_per_second: float | None = None,
+           nn_weight: float | None = None) -> dict:
+    """Per-tick frames (NumPy, leading axis = tick) of one trial until it ends, with the
+    planner's default parameters (and the cost model's, unless given)."""
     planner = get_planner(planner_name)
     cfg = episode_config(scenario)
     wp = world.make_params(scenario)
-    params = planner.default_params()
+    params = with_cost(planner.default_params(), checks_per_second, nn_weight)
     key = trial_keys(seed, [trial])[0]
 
     @partial(jax.jit, static_argnames="n")

@@ -78,6 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("--planner", default="multistage", help=PLANNER_HELP)
     an.add_argument("--seed", type=int, default=0)
     an.add_argument("--trial", type=int, default=0)
+    an.add_argument("--calibration", default=None, metavar="EXPERIMENT",
+                    help="apply an experiment's [calibration] (robot speed, budget, lookup "
+                         "price), e.g. 'paper' to watch what the reproduction runs")
+    an.set_defaults(checks_per_second=None, nn_weight=None)
     an.add_argument("-o", "--out", type=Path, default=Path("run.gif"))
     an.add_argument("--fps", type=int, default=20)
 
@@ -297,13 +301,17 @@ def _animate(args) -> int:
     limits.integer("--fps", args.fps, 1, limits.MAX_FPS)
     out = outputs.check_file(args.out, "--out")
     scenario = load_scenario(args.scenario)
+    if args.calibration is not None:
+        scenario = _calibrated(args, scenario)
     get_planner(args.planner)
     from jaxplan import render
 
     render.require_matplotlib()
     with outputs.lock_file(out):
         _enable_compilation_cache()
-        frames = animate.record(scenario, args.planner, args.seed, args.trial)
+        frames = animate.record(scenario, args.planner, args.seed, args.trial,
+                                checks_per_second=args.checks_per_second,
+                                nn_weight=args.nn_weight)
         with outputs.atomic_path(out, keep_suffix=True) as tmp:
             n = animate.write_gif(scenario, frames, tmp, fps=args.fps,
                                   title=f"{args.planner} on {scenario.name}, trial {args.trial}")
