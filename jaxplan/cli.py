@@ -108,6 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--planner", default="multistage", help=PLANNER_HELP)
     sw.add_argument("--param", default="vicinity",
                     help="a traced planner parameter (multistage: vicinity, restart_after; "
+                         "rrt-epn: offspring, vicinity, small_step, large_step, restart_after, "
+                         "clearance, w_length, w_smooth, w_clear; "
                          "baselines: goal_bias, waypoint_bias, waypoint_radius, forest_bias; "
                          "every planner: the cost model's checks_per_second, nn_weight; "
                          "default vicinity)")
