@@ -118,6 +118,25 @@ def test_claim_verdicts_paired_and_unpaired():
     assert cl[2]["holds_paired"] is False and cl[0]["holds_paired"] is True
 
 
+def test_rrt_epn_has_its_own_claim_and_is_not_a_paper_baseline():
+    exp = _exp(planners=("multistage", "rrt-epn", "drrt-adv"))
+    n = len(WORLDS)
+
+    def results(epn_checks):
+        return {t.name: {
+            "multistage": _recs(WORLDS, checks=[1000] * n),
+            "rrt-epn": _recs(WORLDS + 0.5 + 0.01 * np.arange(n), checks=epn_checks),
+            "drrt-adv": _recs(WORLDS * 1.3 + 1.0, checks=[5000 + i for i in range(n)])}
+            for t in exp.tables}
+
+    cl = analysis.claims(exp, results([4000 + i for i in range(n)]))
+    assert len(cl) == 5 and cl[4]["claim"].startswith("5. (thesis) RRT-EP/N")
+    assert cl[4]["holds_paired"] is True
+    assert not any("rrt-epn" in e for c in cl[:4] for e in c["evidence"])
+    # Checks only 1.2x multi-stage's are not "far more": the claim fails.
+    assert analysis.claims(exp, results([1200 + i for i in range(n)]))[4]["holds_paired"] is False
+
+
 # ---------------------------------------------------------------------------------------------
 # Count intervals
 
@@ -424,7 +443,7 @@ def test_outputs_carry_the_cells_csv_ratios_calibration_and_paired_verdicts(cali
     assert out / "reproduction-cells.csv" in written and docs / "reproduction-cells.csv" in written
     text = (docs / "reproduction-cells.csv").read_text()
     assert text == (out / "reproduction-cells.csv").read_text()
-    assert len(text.splitlines()) == 1 + 5 * 5 * 4
+    assert len(text.splitlines()) == 1 + len(exp.tables) * len(exp.planners) * 4 == 121
     md = (docs / "reproduction.md").read_text()
     for part in ("## Calibration", "`dynamic-office`", "are validation: nothing was fitted",
                  "## Ours against the published figures", "published mean times within target",
@@ -436,7 +455,7 @@ def test_outputs_carry_the_cells_csv_ratios_calibration_and_paired_verdicts(cali
     assert "## Where the compute went" in md and "Budget: 9,000 time units" in md
     section = md[md.index("## Where the compute went"):md.index("## Where we differ")]
     cost = [line for line in section.splitlines() if line.startswith("| dynamic-office | ")]
-    assert len(cost) == 5 and all("| 50 % |" in line for line in cost), cost
+    assert len(cost) == len(exp.planners) and all("| 50 % |" in line for line in cost), cost
     assert all(float(r["ours_lo"]) >= 0 for r in csv.DictReader(io.StringIO(text))
                if r["metric"] in ("checks", "nn") and r["ours_lo"])
     before = {p: p.read_bytes() for p in written}

@@ -423,10 +423,14 @@ PAIRED = ("paired: the same on trials matched by their `trial` number (times: tr
           "means")
 
 
+PAPER_BASELINES = ("drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv")
+
+
 def claims(exp: Experiment, results: dict[str, dict[str, list[dict]]]) -> list[dict]:
-    """The four claims of RESULTS.md, each ``{claim, holds, holds_paired, criterion,
-    evidence: [str]}`` (``holds``: the unpaired verdict)."""
-    base = [p for p in exp.planners if p != "multistage"]
+    """The four claims of RESULTS.md (multi-stage against the paper's baselines), and the
+    thesis's statement on RRT-EP/N when the experiment runs it; each ``{claim, holds,
+    holds_paired, criterion, evidence: [str]}`` (``holds``: the unpaired verdict)."""
+    base = [p for p in exp.planners if p in PAPER_BASELINES]
     if "multistage" not in exp.planners or not base:
         return []
     by_env: dict[str, list[Table]] = {}
@@ -493,7 +497,35 @@ def claims(exp: Experiment, results: dict[str, dict[str, list[dict]]]) -> list[d
                   f"{c['std_paired']:.2f} vs {c['std_other_paired']:.2f} s, Wilcoxon on "
                   f"|t - median| p = {c['p_paired']:.1e} ({_word(c['holds_paired'])})"
                   for n, c in sp]))
+    if "rrt-epn" in exp.planners:
+        out.append(_epn_claim(exp, by_env, results, base))
     return out
+
+
+def _epn_claim(exp, by_env, results, base) -> dict:
+    """RRT-EP/N (shared/paper/RRT-EPN.md, "published behaviour"): far more checks than
+    multi-stage, and in the dynamic tables second in time, behind multi-stage only."""
+    cc = [(f"{t.name}: multistage vs rrt-epn", compare(results[t.name]["multistage"],
+                                                       results[t.name]["rrt-epn"],
+                                                       "collision_checks", FAR))
+          for t in exp.tables]
+    tt = [(f"{t.name}: rrt-epn vs {b}", compare(results[t.name]["rrt-epn"],
+                                                results[t.name][b], "time_s", None))
+          for t in by_env.get("dynamic", []) for b in base]
+
+    def verdict(cs, which):
+        return bool(cs) and all(c[which] for _, c in cs)
+
+    return dict(
+        claim="5. (thesis) RRT-EP/N: far more collision checks than multi-stage; in the "
+        "dynamic tables faster than DRRT and MP-RRT",
+        holds=verdict(cc, "holds") and verdict(tt, "holds"),
+        holds_paired=verdict(cc, "holds_paired") and verdict(tt, "holds_paired"),
+        criterion=f"every table: multi-stage's checks at least {FAR:g}x fewer, Mann-Whitney "
+        f"p < {ALPHA}; dynamic tables: RRT-EP/N's times smaller than every baseline's, "
+        f"Mann-Whitney p < {ALPHA}; {PAIRED}",
+        evidence=["checks " + _line(n, c) for n, c in cc] + ["time " + _line(n, c)
+                                                             for n, c in tt])
 
 
 # ---------------------------------------------------------------------------------------------
