@@ -255,6 +255,10 @@ Why our figures differ from the published ones (docs/planners.md, docs/scenarios
   (Ferguson et al.'s InvalidateNodes), MP-RRT every node and edge of its trees and forest every
   tick (PruneAndPrepend) and CONNECTs toward forest roots; both smooth a new solution greedily
   inside the tree (docs/planners.md gives the published evidence for each choice).
+- **RRT-EP/N is rebuilt from the thesis's words.** No code or parameters were published: the
+  population, the cost weights, the operators' constants and the offspring per tick are ours
+  (docs/planners.md, chosen on seed 1000). Nothing of it was fitted to the tables: its rows
+  are validation only.
 - **What one honest model cannot fit at once.** In the published dynamic office table every
   baseline spends about 4,400-4,500 checks per second (C.C. / time) and takes 20-27 s. In ours
   DRRT, which only regrows while its solution is broken and trims what movers cut, spends about
