@@ -1,0 +1,290 @@
+"""Path shortening that converges, in the style of OMPL's ``PathSimplifier::simplify``.
+
+:func:`converge` shortens one fixed-capacity :class:`jaxplan.path.Path` in three phases:
+
+1. **Greedy pass**: the paper's Algorithm 5 (:func:`jaxplan.path.post_process`), once: it
+   drops most of a raw RRT path's vertices for ``length - 2`` checks, and makes the result
+   never longer than the greedy one (every later change is strictly shorter).
+2. **Random shortcuts** (one attempt per loop iteration, alternating):
+
+   * even attempts, OMPL's ``shortcutPath``: a point ``t0 ~ U(0, L)`` along the path (``L``
+     its length), a second ``t1 ~ U(max(0, t0 - r L), min(t0 + r L, L))`` (``r =
+     range_ratio``, OMPL's 0.33); each snaps to the path vertex at its segment's end or start
+     if it lies within ``snap x L`` of it (OMPL's ``snapToVertex`` 0.005), else it is a new
+     point on the segment. The sub-path between the two points is replaced by the straight
+     segment joining them;
+   * odd attempts, OMPL's ``reduceVertices``: vertices ``p1 ~ U{0..n-1}`` and ``p2`` within
+     ``1 + floor(0.5 + n r)`` of it (moved two away when closer than two, as OMPL does); the
+     vertices between are dropped.
+
+   An attempt that removes no vertex, would not shorten the path by more than ``min_gain x
+   L`` (computed before any check, as OMPL's ``findBetterGoal`` does) or would not fit the
+   capacity makes no check. Otherwise the shortcut segment is checked (1 check), then, where
+   an end is a new point on a segment, the piece of that segment kept (1 check each, in path
+   order, stopping at the first that fails): every segment of the result is checked free
+   through :mod:`jaxplan.validity`, none is assumed free because it lies on a free one. The
+   phase ends after ``patience`` consecutive attempts without a change (OMPL's
+   ``maxEmptySteps``; its ``simplify`` loops "until no gain") or when the next attempt could
+   overrun ``max_checks``.
+3. **Final vertex pass**: for ``i = 0, 1, ...``, the farthest vertex ``j >= i + 2`` (scanned
+   from the goal down, 1 check each) whose segment from ``i`` is free and shortens the path by
+   more than ``min_gain x L``; the vertices between are dropped. Vertices are only ever
+   removed in this pass, so when it completes **no two non-adjacent vertices of the result can
+   be joined by a free segment that shortens it by more than ``min_gain x L``** (the
+   convergence property tested in ``tests/test_shortcut.py``). It stops early, the property
+   then not guaranteed, if the budget runs out.
+
+Guarantees (``tests/test_shortcut.py``): the result is never longer than the greedy pass's
+(so never longer than the input), its end points are the input's, every segment it has that
+the input did not was checked free, and the checks returned (all phases) never exceed
+``max_checks`` once the greedy pass (at most ``length - 2`` checks) is paid.
+
+What is not OMPL's: ``collapseCloseVertices`` (a deterministic closest-pair variant of
+vertex reduction, covered here by the final pass) and the B-spline smoothing and
+``checkAndRepair`` of its metric-space branch are left out; OMPL accepts any free shortcut
+(the triangle inequality makes it no longer), this accepts only strictly shorter ones, so
+that float rounding can never lengthen a path and the loop cannot cycle.
+
+Everything is a pure function of one path (vmap at the edge); attempt ``n`` draws from
+``fold_in(key, n)`` (:mod:`jaxplan.fastrng`, bit-identical to ``jax.random``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from jaxplan import fastrng, validity
+from jaxplan import path as path_ops
+from jaxplan.path import Path
+
+MODES = ("greedy", "converge")
+# Callers that draw their RRT's iterations from ``fold_in(key, i)`` give the shortcutter
+# ``fold_in(key, KEY_TAG)``: no RRT runs 2**32 - 1 iterations.
+KEY_TAG = 0xFFFFFFFF
+
+
+@dataclasses.dataclass(frozen=True)
+class ShortcutConfig:
+    """Static configuration of :func:`converge` (hashable)."""
+
+    max_checks: int = 1024  # collision checks after the greedy pass (budget of phases 2-3)
+    patience: int = 64  # consecutive attempts without a change that end phase 2
+    range_ratio: float = 0.33  # OMPL's rangeRatio (shortcutPath and reduceVertices)
+    snap: float = 0.005  # OMPL's snapToVertex, a fraction of the path's length
+    min_gain: float = 1e-5  # a change must shorten the path by more than this x its length
+    # Phases 2-3 run on the first ``work_capacity`` points of the greedy pass's result (its
+    # end point fixed; the rest appended unchanged): a smaller working array is cheaper.
+    work_capacity: int = 32
+
+    def __post_init__(self):
+        if self.max_checks < 0 or self.patience < 1 or self.work_capacity < 3:
+            raise ValueError("ShortcutConfig: need max_checks >= 0, patience >= 1, "
+                             "work_capacity >= 3")
+        if not (0 < self.range_ratio <= 1 and 0 <= self.snap < 0.5 and self.min_gain >= 0):
+            raise ValueError("ShortcutConfig: need 0 < range_ratio <= 1, 0 <= snap < 0.5, "
+                             "min_gain >= 0")
+
+
+class _Loc(NamedTuple):
+    """A point on the path: vertex ``v`` (``after = v + 1, before = v - 1``, not ``inner``) or
+    a new point inside segment ``s`` (``after = s + 1, before = s``, ``inner``)."""
+
+    after: chex.Array  # () int32 first vertex after the point
+    before: chex.Array  # () int32 last vertex before it
+    inner: chex.Array  # () bool: a new point, not a vertex
+    point: chex.Array  # (2,)
+
+
+def _i32(x) -> chex.Array:
+    return jnp.asarray(x, jnp.int32)
+
+
+def _vertex(path: Path, v) -> _Loc:
+    v = _i32(v)
+    return _Loc(v + 1, v - 1, jnp.zeros((), bool), path.points[v])
+
+
+def cumulative(path: Path) -> chex.Array:
+    """``(P,)`` length of the path from ``points[0]`` to each vertex (padding: the total)."""
+    a, b, valid = path_ops.segment_ends(path)
+    seg = jnp.where(valid, path_ops._safe_norm(b - a), 0.0)
+    return jnp.concatenate([jnp.zeros((1,), seg.dtype), jnp.cumsum(seg)])
+
+
+def _locate(path: Path, cum: chex.Array, t: chex.Array, thr: chex.Array) -> _Loc:
+    """The point at arc length ``t``, snapped to a vertex within ``thr`` (OMPL's rule)."""
+    p = path.points.shape[0]
+    valid = jnp.arange(p) < path.length
+    nxt = jnp.minimum(jnp.sum((cum < t) & valid), path.length - 1).astype(jnp.int32)
+    prv = jnp.maximum(nxt - 1, 0)
+    snap_next = (nxt == 0) | (cum[nxt] - t < thr)
+    snap_prev = ~snap_next & (t - cum[prv] < thr)
+    seg = jnp.maximum(cum[nxt] - cum[prv], jnp.finfo(cum.dtype).tiny)
+    frac = jnp.clip((t - cum[prv]) / seg, 0.0, 1.0)
+    inner_pt = path.points[prv] + frac * (path.points[nxt] - path.points[prv])
+    v = jnp.where(snap_next, nxt, prv)
+    inner = ~snap_next & ~snap_prev
+    return _Loc(jnp.where(inner, nxt, v + 1), jnp.where(inner, prv, v - 1), inner,
+                jnp.where(inner, inner_pt, path.points[v]))
+
+
+def splice(path: Path, a, new: chex.Array, k, b) -> Path:
+    """``points[:a+1] + new[:k] + points[b:length]`` (``new (2, 2)``, ``k`` in 0..2).
+
+    The caller ensures ``0 <= a < b <= length - 1`` and that the result fits the capacity.
+    """
+    p = path.points.shape[0]
+    chex.assert_shape(new, (2, 2))
+    a, k, b = _i32(a), _i32(k), _i32(b)
+    length = a + 1 + k + path.length - b
+    j = jnp.minimum(jnp.arange(p), length - 1)
+    src = jnp.where(j <= a, j, jnp.where(j <= a + k, p + j - a - 1, j - a - 1 - k + b))
+    pool = jnp.concatenate([path.points, new.astype(path.points.dtype)], axis=0)
+    return Path(jnp.take(pool, jnp.clip(src, 0, p + 1), axis=0), length)
+
+
+def _attempt(path: Path, view: validity.View, l0: _Loc, l1: _Loc, tol
+             ) -> tuple[Path, chex.Array, chex.Array]:
+    """Replace the sub-path between ``l0`` and ``l1`` (either order) by a segment, if it
+    removes a vertex, fits, shortens the path by more than ``tol`` (absolute) and every
+    new segment is checked free. ``(path, accepted, checks)``."""
+    p = path.points.shape[0]
+    swap = (l0.after > l1.after) | ((l0.after == l1.after) & (l0.before > l1.before))
+    l0, l1 = jax.tree.map(lambda x, y: jnp.where(swap, y, x), l0, l1), \
+        jax.tree.map(lambda x, y: jnp.where(swap, x, y), l0, l1)
+    a, b = l0.after - 1, l1.before + 1  # last vertex kept before, first kept after
+    k = l0.inner.astype(jnp.int32) + l1.inner.astype(jnp.int32)
+    new = jnp.where(l0.inner, jnp.stack([l0.point, l1.point]), jnp.stack([l1.point, l1.point]))
+    possible = (l0.after <= l1.before) & (a >= 0) & (b <= path.length - 1)
+    possible &= a + 1 + k + path.length - b <= p
+    cand = splice(path, jnp.clip(a, 0, p - 1), new, k, jnp.clip(b, 0, p - 1))
+    possible &= path_ops.path_cost(cand) < path_ops.path_cost(path) - tol
+    free = validity.segments_free(
+        view, jnp.stack([l0.point, path.points[jnp.clip(a, 0, p - 1)], l1.point]),
+        jnp.stack([l1.point, l0.point, path.points[jnp.clip(b, 0, p - 1)]]))
+    ok0 = free[0] & (free[1] | ~l0.inner)
+    accepted = possible & ok0 & (free[2] | ~l1.inner)
+    i0, i1, f0, k0 = (x.astype(jnp.int32) for x in (l0.inner, l1.inner, free[0], ok0))
+    checks = 1 + f0 * (i0 + k0 * i1)
+    out = jax.tree.map(lambda x, y: jnp.where(accepted, x, y), cand, path)
+    return out, accepted, jnp.where(possible, checks, 0).astype(jnp.int32)
+
+
+def _random_locs(path: Path, key: chex.Array, n, cfg: ShortcutConfig
+                 ) -> tuple[_Loc, _Loc]:
+    """Attempt ``n``'s two points: shortcutPath's (even ``n``) or reduceVertices' (odd)."""
+    dtype = path.points.dtype
+    u = fastrng.uniform(fastrng.fold_in(key, n), (2,), dtype)
+    cum = cumulative(path)
+    total = cum[-1]
+    t0 = u[0] * total
+    rd = cfg.range_ratio * total
+    lo, hi = jnp.maximum(t0 - rd, 0.0), jnp.minimum(t0 + rd, total)
+    thr = cfg.snap * total
+    seg0, seg1 = _locate(path, cum, t0, thr), _locate(path, cum, lo + u[1] * (hi - lo), thr)
+    count = path.length
+    top = count - 1
+    rng = 1 + jnp.floor(0.5 + count * cfg.range_ratio).astype(jnp.int32)
+    p1 = jnp.minimum(jnp.floor(u[0] * count).astype(jnp.int32), top)
+    lo2, hi2 = jnp.maximum(p1 - rng, 0), jnp.minimum(top, p1 + rng)
+    p2 = jnp.minimum(lo2 + jnp.floor(u[1] * (hi2 - lo2 + 1)).astype(jnp.int32), hi2)
+    near = jnp.abs(p1 - p2) < 2
+    p2 = jnp.where(near, jnp.where(p1 < top - 1, p1 + 2, jnp.where(p1 > 1, p1 - 2, p1)), p2)
+    vert0, vert1 = _vertex(path, p1), _vertex(path, p2)
+    odd = (_i32(n) % 2) == 1
+    pick = lambda v, s: jax.tree.map(lambda x, y: jnp.where(odd, x, y), v, s)  # noqa: E731
+    return pick(vert0, seg0), pick(vert1, seg1)
+
+
+class _State(NamedTuple):
+    path: Path
+    checks: chex.Array  # () int32 checks of phases 2-3
+    n: chex.Array  # () int32 attempts made (phase 2) / vertex i (phase 3)
+    m: chex.Array  # () int32 failed attempts in a row (phase 2) / vertex j (phase 3)
+
+
+def _random_phase(path: Path, view: validity.View, key: chex.Array, tol,
+                  cfg: ShortcutConfig) -> tuple[Path, chex.Array]:
+    def cond(st: _State):
+        return ((st.m < cfg.patience) & (st.checks + 3 <= cfg.max_checks)
+                & (st.path.length >= 3))
+
+    def body(st: _State):
+        l0, l1 = _random_locs(st.path, key, st.n, cfg)
+        pth, ok, c = _attempt(st.path, view, l0, l1, tol)
+        return _State(pth, st.checks + c, st.n + 1, jnp.where(ok, 0, st.m + 1))
+
+    z = _i32(0)
+    st = jax.lax.while_loop(cond, body, _State(path, z, z, z))
+    return st.path, st.checks
+
+
+def _vertex_phase(path: Path, view: validity.View, checks, tol, cfg: ShortcutConfig
+                  ) -> tuple[Path, chex.Array]:
+    def cond(st: _State):
+        return (st.n <= st.path.length - 3) & (st.checks + 1 <= cfg.max_checks)
+
+    def body(st: _State):
+        i, j = st.n, st.m
+        pth, ok, c = _attempt(st.path, view, _vertex(st.path, i), _vertex(st.path, j), tol)
+        move_on = ok | (j <= i + 2)  # i's farthest shortcut found, or none left to try
+        nxt_i = jnp.where(move_on, i + 1, i)
+        return _State(pth, st.checks + c, nxt_i, jnp.where(move_on, pth.length - 1, j - 1))
+
+    st = jax.lax.while_loop(cond, body, _State(path, _i32(checks), _i32(0), path.length - 1))
+    return st.path, st.checks
+
+
+def converge(path: Path, view: validity.View, key: chex.Array,
+             cfg: ShortcutConfig = ShortcutConfig()) -> tuple[Path, chex.Array]:
+    """Shorten ``path`` (capacity ``P``) until no gain or ``cfg.max_checks`` (module doc).
+
+    Returns ``(path, checks)`` like :func:`jaxplan.path.post_process`: the shortened path
+    (same capacity) and every check made (greedy pass included). A path of fewer than 3
+    points is returned unchanged with no check.
+    """
+    path_ops._check_path(path)
+    if path.points.shape[0] < 3:
+        return path, _i32(0)
+    greedy, c_greedy = path_ops.post_process(path, view)
+    tol = cfg.min_gain * path_ops.path_cost(greedy)  # one absolute tolerance for phases 2-3
+    head, rest = _split(greedy, cfg.work_capacity)
+    head, c = _random_phase(head, view, key, tol, cfg)
+    head, c = _vertex_phase(head, view, c, tol, cfg)
+    return _join(head, rest, greedy), c_greedy + c
+
+
+def _split(path: Path, w: int) -> tuple[Path, Path]:
+    """The first ``min(w, P)`` points as a path of that capacity, and the whole path."""
+    w = min(w, path.points.shape[0])
+    return Path(path.points[:w], jnp.minimum(path.length, w)), path
+
+
+def _join(head: Path, rest: Path, whole: Path) -> Path:
+    """``head`` (the shortened first ``w`` points of ``whole``) then ``whole``'s points from
+    ``w`` on, at ``whole``'s capacity."""
+    p, w = whole.points.shape[0], head.points.shape[0]
+    if w == p:
+        return head
+    extra = jnp.maximum(whole.length - w, 0)
+    length = head.length + extra
+    j = jnp.minimum(jnp.arange(p), length - 1)
+    src = jnp.where(j < head.length, p + jnp.minimum(j, w - 1), j - head.length + w)
+    pool = jnp.concatenate([rest.points, head.points], axis=0)
+    return Path(jnp.take(pool, jnp.clip(src, 0, p + w - 1), axis=0), length)
+
+
+def shorten(path: Path, view: validity.View, key: chex.Array, mode: str,
+            cfg: ShortcutConfig = ShortcutConfig()) -> tuple[Path, chex.Array]:
+    """``mode`` (static): ``"greedy"``, the paper's Algorithm 5 (``key`` unused), or
+    ``"converge"`` (:func:`converge`). ``(path, checks)``."""
+    if mode == "greedy":
+        return path_ops.post_process(path, view)
+    if mode == "converge":
+        return converge(path, view, key, cfg)
+    raise ValueError(f"shorten: mode must be one of {MODES}, got {mode!r}")
