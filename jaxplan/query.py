@@ -1,4 +1,4 @@
-"""One-shot path queries on a static map: a bidirectional RRT, then greedy shortcutting.
+"""One-shot path queries on a static map: a bidirectional RRT, then shortcutting.
 
 Two RRTs (``QueryConfig.algorithm``): ``"connect"`` (default), RRT-Connect like OMPL's
 RRTConnect (:mod:`jaxplan.connect`); ``"paper"``, the multistage planner's bidirectional RRT
@@ -26,8 +26,11 @@ core on threads (1.7-1.9x plans/s over one program on this project's 2-core CPU)
 
 The paper's RRT is :mod:`jaxplan.rrt` (``birrt_init``, ``grow`` within a budget of collision
 checks, ``extract_path``; the drivers run ``grow``'s loop body themselves, as they run
-``connect.iteration`` for RRT-Connect) and the shortcutting is
-:func:`jaxplan.path.post_process` (the paper's Algorithm 5). Both use only conservative
+``connect.iteration`` for RRT-Connect) and the shortcutting (``QueryConfig.shorten``) is
+:func:`jaxplan.shortcut.converge` (default: random shortcuts until no gain, OMPL-style) or
+:func:`jaxplan.path.post_process` (``"greedy"``: the paper's Algorithm 5, one pass). Query
+``i``'s shortcutter draws from ``fold_in(fold_in(key, i), shortcut.KEY_TAG)`` in every
+driver; its checks are in the query's counters. Both use only conservative
 collision tests (:mod:`jaxplan.collision`), so a returned path never touches an (inflated)
 obstacle.
 """
@@ -42,7 +45,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import connect, fastrng, rrt
+from jaxplan import connect, fastrng, rrt, shortcut
 from jaxplan import path as path_ops
 from jaxplan.path import Path
 from jaxplan.validity import Counters, View
@@ -56,10 +59,16 @@ class QueryConfig:
     rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)  # "paper", as multistage
     connect: connect.ConnectConfig = connect.ConnectConfig()  # "connect"
     max_checks: int = 4096  # collision-check budget of the RRT (post-processing not included)
+    # "converge": jaxplan.shortcut.converge (its own budget, shortcut.max_checks); "greedy":
+    # the paper's Algorithm 5 (jaxplan.path.post_process). Measured in docs/benchmarks.md.
+    shorten: str = "converge"
+    shortcut: shortcut.ShortcutConfig = shortcut.ShortcutConfig()
 
     def __post_init__(self):
         if self.algorithm not in ("connect", "paper"):
             raise ValueError(f"algorithm must be 'connect' or 'paper', got {self.algorithm!r}")
+        if self.shorten not in shortcut.MODES:
+            raise ValueError(f"shorten must be one of {shortcut.MODES}, got {self.shorten!r}")
 
     @property
     def path_capacity(self) -> int:
@@ -70,7 +79,7 @@ class QueryResult(NamedTuple):
     """What :func:`solve` returns for one query (leading batch axis under vmap)."""
 
     raw: Path  # the RRT's path, (P, 2) points; the start alone when it failed
-    short: Path  # ``raw`` after greedy shortcutting, (P, 2)
+    short: Path  # ``raw`` after shortcutting (``cfg.shorten``), (P, 2)
     success: chex.Array  # () bool: the trees connected and the path fits ``cfg.rrt.path_capacity``
     counters: Counters  # RRT and shortcutting work: checks, lookups (scanned: 0, not priced)
 
@@ -81,7 +90,7 @@ def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
 
     The RRT (``cfg.algorithm``) grows for at most ``cfg.max_checks`` collision checks (it stops
     when the trees connect, when a tree fills up or when the budget is spent); a successful
-    path is then shortcut by ``post_process``. On failure both paths are the start alone
+    path is then shortcut (``cfg.shorten``). On failure both paths are the start alone
     (length 1) and no shortcutting check is made. The counters add both stages' work.
     """
     chex.assert_shape([start, goal], (2,))
@@ -97,10 +106,17 @@ def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
         state, grown = rrt.grow(state, view, key, jnp.int32(cfg.max_checks), cfg.rrt)
         grown = grown._replace(scanned=jnp.zeros_like(grown.scanned))  # queries: not priced
         raw, ok = rrt.extract_path(state, cfg.rrt)
-    short, shortcut_checks = path_ops.post_process(raw, view)
+    short, shortcut_checks = _shorten(raw, view, key, cfg)
     counters = grown.add(checks=shortcut_checks)
     chex.assert_shape(raw.points, (cfg.path_capacity, 2))
     return QueryResult(raw, short, ok, counters)
+
+
+def _shorten(raw: Path, view: View, key: chex.Array, cfg: QueryConfig
+             ) -> tuple[Path, chex.Array]:
+    """The query's shortcutting of ``raw`` with the query's ``key``: ``(short, checks)``."""
+    return shortcut.shorten(raw, view, jax.random.fold_in(key, shortcut.KEY_TAG), cfg.shorten,
+                            cfg.shortcut)
 
 
 class Lane(NamedTuple):
@@ -146,7 +162,7 @@ def lane_step(lane: Lane, view: View, cfg: QueryConfig, gate: chex.Array | None 
 def lane_finish(lane: Lane, view: View, cfg: QueryConfig) -> QueryResult:
     """Extract and shortcut the lane's path, as :func:`solve` does after ``rrt.grow``."""
     raw, ok = rrt.extract_path(lane.tree, cfg.rrt)
-    short, shortcut_checks = path_ops.post_process(raw, view)
+    short, shortcut_checks = _shorten(raw, view, lane.key, cfg)
     return QueryResult(raw, short, ok, lane.counters.add(checks=shortcut_checks))
 
 
@@ -231,18 +247,18 @@ def solve_batch(starts: chex.Array, goals: chex.Array, view: View, key: chex.Arr
     chex.assert_equal_shape([starts, goals])
     chex.assert_axis_dimension(starts, 1, 2)
     dtype, ops = view.bounds.dtype, _ops(cfg)
-    lanes = jax.vmap(ops.init)(starts.astype(dtype), goals.astype(dtype),
-                               _keys(key, starts.shape[0], first))
+    keys = _keys(key, starts.shape[0], first)
+    lanes = jax.vmap(ops.init)(starts.astype(dtype), goals.astype(dtype), keys)
     lanes = jax.lax.while_loop(
         lambda ln: jnp.any(jax.vmap(ops.active)(ln)),
         lambda ln: jax.vmap(ops.step, in_axes=(0, None, None))(ln, view, None), lanes)
 
-    def finish(ln):
+    def finish(ln, k):
         raw, ok = ops.extract(ln, jnp.ones((), bool))
-        short, shortcut_checks = path_ops.post_process(raw, view)
+        short, shortcut_checks = _shorten(raw, view, k, cfg)
         return QueryResult(raw, short, ok, ops.counters(ln).add(checks=shortcut_checks))
 
-    return jax.vmap(finish)(lanes)
+    return jax.vmap(finish)(lanes, keys)
 
 
 def solve_batch_vmap(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
@@ -332,7 +348,8 @@ def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Ar
         return harvest(st, finished(lanes_, busy))
 
     st = jax.lax.while_loop(lambda s: jnp.any(s.qid >= 0), iterate, init)
-    short, shortcut_checks = jax.vmap(path_ops.post_process, in_axes=(0, None))(st.raw, view)
+    short, shortcut_checks = jax.vmap(_shorten, in_axes=(0, None, 0, None))(st.raw, view, keys,
+                                                                         cfg)
     return QueryResult(st.raw, short, st.ok, Counters(st.checks + shortcut_checks, st.nn,
                                                        jnp.zeros_like(st.nn)))
 

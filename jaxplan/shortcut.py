@@ -113,24 +113,33 @@ def cumulative(path: Path) -> chex.Array:
     """``(P,)`` length of the path from ``points[0]`` to each vertex (padding: the total)."""
     a, b, valid = path_ops.segment_ends(path)
     seg = jnp.where(valid, path_ops._safe_norm(b - a), 0.0)
-    return jnp.concatenate([jnp.zeros((1,), seg.dtype), jnp.cumsum(seg)])
+    p = path.points.shape[0]
+    tri = jnp.arange(p)[:, None] > jnp.arange(p - 1)[None, :]  # (P, P-1): cheaper than cumsum
+    return jnp.sum(jnp.where(tri, seg[None, :], 0.0), axis=1)
 
 
 def _locate(path: Path, cum: chex.Array, t: chex.Array, thr: chex.Array) -> _Loc:
-    """The point at arc length ``t``, snapped to a vertex within ``thr`` (OMPL's rule)."""
+    """The points at arc lengths ``t (n,)``, each snapped to a vertex within ``thr`` (OMPL's
+    rule); fields with a leading axis ``n``. Rows are picked by one-hot sums, not gathers
+    (faster to compile under ``vmap``)."""
     p = path.points.shape[0]
-    valid = jnp.arange(p) < path.length
-    nxt = jnp.minimum(jnp.sum((cum < t) & valid), path.length - 1).astype(jnp.int32)
+    rows = jnp.arange(p)
+    below = (cum[None, :] < t[:, None]) & (rows < path.length)[None, :]
+    nxt = jnp.minimum(jnp.sum(below, axis=1), path.length - 1).astype(jnp.int32)
     prv = jnp.maximum(nxt - 1, 0)
-    snap_next = (nxt == 0) | (cum[nxt] - t < thr)
-    snap_prev = ~snap_next & (t - cum[prv] < thr)
-    seg = jnp.maximum(cum[nxt] - cum[prv], jnp.finfo(cum.dtype).tiny)
-    frac = jnp.clip((t - cum[prv]) / seg, 0.0, 1.0)
-    inner_pt = path.points[prv] + frac * (path.points[nxt] - path.points[prv])
-    v = jnp.where(snap_next, nxt, prv)
+    at_n, at_p = rows[None, :] == nxt[:, None], rows[None, :] == prv[:, None]  # (n, P)
+    c_n, c_p = jnp.sum(jnp.where(at_n, cum, 0.0), 1), jnp.sum(jnp.where(at_p, cum, 0.0), 1)
+    x_n = jnp.sum(jnp.where(at_n[..., None], path.points, 0.0), 1)  # (n, 2)
+    x_p = jnp.sum(jnp.where(at_p[..., None], path.points, 0.0), 1)
+    snap_next = (nxt == 0) | (c_n - t < thr)
+    snap_prev = ~snap_next & (t - c_p < thr)
+    seg = jnp.maximum(c_n - c_p, jnp.finfo(cum.dtype).tiny)
+    frac = jnp.clip((t - c_p) / seg, 0.0, 1.0)[:, None]
     inner = ~snap_next & ~snap_prev
-    return _Loc(jnp.where(inner, nxt, v + 1), jnp.where(inner, prv, v - 1), inner,
-                jnp.where(inner, inner_pt, path.points[v]))
+    v = jnp.where(snap_next, nxt, prv)
+    point = jnp.where(inner[:, None], x_p + frac * (x_n - x_p),
+                      jnp.where(snap_next[:, None], x_n, x_p))
+    return _Loc(jnp.where(inner, nxt, v + 1), jnp.where(inner, prv, v - 1), inner, point)
 
 
 def splice(path: Path, a, new: chex.Array, k, b) -> Path:
@@ -185,8 +194,7 @@ def _random_locs(path: Path, key: chex.Array, n, cfg: ShortcutConfig
     t0 = u[0] * total
     rd = cfg.range_ratio * total
     lo, hi = jnp.maximum(t0 - rd, 0.0), jnp.minimum(t0 + rd, total)
-    thr = cfg.snap * total
-    seg0, seg1 = _locate(path, cum, t0, thr), _locate(path, cum, lo + u[1] * (hi - lo), thr)
+    seg = _locate(path, cum, jnp.stack([t0, lo + u[1] * (hi - lo)]), cfg.snap * total)
     count = path.length
     top = count - 1
     rng = 1 + jnp.floor(0.5 + count * cfg.range_ratio).astype(jnp.int32)
@@ -195,48 +203,55 @@ def _random_locs(path: Path, key: chex.Array, n, cfg: ShortcutConfig
     p2 = jnp.minimum(lo2 + jnp.floor(u[1] * (hi2 - lo2 + 1)).astype(jnp.int32), hi2)
     near = jnp.abs(p1 - p2) < 2
     p2 = jnp.where(near, jnp.where(p1 < top - 1, p1 + 2, jnp.where(p1 > 1, p1 - 2, p1)), p2)
-    vert0, vert1 = _vertex(path, p1), _vertex(path, p2)
     odd = (_i32(n) % 2) == 1
-    pick = lambda v, s: jax.tree.map(lambda x, y: jnp.where(odd, x, y), v, s)  # noqa: E731
-    return pick(vert0, seg0), pick(vert1, seg1)
+    v = jnp.stack([p1, p2])
+    vert = _Loc(v + 1, v - 1, jnp.zeros((2,), bool), path.points[v])
+    locs = jax.tree.map(lambda x, y: jnp.where(odd, x, y), vert, seg)
+    return jax.tree.map(lambda x: x[0], locs), jax.tree.map(lambda x: x[1], locs)
 
 
 class _State(NamedTuple):
     path: Path
     checks: chex.Array  # () int32 checks of phases 2-3
+    final: chex.Array  # () bool: phase 3 (the final vertex pass) has begun
     n: chex.Array  # () int32 attempts made (phase 2) / vertex i (phase 3)
     m: chex.Array  # () int32 failed attempts in a row (phase 2) / vertex j (phase 3)
 
 
-def _random_phase(path: Path, view: validity.View, key: chex.Array, tol,
-                  cfg: ShortcutConfig) -> tuple[Path, chex.Array]:
-    def cond(st: _State):
+def _phases(path: Path, view: validity.View, key: chex.Array, tol, cfg: ShortcutConfig
+            ) -> tuple[Path, chex.Array]:
+    """Phases 2 and 3 as one loop (one attempt per iteration: one compiled attempt)."""
+    def random_on(st: _State):
         return ((st.m < cfg.patience) & (st.checks + 3 <= cfg.max_checks)
                 & (st.path.length >= 3))
 
-    def body(st: _State):
-        l0, l1 = _random_locs(st.path, key, st.n, cfg)
-        pth, ok, c = _attempt(st.path, view, l0, l1, tol)
-        return _State(pth, st.checks + c, st.n + 1, jnp.where(ok, 0, st.m + 1))
-
-    z = _i32(0)
-    st = jax.lax.while_loop(cond, body, _State(path, z, z, z))
-    return st.path, st.checks
-
-
-def _vertex_phase(path: Path, view: validity.View, checks, tol, cfg: ShortcutConfig
-                  ) -> tuple[Path, chex.Array]:
-    def cond(st: _State):
+    def final_on(st: _State):
         return (st.n <= st.path.length - 3) & (st.checks + 1 <= cfg.max_checks)
 
-    def body(st: _State):
-        i, j = st.n, st.m
-        pth, ok, c = _attempt(st.path, view, _vertex(st.path, i), _vertex(st.path, j), tol)
-        move_on = ok | (j <= i + 2)  # i's farthest shortcut found, or none left to try
-        nxt_i = jnp.where(move_on, i + 1, i)
-        return _State(pth, st.checks + c, nxt_i, jnp.where(move_on, pth.length - 1, j - 1))
+    def enter_final(st: _State) -> _State:
+        go = ~st.final & ~random_on(st)
+        w = lambda a, b: jnp.where(go, a, b).astype(jnp.int32)  # noqa: E731
+        return _State(st.path, st.checks, st.final | go, w(0, st.n),
+                      w(st.path.length - 1, st.m))
 
-    st = jax.lax.while_loop(cond, body, _State(path, _i32(checks), _i32(0), path.length - 1))
+    def body(st: _State) -> _State:
+        r0, r1 = _random_locs(st.path, key, st.n, cfg)
+        v0, v1 = _vertex(st.path, st.n), _vertex(st.path, st.m)
+        pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(st.final, x, y), a, b)  # noqa
+        pth, ok, c = _attempt(st.path, view, pick(v0, r0), pick(v1, r1), tol)
+        # phase 2: count the failures in a row; phase 3: i's farthest shortcut found, or none
+        # left to try, moves on to i + 1
+        move_on = ok | (st.m <= st.n + 2)
+        n = jnp.where(st.final, jnp.where(move_on, st.n + 1, st.n), st.n + 1)
+        m = jnp.where(st.final, jnp.where(move_on, pth.length - 1, st.m - 1),
+                      jnp.where(ok, 0, st.m + 1))
+        return enter_final(_State(pth, st.checks + c, st.final, n, m))
+
+    def cond(st: _State):
+        return jnp.where(st.final, final_on(st), True)
+
+    z = _i32(0)
+    st = jax.lax.while_loop(cond, body, enter_final(_State(path, z, jnp.zeros((), bool), z, z)))
     return st.path, st.checks
 
 
@@ -254,8 +269,7 @@ def converge(path: Path, view: validity.View, key: chex.Array,
     greedy, c_greedy = path_ops.post_process(path, view)
     tol = cfg.min_gain * path_ops.path_cost(greedy)  # one absolute tolerance for phases 2-3
     head, rest = _split(greedy, cfg.work_capacity)
-    head, c = _random_phase(head, view, key, tol, cfg)
-    head, c = _vertex_phase(head, view, c, tol, cfg)
+    head, c = _phases(head, view, key, tol, cfg)
     return _join(head, rest, greedy), c_greedy + c
 
 

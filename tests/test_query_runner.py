@@ -13,10 +13,12 @@ import pytest
 
 from jaxplan import compile_options, connect, query, query_runner, rrt, validity
 
+# Greedy shortcutting: the runner does not depend on it, and it compiles faster (the default,
+# shortcut.converge, is tested through the query drivers in tests/test_query.py).
 CFG = query.QueryConfig(algorithm="connect", connect=connect.ConnectConfig(capacity=128),
-                        max_checks=768)
+                        max_checks=768, shorten="greedy")
 CFG_P = query.QueryConfig(algorithm="paper", rrt=rrt.RRTConfig(capacity=256, path_capacity=128),
-                          max_checks=768)
+                          max_checks=768, shorten="greedy")
 Q, LANES = 22, 4
 BOUNDS = np.array([200.0, 150.0], np.float32)
 BOXES = np.array([[40, 0, 55, 110], [95, 40, 110, 150], [145, 0, 160, 100]], np.float32)

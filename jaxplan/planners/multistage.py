@@ -22,7 +22,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import compact, cost, rrt
+from jaxplan import compact, cost, rrt, shortcut
 from jaxplan import path as P
 from jaxplan.planners.base import Planner, PlannerStats
 from jaxplan.validity import Counters
@@ -45,6 +45,15 @@ class MultiStageConfig:
     # Under vmap, the RRT stage and the local search run only on the trials that need them,
     # in compacted groups of this many lanes (jaxplan.compact; results do not depend on it).
     group: int = 8
+    # Where postProcess runs (the RRT stage's new path, every tick's end): "greedy" is the
+    # paper's Algorithm 5; "converge" is jaxplan.shortcut.converge (an option, not the
+    # paper's; its checks are charged as any others, and can overrun the tick's budget).
+    shorten: str = "greedy"
+    shortcut: shortcut.ShortcutConfig = shortcut.ShortcutConfig()
+
+    def __post_init__(self):
+        if self.shorten not in shortcut.MODES:
+            raise ValueError(f"shorten must be one of {shortcut.MODES}, got {self.shorten!r}")
 
 
 class MultiStageParams(NamedTuple):
@@ -103,7 +112,7 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
         state, used, first = _check_and_maybe_restart(cfg, params, state, view, budget.dt)
         state, used, first = rrt_stage(state, view, k_rrt, budget, used, first)
         state, used = local_search(params, state, view, k_ls, budget, used, first)
-        return _post_process(state, view)
+        return _post_process(state, view, cfg, key)
 
     def plan(state):
         return state.path, state.has_path
@@ -199,7 +208,7 @@ def _rrt_stage(cfg, state, view, key, budget, used, first):
     # Only trials that just connected walk their branches (others ask for none: bridge -1).
     asked = tree._replace(connected=need, bridge=jnp.where(need, tree.bridge, -1))
     raw, ok = rrt.extract_path(asked, cfg.rrt)
-    short, c_post = P.post_process(raw, view)
+    short, c_post = _shorten(cfg, raw, view, key)
     fits = short.length <= cfg.path_capacity
     got = P.Path(short.points[: cfg.path_capacity], jnp.minimum(short.length,
                                                                 cfg.path_capacity))
@@ -271,8 +280,16 @@ def _local_search(cfg, params, state, view, key, budget, used, first):
     return state._replace(path=path, counters=state.counters.add(checks=checks)), used
 
 
-def _post_process(state, view):
-    path, checks = P.post_process(state.path, view)
+def _shorten(cfg, path, view, key):
+    """postProcess as ``cfg.shorten`` says (``cfg`` None: greedy); ``(path, checks)``."""
+    if cfg is None or cfg.shorten == "greedy":
+        return P.post_process(path, view)
+    return shortcut.converge(path, view, jax.random.fold_in(key, shortcut.KEY_TAG),
+                             cfg.shortcut)
+
+
+def _post_process(state, view, cfg=None, key=None):
+    path, checks = _shorten(cfg, state.path, view, key)
     checks = jnp.where(state.has_path, checks, 0)
     path = jax.tree.map(lambda a, b: jnp.where(state.has_path, a, b), path, state.path)
     return state._replace(path=path, counters=state.counters.add(checks=checks))
