@@ -707,7 +707,8 @@ def _rrt_maps_section(path: str, got: dict) -> dict:
                          f"{r['clip_raw']:.2f} / {r['clip_short']:.2f}",
                          f"{r['checks']:.0f}"])
     notes = ("Same start, goal and inflated float32 boxes for both tools; jaxplan's plans/s "
-             "include shortcutting (`path.post_process`), OMPL's only `solve()`; clip = the "
+             "include shortcutting (`shortcut.converge`, the query default; rows marked + greedy: "
+             "`path.post_process`), OMPL's only `solve()`; clip = the "
              "fraction of returned paths that meet an obstacle under an exact float64 recheck "
              "(closed boxes, no tolerance); solved/s = plans/s x success, against OMPL's. "
              "jaxplan's rows with threads split the batch into one contiguous chunk per thread "
@@ -721,6 +722,13 @@ def _rrt_maps_section(path: str, got: dict) -> dict:
     return section("RRT queries against OMPL (scripts/bench_rrt.py)",
                    f"python scripts/bench_rrt.py --json {path}",
                    md_table(list(RRT_COLUMNS), rows), notes, got)
+
+
+def lengths_section(path: str) -> dict:
+    """A section from ``scripts/bench_rrt.py --lengths N --json`` output (which holds its own
+    table, command and notes)."""
+    got = json.loads(Path(path).read_text())
+    return section(got["title"], got["command"], got["table"], got["notes"], got)
 
 
 def write_docs(sections: list[dict], mach: dict, command: str, wall: float,
@@ -781,6 +789,8 @@ def main(argv=None) -> None:
     a = sub.add_parser("all", help="every benchmark (26 min at load 10 on 2 cores)")
     a.add_argument("--write-docs", action="store_true", help=f"write {DOCS.relative_to(ROOT)}")
     a.add_argument("--rrt-json", help="add scripts/bench_rrt.py --json output as a section")
+    a.add_argument("--lengths-json",
+                   help="add scripts/bench_rrt.py --lengths N --json output as a section")
     a.add_argument("--big", action="store_true", help="bigger collision sizes")
     ch = sub.add_parser("_memory-child")
     ch.add_argument("scenario")
@@ -833,6 +843,10 @@ def main(argv=None) -> None:
             sections.append(s)
         if args.rrt_json:
             s = rrt_section(args.rrt_json)
+            print_section(s)
+            sections.append(s)
+        if args.lengths_json:
+            s = lengths_section(args.lengths_json)
             print_section(s)
             sections.append(s)
         wall = time.perf_counter() - t0

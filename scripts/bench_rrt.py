@@ -2,7 +2,8 @@
 
     python scripts/bench_rrt.py [--maps office 800] [--batches 1 64 1024 4096] [--solves 64]
                                 [--algorithms connect paper] [--seed 0] [--no-ompl] [--json OUT]
-                                [--workers N] [--ompl-procs N]
+                                [--workers N] [--ompl-procs N] [--shorten converge greedy]
+    python scripts/bench_rrt.py --lengths 64 [--maps office 800] [--seed 0] [--json OUT]
 
 Both tools solve the same problem: the scenario's start and goal (``<map>-dynamic`` without
 its movers), and the map's static boxes plus the four border boxes of
@@ -13,8 +14,9 @@ jaxplan, two rows per batch size: ``algorithm="connect"`` (``jaxplan.connect``: 
 like OMPL's, range 0.2 x the map's diagonal unless ``--connect-range``, no goal bias,
 ``--connect-capacity`` nodes per tree, both trees restarted when one fills up) and
 ``algorithm="paper"`` (``jaxplan.rrt.grow``: the paper's bidirectional RRT, 1,024 nodes per
-tree), each within a budget of collision checks and then greedy shortcutting
-(``jaxplan.query``), compiled per batch size; the compile is timed on its own
+tree), each within a budget of collision checks and then shortcutting (``--shorten``:
+``QueryConfig.shorten``, default ``converge``, ``jaxplan.shortcut``; ``greedy``: Algorithm 5;
+both give rows in one run) (``jaxplan.query``), compiled per batch size; the compile is timed on its own
 (``lower().compile()``, persistent cache off), then (after one untimed call for batches
 below 1024) batch ``B`` is called
 ``max(1, ceil(solves / B))`` times (call ``r`` with key ``fold_in(key(seed), r)``) and
@@ -42,6 +44,13 @@ shortcutting; OMPL exact: ``checkMotion`` calls in ``solve``; OMPL discrete: sta
 
 All figures are ratios against OMPL's exact-validator run in the same script run (one process,
 and every core); on a shared machine only those are meaningful.
+
+``--lengths N`` runs the path-length comparison instead: N random queries per map (start and
+goal uniform, outside every inflated box), each solved by jaxplan's RRT-Connect (one vmapped
+``query.solve_batch``) and OMPL's RRTConnect (exact validator), and measured against the exact
+shortest path (:class:`Visibility`): jaxplan raw, + greedy (Algorithm 5), + converge (the
+default ``shortcut.converge``, on the same raw paths), OMPL raw, + ``simplifySolution()``;
+median and max of length / shortest, the shortcutters' checks and time per path.
 """
 
 from __future__ import annotations
@@ -174,7 +183,9 @@ def bench_jaxplan(pb: dict, batches: list[int], solves: int, seed: int, cfg, lan
         how = [f"{lanes} lanes, refilled"] if run.streamed else []
         if run.workers > 1:
             how.append(f"{run.workers} threads")
-        tool = f"jaxplan {cfg.algorithm}" + (f" ({', '.join(how)})" if how else "")
+        tool = (f"jaxplan {cfg.algorithm}" + ("" if cfg.shorten == "converge" else
+                                              f" + {cfg.shorten}")
+                + (f" ({', '.join(how)})" if how else ""))
         row = {"tool": tool, "batch": bsz, "plans_per_s": reps * bsz / wall,
                "compile_s": compile_s, "wall_s": wall, "workers": run.workers,
                "checks": float(np.mean(out.counters.checks)),
@@ -254,8 +265,9 @@ def _calibrate(pb: dict, rng: np.random.Generator) -> tuple[str, dict]:
     return min(cost, key=cost.get), cost
 
 
-def bench_ompl(pb: dict, solves: int, seed: int, exact: bool, timeout: float,
-               tests: str) -> dict:
+def _ompl_setup(pb: dict, exact: bool, tests: str) -> dict:
+    """OMPL's SimpleSetup with RRTConnect on the map, the scenario's start and goal, and the
+    validity checkers (``calls``: state checks, motion checks so far)."""
     from ompl import base as ob
     from ompl import geometric as og
 
@@ -293,6 +305,14 @@ def bench_ompl(pb: dict, solves: int, seed: int, exact: bool, timeout: float,
     planner = og.RRTConnect(si)
     ss.setPlanner(planner)
     ss.setup()
+    return {"ss": ss, "si": si, "space": space, "planner": planner, "calls": calls,
+            "keep": (svc, mv, start, goal)}
+
+
+def bench_ompl(pb: dict, solves: int, seed: int, exact: bool, timeout: float,
+               tests: str) -> dict:
+    o = _ompl_setup(pb, exact, tests)
+    ss, si, planner, calls = o["ss"], o["si"], o["planner"], o["calls"]
 
     ok, raw, short, plan_s, simp_s, checks = [], [], [], 0.0, 0.0, 0
     for _ in range(solves):
@@ -371,6 +391,258 @@ def bench_ompl_procs(pb: dict, solves: int, seed: int, timeout: float, tests: st
 
 
 # --------------------------------------------------------------------------------------------
+# Path length against the shortest path (--lengths N)
+
+
+def _open_hits(a: np.ndarray, b: np.ndarray, boxes: np.ndarray, chunk: int = 1024
+               ) -> np.ndarray:
+    """``(S,)`` bool: segment ``a[i] -> b[i]`` meets the OPEN interior of a box (float64,
+    slab clipping with strict inequalities: touching an edge or a corner is allowed)."""
+    out = np.zeros(len(a), bool)
+    lo, hi = boxes[None, :, :2], boxes[None, :, 2:]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for i in range(0, len(a), chunk):
+            p, d = a[i:i + chunk, None, :], (b - a)[i:i + chunk, None, :]
+            t1, t2 = (lo - p) / d, (hi - p) / d
+            flat = d == 0
+            inside = (p > lo) & (p < hi)
+            tmin = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+            tmax = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+            enter = np.maximum(np.maximum(tmin[..., 0], tmin[..., 1]), 0.0)
+            leave = np.minimum(np.minimum(tmax[..., 0], tmax[..., 1]), 1.0)
+            out[i:i + chunk] = np.any(enter < leave, axis=1)
+    return out
+
+
+class Visibility:
+    """Exact Euclidean shortest paths among the map's inflated boxes (a visibility graph).
+
+    The shortest collision-free path among polygons bends only at their corners, so its
+    length is the shortest path in the graph of start, goal and box corners joined by every
+    segment that avoids the boxes' open interiors. The boxes are first grown by ``eps`` (1e-6
+    of the map's size): boxes that only touch (the bitmap decompositions) then overlap, so no
+    segment slips between them, and corners covered by another box drop out. The result is
+    the infimum of free path lengths around the grown boxes: at most ~1e-6 x the map's size
+    per corner longer than around the boxes themselves, so every valid path measures >= 1 (up
+    to that) against it.
+    """
+
+    def __init__(self, pb: dict):
+        from scipy.sparse import csr_matrix
+
+        w, h = pb["bounds"]
+        eps = 1e-6 * max(w, h)
+        self.boxes = pb["boxes"] + np.array([-eps, -eps, eps, eps])
+        bx = self.boxes
+        c = np.concatenate([bx[:, [0, 1]], bx[:, [0, 3]], bx[:, [2, 1]], bx[:, [2, 3]]])
+        c = c[np.all((c >= 0) & (c <= (w, h)), axis=1)]
+        covered = np.all((c[:, None, :] > bx[None, :, :2]) & (c[:, None, :] < bx[None, :, 2:]),
+                         axis=2)  # (corners, boxes): strictly inside
+        self.nodes = np.unique(c[~covered.any(axis=1)], axis=0)
+        i, j = np.triu_indices(len(self.nodes), 1)
+        free = ~_open_hits(self.nodes[i], self.nodes[j], self.boxes)
+        i, j = i[free], j[free]
+        d = np.hypot(*(self.nodes[i] - self.nodes[j]).T)
+        n = len(self.nodes)
+        self.graph = csr_matrix((np.concatenate([d, d]), (np.concatenate([i, j]),
+                                                         np.concatenate([j, i]))), (n, n))
+
+    def free_point(self, p: np.ndarray) -> bool:
+        return not np.any(np.all((p > self.boxes[:, :2]) & (p < self.boxes[:, 2:]), axis=1))
+
+    def shortest(self, s: np.ndarray, g: np.ndarray) -> float:
+        """Length of the shortest path from ``s`` to ``g`` (inf when none)."""
+        from scipy.sparse.csgraph import dijkstra
+
+        if not _open_hits(s[None], g[None], self.boxes)[0]:
+            return float(np.hypot(*(g - s)))
+        ends = []
+        for p in (s, g):
+            vis = ~_open_hits(np.broadcast_to(p, self.nodes.shape), self.nodes, self.boxes)
+            ends.append(np.where(vis, np.hypot(*(self.nodes - p).T), np.inf))
+        if not (np.isfinite(ends[0]).any() and np.isfinite(ends[1]).any()):
+            return float("inf")
+        dist = dijkstra(self.graph, indices=np.flatnonzero(np.isfinite(ends[0])))
+        src = ends[0][np.isfinite(ends[0])]
+        return float(np.min(src[:, None] + dist + ends[1][None, :]))
+
+
+def random_queries(pb: dict, vis: Visibility, n: int, rng: np.random.Generator
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` start-goal pairs drawn uniformly in the map, both outside every (closed) inflated
+    box and joined by some path; ``(starts, goals, shortest lengths)``, float32-exact."""
+    w, h = pb["bounds"]
+    out = []
+    while len(out) < n:
+        s, g = (np.asarray(np.asarray(rng.uniform(0, 1, 2) * (w, h), np.float32), np.float64)
+                for _ in range(2))
+        if paths_clip([s[None], g[None]], pb["boxes"]).any():
+            continue
+        ref = vis.shortest(s, g)
+        if np.isfinite(ref) and ref > 0:
+            out.append((s, g, ref))
+    return tuple(np.array([o[k] for o in out]) for k in range(3))
+
+
+def lengths_jaxplan(pb: dict, starts, goals, seed: int, cfg) -> list[dict]:
+    """RRT-Connect queries (``cfg`` with greedy shortcutting), then both shortcutters timed on
+    the same raw paths: ``path.post_process`` and ``shortcut.converge`` (with the keys the
+    default query would give it)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxplan import path as path_ops
+    from jaxplan import query, shortcut, validity
+
+    boxes = jnp.asarray(pb["boxes"], jnp.float32)
+    view = validity.make_view(boxes, jnp.ones(len(boxes), bool),
+                              jnp.asarray(pb["bounds"], jnp.float32))
+    key = jax.random.key(seed)
+    q = len(starts)
+    out = jax.jit(query.solve_batch, static_argnames="cfg")(
+        jnp.asarray(starts, jnp.float32), jnp.asarray(goals, jnp.float32), view, key, cfg=cfg)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.fold_in(key, i),
+                                                 shortcut.KEY_TAG))(jnp.arange(q))
+    progs = {"greedy": jax.vmap(lambda p, k: path_ops.post_process(p, view)),
+             "converge": jax.vmap(lambda p, k: shortcut.converge(p, view, k, cfg.shortcut))}
+    ok = np.asarray(out.success)
+    pts = lambda p: [np.asarray(x[:n], np.float64) for x, n in zip(  # noqa: E731
+        np.asarray(p.points), np.asarray(p.length), strict=True)]
+    rows = [{"tool": f"jaxplan {cfg.algorithm}, raw", "paths": pts(out.raw), "ok": ok}]
+    for name, fn in progs.items():
+        t0 = time.perf_counter()
+        run = jax.jit(fn).lower(out.raw, keys).compile()
+        compile_s = time.perf_counter() - t0
+        run(out.raw, keys)[1].block_until_ready()
+        t0 = time.perf_counter()
+        short, checks = run(out.raw, keys)
+        checks.block_until_ready()
+        wall = time.perf_counter() - t0
+        rows.append({"tool": f"jaxplan {cfg.algorithm} + {name}"
+                             + (" (Algorithm 5)" if name == "greedy" else " (default)"),
+                     "paths": pts(short), "ok": ok,
+                     "checks": float(np.mean(np.asarray(checks)[ok])),
+                     "ms_per_path": 1e3 * wall / q, "compile_s": compile_s})
+    return rows
+
+
+def lengths_ompl(pb: dict, starts, goals, timeout: float, tests: str) -> list[dict]:
+    """OMPL RRTConnect (exact motion validator) on each query, then ``simplifySolution()``
+    (``simplifyMax``: until no gain), timed and its checks counted."""
+    o = _ompl_setup(pb, True, tests)
+    ss, space, calls = o["ss"], o["space"], o["calls"]
+    ok, raw, short, simp_s, checks, states = [], [], [], 0.0, 0, 0
+    for s, g in zip(starts, goals, strict=True):
+        a, b = space.allocState(), space.allocState()
+        for k in range(2):
+            a[k], b[k] = float(s[k]), float(g[k])
+        ss.setStartAndGoalStates(a, b)
+        ss.clear()
+        ss.solve(timeout)
+        good = bool(ss.haveExactSolutionPath())
+        ok.append(good)
+        if not good:
+            raw.append(np.array([s]))
+            short.append(raw[-1])
+            continue
+        raw.append(np.array([[x[0], x[1]] for x in ss.getSolutionPath().getStates()]))
+        calls[:] = [0, 0]
+        t0 = time.perf_counter()
+        ss.simplifySolution()
+        simp_s += time.perf_counter() - t0
+        checks, states = checks + calls[1], states + calls[0]
+        short.append(np.array([[x[0], x[1]] for x in ss.getSolutionPath().getStates()]))
+    ok = np.array(ok)
+    n = max(int(ok.sum()), 1)
+    return [{"tool": "OMPL RRTConnect, raw", "paths": raw, "ok": ok},
+            {"tool": "OMPL RRTConnect + simplifySolution", "paths": short, "ok": ok,
+             "checks": checks / n, "state_checks": states / n, "ms_per_path": 1e3 * simp_s / n}]
+
+
+def length_rows(rows: list[dict], ref: np.ndarray, boxes: np.ndarray) -> list[dict]:
+    """Length / shortest over each tool's successful queries: median, max, mean; clip."""
+    out = []
+    for r in rows:
+        ok = r["ok"]
+        paths = [p for p, k in zip(r["paths"], ok, strict=True) if k]
+        ratio = lengths(paths) / ref[ok] if paths else np.array([np.nan])
+        out.append({k: v for k, v in r.items() if k not in ("paths", "ok")}
+                   | {"success": float(np.mean(ok)), "solved": int(ok.sum()),
+                      "median": float(np.median(ratio)), "max": float(np.max(ratio)),
+                      "mean": float(np.mean(ratio)), "min": float(np.min(ratio)),
+                      "clip": float(np.mean(paths_clip(paths, boxes))) if paths else np.nan})
+    return out
+
+
+def lengths_table(results: dict) -> str:
+    lines = []
+    for name, res in results.items():
+        lines += [f"\nmap `{name}`: {res['queries']} random queries, shortest path "
+                  f"{res['ref_median']:.0f} (median)\n",
+                  "| method | success | length / shortest: median | max | mean | min | clip | "
+                  "shortcut checks/path | shortcut ms/path |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in res["rows"]:
+            lines.append(
+                f"| {r['tool']} | {r['success']:.3f} | {r['median']:.3f} | {r['max']:.3f} | "
+                f"{r['mean']:.3f} | {r['min']:.4f} | {_fmt(r['clip'], '.2f')} | "
+                f"{_fmt(r.get('checks'), ',.0f')} | {_fmt(r.get('ms_per_path'), '.2f')} |")
+    return "\n".join(lines)
+
+
+def run_lengths(args) -> None:
+    import jax
+
+    from jaxplan import query
+
+    cfg = query.QueryConfig(shorten="greedy")  # raw and greedy; converge run on the same raw
+    rng = np.random.default_rng(args.seed)
+    results = {}
+    for name in args.maps:
+        pb = problem(name)
+        t0 = time.perf_counter()
+        vis = Visibility(pb)
+        starts, goals, ref = random_queries(pb, vis, args.lengths, rng)
+        print(f"  {name}: visibility graph of {len(vis.nodes)} corners, {args.lengths} "
+              f"queries: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        rows = lengths_jaxplan(pb, starts, goals, args.seed, cfg)
+        if not args.no_ompl:
+            tests, _ = _calibrate(pb, rng)
+            rows += lengths_ompl(pb, starts, goals, args.ompl_timeout, tests)
+        results[name] = {"queries": args.lengths, "ref_median": float(np.median(ref)),
+                         "rows": length_rows(rows, ref, pb["boxes"])}
+    table = lengths_table(results)
+    print(table)
+    print(f"\n{platform.node()}: {os.cpu_count()} CPUs, jax {jax.__version__}", file=sys.stderr)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"kind": "lengths", "title": "Path length against the shortest path "
+                       "(scripts/bench_rrt.py --lengths)",
+                       "command": "python scripts/bench_rrt.py " + " ".join(sys.argv[1:]),
+                       "table": table.strip(), "notes": LENGTHS_NOTES,
+                       "meta": {"seed": args.seed, "queries": args.lengths,
+                                "cpus": os.cpu_count(), "jax": jax.__version__,
+                                "config": dataclasses.asdict(cfg)}, "maps": results}, f,
+                      indent=1)
+
+
+LENGTHS_NOTES = (
+    "The same random queries for every method (start and goal uniform in the map, outside "
+    "every inflated box, seeded); length / shortest over each method's successful queries, "
+    "where shortest is the exact Euclidean shortest path among the inflated boxes "
+    "(`Visibility`: a visibility graph on the box corners, boxes grown by 1e-6 of the map's "
+    "size so touching boxes leave no gap; min >= 1 is the sanity check). jaxplan: "
+    "`query.solve_batch` with RRT-Connect, then on the same raw paths `path.post_process` "
+    "(Algorithm 5) and `shortcut.converge` with the keys the default query gives it (its "
+    "result is the default query's); checks = segment checks of the shortcutting (converge's "
+    "include its greedy pass); ms/path = one vmapped batch of all the queries, after "
+    "compilation, / queries (a vmapped loop runs to its slowest path). OMPL: RRTConnect with "
+    "the exact Python motion validator, then `simplifySolution()` (no time limit: "
+    "`simplifyMax`, until no gain), its `checkMotion` calls counted and its wall time per "
+    "path. clip = paths meeting a box under the exact float64 recheck.")
+
+
+# --------------------------------------------------------------------------------------------
 # Report
 
 
@@ -438,6 +710,12 @@ def main() -> None:
                     help="OMPL: also run the exact-validator solves in this many processes at "
                          "once (default: one per core; 1: skip)")
     ap.add_argument("--json", metavar="OUT", help="write the figures as JSON")
+    ap.add_argument("--shorten", nargs="+", default=["converge"], choices=["converge", "greedy"],
+                    help="jaxplan query shortcutting (QueryConfig.shorten; default converge)")
+    ap.add_argument("--lengths", type=int, metavar="N", default=None,
+                    help="instead: path length against the exact shortest path on N random "
+                         "queries per map (jaxplan raw / greedy / converge, OMPL raw / "
+                         "simplifySolution)")
     args = ap.parse_args()
     from jaxplan.query_runner import default_workers
 
@@ -460,10 +738,14 @@ def main() -> None:
     import jax
 
     jax.config.update("jax_enable_compilation_cache", False)
+    if args.lengths is not None:
+        if args.lengths < 1:
+            ap.error(f"--lengths must be >= 1, got {args.lengths}")
+        return run_lengths(args)
     from jaxplan import connect, query, rrt
 
     d = query.QueryConfig()
-    cfgs = {alg: (query.QueryConfig(
+    cfgs = {alg + ("" if sh == d.shorten else f"+{sh}"): (query.QueryConfig(
         algorithm=alg,
         rrt=rrt.RRTConfig(capacity=args.capacity or d.rrt.capacity,
                           path_capacity=d.rrt.path_capacity),
@@ -471,8 +753,9 @@ def main() -> None:
             capacity=args.connect_capacity or d.connect.capacity,
             range_fraction=args.connect_range or d.connect.range_fraction,
             path_capacity=d.connect.path_capacity),
-        max_checks=args.max_checks or d.max_checks),
-        args.connect_lanes if alg == "connect" else args.lanes) for alg in args.algorithms}
+        max_checks=args.max_checks or d.max_checks, shorten=sh),
+        args.connect_lanes if alg == "connect" else args.lanes)
+        for alg in args.algorithms for sh in args.shorten}
     for cfg, _ in cfgs.values():
         print(f"jaxplan {cfg}", file=sys.stderr)
     results = {}
