@@ -17,20 +17,20 @@
      ``1 + floor(0.5 + n r)`` of it (moved two away when closer than two, as OMPL does); the
      vertices between are dropped.
 
-   An attempt that removes no vertex, would not shorten the path by more than ``min_gain x
-   L`` (computed before any check, as OMPL's ``findBetterGoal`` does) or would not fit the
-   capacity makes no check. Otherwise the shortcut segment is checked (1 check), then, where
-   an end is a new point on a segment, the piece of that segment kept (1 check each, in path
-   order, stopping at the first that fails): every segment of the result is checked free
-   through :mod:`jaxplan.validity`, none is assumed free because it lies on a free one. The
-   phase ends after ``patience`` consecutive attempts without a change (OMPL's
-   ``maxEmptySteps``; its ``simplify`` loops "until no gain") or when the next attempt could
-   overrun ``max_checks``.
+   An attempt that removes no vertex, would not shorten the path by more than the tolerance
+   ``min_gain x`` the greedy pass's length (computed before any check, as OMPL's
+   ``findBetterGoal`` does) or would not fit the capacity makes no check. Otherwise the
+   shortcut segment is checked (1 check), then, where an end is a new point on a segment, the
+   piece of that segment kept (1 check each, in path order, stopping at the first that fails):
+   every segment of the result is checked free through :mod:`jaxplan.validity`, none is assumed
+   free because it lies on a free one. The phase ends after ``patience`` consecutive attempts
+   without a change (OMPL's ``maxEmptySteps``; its ``simplify`` loops "until no gain") or when
+   the next attempt could overrun ``max_checks``.
 3. **Final vertex pass**: for ``i = 0, 1, ...``, the farthest vertex ``j >= i + 2`` (scanned
    from the goal down, 1 check each) whose segment from ``i`` is free and shortens the path by
-   more than ``min_gain x L``; the vertices between are dropped. Vertices are only ever
+   more than the tolerance; the vertices between are dropped. Vertices are only ever
    removed in this pass, so when it completes **no two non-adjacent vertices of the result can
-   be joined by a free segment that shortens it by more than ``min_gain x L``** (the
+   be joined by a free segment that shortens it by more than the tolerance** (the
    convergence property tested in ``tests/test_shortcut.py``). It stops early, the property
    then not guaranteed, if the budget runs out.
 
@@ -76,7 +76,12 @@ class ShortcutConfig:
     patience: int = 64  # consecutive attempts without a change that end phase 2
     range_ratio: float = 0.33  # OMPL's rangeRatio (shortcutPath and reduceVertices)
     snap: float = 0.005  # OMPL's snapToVertex, a fraction of the path's length
-    min_gain: float = 1e-5  # a change must shorten the path by more than this x its length
+    # A change must shorten the path by more than min_gain x the greedy pass's length. Chosen
+    # on 64 random queries per map, seed 1000 (disjoint from the benchmark's seed 0), patience
+    # 64, length / shortest median, mean, shortcut checks: office 1e-5 -> 1.023, 1.098, 167;
+    # 1e-3 -> 1.021, 1.096, 125; map 800 1e-5 -> 1.121, 1.300, 281; 1e-3 -> 1.136, 1.298, 164
+    # (patience 32 at 1e-3: office 1.031, 1.113, 83; 800 1.151, 1.323, 101).
+    min_gain: float = 1e-3
     # Phases 2-3 run on the first ``work_capacity`` points of the greedy pass's result (its
     # end point fixed; the rest appended unchanged): a smaller working array is cheaper.
     work_capacity: int = 32

@@ -16,8 +16,8 @@ like OMPL's, range 0.2 x the map's diagonal unless ``--connect-range``, no goal 
 ``algorithm="paper"`` (``jaxplan.rrt.grow``: the paper's bidirectional RRT, 1,024 nodes per
 tree), each within a budget of collision checks and then shortcutting (``--shorten``:
 ``QueryConfig.shorten``, default ``converge``, ``jaxplan.shortcut``; ``greedy``: Algorithm 5;
-both give rows in one run) (``jaxplan.query``), compiled per batch size; the compile is timed on its own
-(``lower().compile()``, persistent cache off), then (after one untimed call for batches
+both give rows in one run) (``jaxplan.query``), compiled per batch size; the compile is timed
+on its own (``lower().compile()``, persistent cache off), then (after one untimed call for batches
 below 1024) batch ``B`` is called
 ``max(1, ceil(solves / B))`` times (call ``r`` with key ``fold_in(key(seed), r)``) and
 plans/s is queries / wall time (plan and shortcut both included). Every batch runs through

@@ -1,5 +1,5 @@
 """The converging shortcutter (jaxplan.shortcut): never longer, never infeasible, end points
-kept, converged (no free vertex shortcut left that gains more than 10x its tolerance), checks
+kept, converged (no free vertex shortcut left that gains more than its tolerance), checks
 within budget and counted; the query's default (RRT-Connect queries of tests/test_query.py).
 
 One compiled program (capacity 128, the test_query view of 416 boxes) serves every test."""
@@ -112,14 +112,15 @@ def test_never_longer_never_infeasible_ends_kept_converged(seed, name, feasible)
         assert g_checks[k] <= checks[k] <= g_checks[k] + SC.max_checks
         # converged (when the budget did not stop it): no two non-adjacent vertices of the
         # shortened head (the first work_capacity points of the greedy result) are joined
-        # by a free segment that would shorten the path by more than 10x the tolerance
+        # by a free segment that would shorten the path by more than the tolerance (+5 %:
+        # float32 rounding of the gains, ~1e-5 of it)
         if checks[k] - g_checks[k] + 3 <= SC.max_checks:
             done += 1
             head = len(res) - max(len(gp) - SC.work_capacity, 0)
             cum = np.concatenate([[0], np.cumsum(np.hypot(*np.diff(res, axis=0).T))])
             i, j = np.triu_indices(head, 2)
             gain = cum[j] - cum[i] - np.hypot(*(res[j] - res[i]).T)
-            big = gain > 10 * SC.min_gain * TQ.bench.lengths([gp])[0]
+            big = gain > 1.05 * SC.min_gain * TQ.bench.lengths([gp])[0]
             if big.any():
                 assert not np.any(free(view, res[i[big]], res[j[big]]))
     assert done >= N // 2  # the convergence check is not vacuous
