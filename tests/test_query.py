@@ -20,13 +20,13 @@ _SPEC = importlib.util.spec_from_file_location(
 bench = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(bench)
 
-# Small budget: enough for most queries on both maps, and fast to run. The paper's RRT with
-# greedy shortcutting (Algorithm 5; it compiles faster), RRT-Connect with the default
-# shortcutting (shortcut.converge): its tests check every driver with it.
+# Small budget: enough for most queries on both maps, and fast to run. Greedy shortcutting
+# (Algorithm 5): it compiles faster; the default (shortcut.converge) is tested through
+# solve_stream in tests/test_shortcut.py.
 CFG = query.QueryConfig(algorithm="paper", rrt=rrt.RRTConfig(capacity=256, path_capacity=128),
                         max_checks=1024, shorten="greedy")
 CFG_C = query.QueryConfig(algorithm="connect", connect=connect.ConnectConfig(capacity=256),
-                          max_checks=1024)
+                          max_checks=1024, shorten="greedy")
 Q = 8
 
 
@@ -175,10 +175,7 @@ def test_connect_paths_are_free_under_float64_recheck(name):
     out = _run_c(name)
     assert out.success.any()  # the small budget solves some queries on both maps
     _assert_free_joined_paths(out, _problem(name), distinct=True)
-    # the RRT's budget, the greedy pass (< path_capacity) and the shortcutter's own budget
-    assert CFG_C.shorten == "converge"
-    bound = CFG_C.max_checks + CFG_C.path_capacity + CFG_C.shortcut.max_checks
-    assert np.all(out.counters.checks <= bound)
+    assert np.all(out.counters.checks <= CFG_C.max_checks + CFG_C.path_capacity)
 
 
 def test_connect_batch_equals_per_query_results():

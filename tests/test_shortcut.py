@@ -1,11 +1,13 @@
 """The converging shortcutter (jaxplan.shortcut): never longer, never infeasible, end points
 kept, converged (no free vertex shortcut left that gains more than its tolerance), checks
-within budget and counted; the query's default (RRT-Connect queries of tests/test_query.py).
+within budget and counted; the query's default (solve_stream on the RRT-Connect queries of
+tests/test_query.py, whose greedy run it shares).
 
-One compiled program (capacity 128, the test_query view of 416 boxes) serves every test."""
+One shortcut program (capacity 128, the test_query view of 416 boxes) serves every test."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -15,13 +17,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxplan import connect, query, shortcut, validity
 from jaxplan import path as P
+from jaxplan import query, shortcut, validity
 from jaxplan.planners import multistage as M
 from tests import test_query as TQ
 
 CAP, N = 128, 8
-SC = TQ.CFG_C.shortcut  # the query default's shortcutter
+SC = query.QueryConfig().shortcut  # the query default's shortcutter
 # multistage's dispatch (converge with fold_in(key, KEY_TAG)), as jaxplan.query calls it too
 MCFG = M.MultiStageConfig(shorten="converge", shortcut=SC)
 
@@ -126,28 +128,34 @@ def test_never_longer_never_infeasible_ends_kept_converged(seed, name, feasible)
     assert done >= N // 2  # the convergence check is not vacuous
 
 
+CFG_CONV = dataclasses.replace(TQ.CFG_C, shorten="converge")
+
+
 def test_query_default_is_converge_and_counts_its_checks():
     assert query.QueryConfig().shorten == "converge"
     assert M.MultiStageConfig().shorten == "greedy"  # the paper's planner keeps Algorithm 5
     pb = TQ._problem("office")
     view = TQ._view(pb)
-    out = TQ._run_c("office")  # solve_stream, RRT-Connect, default shortcutting, key 3
-    keys = _keys(3)
+    s, g = TQ._ends(pb)
+    key = jax.random.key(3)
+    out = jax.tree_util.tree_map(np.asarray, TQ._stream(s, g, view, key, CFG_CONV, lanes=3))
+    greedy_q = TQ._run_c("office")  # the same queries with greedy shortcutting (same key)
+    np.testing.assert_array_equal(out.raw.points, greedy_q.raw.points)  # the same RRT paths
     conv, greedy, _ = _programs()
-    short, checks = conv(out.raw, view, keys)
+    short, checks = conv(out.raw, view, _keys(3))  # query i: fold_in(key, i), then KEY_TAG
     for a, b in zip(jax.tree_util.tree_leaves(short), jax.tree_util.tree_leaves(out.short),
                     strict=True):
         np.testing.assert_array_equal(np.asarray(a), b)
-    g_short, _ = greedy(out.raw, view)
+    g_short, g_checks = greedy(out.raw, view)
     ok = out.success
+    assert ok.any()
     # converge is strictly better than greedy on some successful query (not a no-op)
     lengths = lambda p: np.asarray(jax.vmap(P.path_cost)(p))  # noqa: E731
     assert np.any(lengths(short)[ok] < lengths(g_short)[ok] - 1.0)
     # the query's checks are the RRT's plus the shortcutter's
-    s, g = TQ._ends(pb)
-    grown = jax.jit(jax.vmap(lambda k: connect.grow(s[0], g[0], view, k, TQ.CFG_C.connect,
-                                                    TQ.CFG_C.max_checks)))(keys)
-    np.testing.assert_array_equal(out.counters.checks, np.asarray(grown.checks) + checks)
+    rrt_checks = greedy_q.counters.checks - np.asarray(g_checks)
+    np.testing.assert_array_equal(out.counters.checks, rrt_checks + np.asarray(checks))
+    np.testing.assert_array_equal(out.counters.nn, greedy_q.counters.nn)
 
 
 def test_config_is_checked():
