@@ -33,7 +33,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import compact, cost, rrt
+from jaxplan import compact, cost, rrt, shortcut
 from jaxplan import path as P
 from jaxplan.planners import epn_ops as E
 from jaxplan.planners.base import Planner, PlannerStats
@@ -56,6 +56,9 @@ class EPNConfig:
     group: int = 8
     adapt_rate: float = 0.1  # rate of the operators' success averages
     min_prob: float = 0.02  # floor of every operator's probability
+    # The RRT path's shortening: "greedy" (the paper's Algorithm 5, as the multi-stage planner)
+    # or "converge" (jaxplan.shortcut, an option).
+    shorten: str = "greedy"
 
 
 class EPNParams(NamedTuple):
@@ -177,12 +180,13 @@ def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, chex.
 def _rrt_stage(cfg, params, state, view, key, budget, used):
     """Grow the RRT with what is left of the budget (while ``growing``); seed from its path."""
     k_grow, k_seed = jax.random.split(key)
+    k_short = jax.random.fold_in(k_seed, shortcut.KEY_TAG)  # used by "converge" only
     allowance = jnp.where(state.growing, budget.units - used, 0.0)
     tree, c = rrt.grow(state.tree, view, k_grow, allowance, cfg.rrt, budget.nn_weight)
     need = state.growing & tree.connected
     asked = tree._replace(connected=need, bridge=jnp.where(need, tree.bridge, -1))
     raw, ok = rrt.extract_path(asked, cfg.rrt)
-    short, c_post = P.post_process(raw, view)
+    short, c_post = shortcut.shorten(raw, view, k_short, cfg.shorten)
     fits = short.length <= cfg.capacity
     first = P.Path(short.points[: cfg.capacity], jnp.minimum(short.length, cfg.capacity))
     take = need & ok & fits
@@ -298,6 +302,8 @@ def make_rrt_epn(cfg: EPNConfig = EPNConfig()) -> Planner:
     """RRT-EP/N as a :class:`Planner` bundle."""
     if cfg.population < 2 or cfg.capacity < 4:
         raise ValueError("EPNConfig: population >= 2 and capacity >= 4 are needed")
+    if cfg.shorten not in shortcut.MODES:
+        raise ValueError(f"EPNConfig: shorten must be one of {shortcut.MODES}")
 
     rrt_stage = _compacted_rrt_stage(cfg)
 
