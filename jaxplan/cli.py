@@ -19,8 +19,8 @@ DEFAULT_VICINITY_GRID = "2:60:15"
 SEED_HELP = "random seed, 0 <= seed < 2**32 (default 0)"
 
 
-PLANNER_HELP = ("multistage, drrt-noadv, drrt-adv, mprrt-noadv or mprrt-adv (default multistage; "
-                "see docs/planners.md)")
+PLANNER_HELP = ("multistage, drrt-noadv, drrt-adv, mprrt-noadv, mprrt-adv or multistage-grad "
+                "(default multistage; see docs/planners.md)")
 
 
 def _scenario_arg(p: argparse.ArgumentParser) -> None:

@@ -9,6 +9,9 @@ from it by the same rule:
   set) costs ``1`` unit: the unit of the model;
 * a **nearest-neighbour lookup** is a linear scan (the paper's framework had no spatial
   index) and costs ``nn_weight`` units per node it scans;
+* a **clearance evaluation** (the signed distance of one segment to the whole known obstacle
+  set, with its gradient; only the gradient navigator, :mod:`jaxplan.navigate`, makes them)
+  costs :data:`CLEARANCE_UNITS` units;
 * the **validation** each original algorithm does is charged as segment checks: the
   multi-stage planner re-checks its path every tick, DRRT every edge of its trees whenever the
   known obstacles changed (InvalidateNodes), MP-RRT every node and edge of its trees and forest
@@ -36,6 +39,13 @@ from jaxplan.validity import Counters
 
 DEFAULT_CHECKS_PER_SECOND = 4500.0
 DEFAULT_NN_WEIGHT = 0.0
+CLEARANCE_UNITS = 32.0
+"""Units per clearance evaluation with its gradient (``Counters.clearance``). By operation
+count: ``segment_clearance`` evaluates the point SDF at 16 candidate parameters per box, each
+about the work of one box's separating-axis test, and reverse mode about doubles it (2 x 16).
+The JAX kernels' measured time ratio on a CPU is far higher (hundreds to thousands: the
+unfused nested ``vmap``; ``python scripts/grad_study.py price``); see docs/planners.md,
+"Gradient navigator"."""
 
 
 class CostParams(NamedTuple):
@@ -73,7 +83,8 @@ def tick_budget(params: CostParams, dt: chex.Array) -> Budget:
 def units(counters: Counters, nn_weight: chex.Array) -> chex.Array:
     """``() float32`` time units the work in ``counters`` costs."""
     return (counters.checks.astype(jnp.float32)
-            + jnp.asarray(nn_weight, jnp.float32) * counters.scanned.astype(jnp.float32))
+            + jnp.asarray(nn_weight, jnp.float32) * counters.scanned.astype(jnp.float32)
+            + CLEARANCE_UNITS * counters.clearance.astype(jnp.float32))
 
 
 def iteration_bound(count_a: chex.Array, count_b: chex.Array, nn_weight: chex.Array

@@ -46,6 +46,10 @@ RECORD_FIELDS = ("trial", "seed", "success", "time_s", "collision_checks", "nn_l
                  # the cost breakdown (jaxplan.cost): nodes scanned by the lookups, the checks
                  # spent validating, the time units spent in all, ticks the planner was busy
                  "nn_scanned", "validation_checks", "cost_units", "busy_ticks")
+# Written after RECORD_FIELDS in every new record, not required of records read back (files
+# written before they existed stay valid): clearance evaluations (the gradient navigator's,
+# priced by jaxplan.cost; 0 for every other planner).
+EXTRA_FIELDS = ("clearance_evals",)
 
 
 def trial_keys(seed: int, trials) -> jax.Array:
@@ -214,7 +218,8 @@ def _summary(planner: Planner, state: episode.EpisodeState) -> dict:
                 contacts=m.contacts, waited_ticks=m.waited, motion_checks=m.motion_checks,
                 collision_checks=s.counters.checks, nn_lookups=s.counters.nn,
                 nn_scanned=s.counters.scanned, validation_checks=s.validation,
-                cost_units=m.spent, busy_ticks=m.busy, restarts=s.restarts)
+                cost_units=m.spent, busy_ticks=m.busy, restarts=s.restarts,
+                clearance_evals=s.counters.clearance)
 
 
 def episode_config(scenario: Scenario) -> episode.EpisodeConfig:
@@ -314,5 +319,6 @@ def trial_record(trial: int, seed: int, r: dict) -> dict:
                 path_length=float(r["path_length"]), restarts=int(r["restarts"]),
                 waited_ticks=int(r["waited_ticks"]), motion_checks=int(r["motion_checks"]),
                 nn_scanned=int(r["nn_scanned"]), validation_checks=int(r["validation_checks"]),
-                cost_units=round(float(r["cost_units"]), 3), busy_ticks=int(r["busy_ticks"]))
+                cost_units=round(float(r["cost_units"]), 3), busy_ticks=int(r["busy_ticks"]),
+                clearance_evals=int(r["clearance_evals"]))
 

@@ -91,7 +91,7 @@ def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
     if cfg.algorithm == "connect":
         st = connect.grow(start, goal, view, key, cfg.connect, cfg.max_checks)
         raw, ok = connect.extract(st, cfg.connect)
-        grown = Counters(st.checks, st.nn, jnp.zeros_like(st.nn))
+        grown = Counters(st.checks, st.nn, jnp.zeros_like(st.nn), jnp.zeros_like(st.nn))
     else:
         state = rrt.birrt_init(start, goal, cfg.rrt)
         state, grown = rrt.grow(state, view, key, jnp.int32(cfg.max_checks), cfg.rrt)
@@ -167,7 +167,7 @@ def _reset(lane: Lane, start: chex.Array, goal: chex.Array, key: chex.Array, do:
                      jnp.where(do, fresh.bridge, t.bridge))
     w = lambda a, b: jnp.where(do, a, b)  # noqa: E731
     return Lane(tree, Counters(w(0, lane.counters.checks), w(0, lane.counters.nn),
-                                 w(0, lane.counters.scanned)),
+                                 w(0, lane.counters.scanned), w(0, lane.counters.clearance)),
                 w(0, lane.i).astype(jnp.int32), jax.random.wrap_key_data(
                     w(jax.random.key_data(key), jax.random.key_data(lane.key))))
 
@@ -195,7 +195,8 @@ def _ops(cfg: QueryConfig) -> _Ops:
                     lambda st: connect.active(st, cc, mc),
                     lambda st, view, gate: connect.iteration(st, view, cc, mc, gate),
                     lambda st, s, g, k, do: connect.reset(st, s, g, k, do, cc),
-                    c_extract, lambda st: Counters(st.checks, st.nn, jnp.zeros_like(st.nn)))
+                    c_extract, lambda st: Counters(st.checks, st.nn, jnp.zeros_like(st.nn),
+                                                   jnp.zeros_like(st.nn)))
 
     def p_extract(lane: Lane, done: chex.Array) -> tuple[Path, chex.Array]:
         # Lanes not done get bridge -1: their branch walks make no step.
@@ -334,6 +335,7 @@ def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Ar
     st = jax.lax.while_loop(lambda s: jnp.any(s.qid >= 0), iterate, init)
     short, shortcut_checks = jax.vmap(path_ops.post_process, in_axes=(0, None))(st.raw, view)
     return QueryResult(st.raw, short, st.ok, Counters(st.checks + shortcut_checks, st.nn,
+                                                       jnp.zeros_like(st.nn),
                                                        jnp.zeros_like(st.nn)))
 
 

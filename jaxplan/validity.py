@@ -7,7 +7,9 @@ the functions below, which also define the unit of work all planners are charged
 * **one collision check** = one segment (or one point) tested against the whole known
   obstacle set, however many boxes it holds;
 * **one nearest-neighbour lookup** = one query of one tree for its nearest node, a linear
-  scan whose size (the nodes it scans) is counted too.
+  scan whose size (the nodes it scans) is counted too;
+* **one clearance evaluation** = the signed distance of one segment to the whole known
+  obstacle set, with its gradient (:mod:`jaxplan.navigate`; only the gradient navigator).
 
 :class:`Counters` accumulates them per trial; :mod:`jaxplan.cost` prices them.
 """
@@ -34,19 +36,21 @@ class Counters(NamedTuple):
     checks: chex.Array  # () int32 collision checks
     nn: chex.Array  # () int32 nearest-neighbour lookups
     scanned: chex.Array  # () int32 nodes scanned by those lookups (linear scans)
+    clearance: chex.Array  # () int32 clearance evaluations, each with its gradient
 
     @staticmethod
     def zero() -> Counters:
         z = jnp.zeros((), jnp.int32)
-        return Counters(z, z, z)
+        return Counters(z, z, z, z)
 
-    def add(self, checks=0, nn=0, scanned=0) -> Counters:
+    def add(self, checks=0, nn=0, scanned=0, clearance=0) -> Counters:
         return Counters(self.checks + jnp.asarray(checks, jnp.int32),
                         self.nn + jnp.asarray(nn, jnp.int32),
-                        self.scanned + jnp.asarray(scanned, jnp.int32))
+                        self.scanned + jnp.asarray(scanned, jnp.int32),
+                        self.clearance + jnp.asarray(clearance, jnp.int32))
 
     def plus(self, other: Counters) -> Counters:
-        return self.add(other.checks, other.nn, other.scanned)
+        return self.add(other.checks, other.nn, other.scanned, other.clearance)
 
 
 def make_view(boxes: chex.Array, mask: chex.Array, bounds: chex.Array) -> View:

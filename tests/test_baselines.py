@@ -23,7 +23,7 @@ from jaxplan.planners import PLANNERS, drrt, get_planner, mprrt
 from jaxplan.planners import treeops as T
 from tests.conftest import segments_hit
 
-BASELINES = [p for p in PLANNERS if p != "multistage"]
+BASELINES = [p for p in PLANNERS if not p.startswith("multistage")]
 TRIALS = 8
 
 

@@ -141,7 +141,7 @@ def test_info_lists_all_scenarios(capsys):
     for name in SHIPPED_SCENARIOS:
         assert load_scenario(name).summary() in out
     assert out.splitlines()[-1] == ("planners: multistage, drrt-noadv, drrt-adv, mprrt-noadv, "
-                                    "mprrt-adv")
+                                    "mprrt-adv, multistage-grad")
 
 
 def test_info_one_scenario(capsys):

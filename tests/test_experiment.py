@@ -20,7 +20,7 @@ from PIL import Image
 from scipy import stats as st
 
 from jaxplan import cli, experiment
-from jaxplan.experiment import RECORD_FIELDS, run_trials, trial_keys
+from jaxplan.experiment import EXTRA_FIELDS, RECORD_FIELDS, run_trials, trial_keys
 from jaxplan.planners.multistage import default_params
 from jaxplan.stats import count_ci, mean_ci, summarize, wilson
 
@@ -146,7 +146,7 @@ def test_run_trials_returns_records_in_trial_order(small, runner):
     records = small.records(runner, "dynamic", TRIALS, batch=64)
     assert [r["trial"] for r in records] == list(range(TRIALS))
     for r in records:
-        assert tuple(r) == RECORD_FIELDS
+        assert tuple(r) == RECORD_FIELDS + EXTRA_FIELDS
         assert r["seed"] == 0
         assert isinstance(r["success"], bool)
         for k in ("time_s", "path_length"):

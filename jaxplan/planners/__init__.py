@@ -9,13 +9,16 @@ from jaxplan.planners.mprrt import make_mprrt
 from jaxplan.planners.multistage import MultiStageConfig, MultiStageParams, make_multistage
 from jaxplan.planners.replan import ReplanConfig, ReplanParams
 
-PLANNERS = ("multistage", "drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv")
+PLANNERS = ("multistage", "drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv",
+            "multistage-grad")
 
 
 def get_planner(name: str) -> Planner:
     """The planner called ``name`` (see :data:`PLANNERS`)."""
     if name == "multistage":
         return make_multistage(MultiStageConfig())
+    if name == "multistage-grad":  # the gradient navigator as third operator
+        return make_multistage(MultiStageConfig(navigator="grad"), name)
     if name in ("drrt-noadv", "drrt-adv"):
         return make_drrt(advance=name.endswith("-adv"))
     if name in ("mprrt-noadv", "mprrt-adv"):

@@ -22,7 +22,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import compact, cost, rrt
+from jaxplan import compact, cost, navigate, rrt
 from jaxplan import path as P
 from jaxplan.planners.base import Planner, PlannerStats
 from jaxplan.validity import Counters
@@ -45,7 +45,23 @@ class MultiStageConfig:
     # Under vmap, the RRT stage and the local search run only on the trials that need them,
     # in compacted groups of this many lanes (jaxplan.compact; results do not depend on it).
     group: int = 8
+    # The local search's third operator (docs/planners.md, "Gradient navigator"): "none" (the
+    # paper's arc and mutate) or "grad" (jaxplan.navigate.grad_insert, tried in a round only
+    # when arc and mutate both failed and the rest of the tick's budget covers it). Its
+    # gradient steps (2 clearance evaluations each) and step size (a fraction of the
+    # vicinity) were chosen on seed 1000 (scripts/grad_study.py choose).
+    navigator: str = "none"
+    grad_steps: int = 2
+    grad_step: float = 0.5
 
+    def __post_init__(self):
+        if self.navigator not in NAVIGATORS:
+            raise ValueError(f"navigator must be one of {NAVIGATORS}, got {self.navigator!r}")
+        if self.grad_steps < 1:
+            raise ValueError(f"grad_steps must be >= 1, got {self.grad_steps}")
+
+
+NAVIGATORS = ("none", "grad")
 
 class MultiStageParams(NamedTuple):
     """Traced parameters: changing them never recompiles; differentiable where it makes sense."""
@@ -78,7 +94,8 @@ def default_params() -> MultiStageParams:
                             checks_per_second=c.checks_per_second, nn_weight=c.nn_weight)
 
 
-def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
+def make_multistage(cfg: MultiStageConfig = MultiStageConfig(),
+                    name: str = "multistage") -> Planner:
     """The multi-stage planner as a :class:`Planner` bundle."""
 
     def init(params, key, robot, goal, view):
@@ -121,7 +138,7 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig()) -> Planner:
         return {"trees": [(t.start.nodes, t.start.parent, t.start.count),
                           (t.goal.nodes, t.goal.parent, t.goal.count)]}
 
-    return Planner("multistage", init, step, plan, moved, stats, default_params, visual)
+    return Planner(name, init, step, plan, moved, stats, default_params, visual)
 
 
 @functools.cache
@@ -233,8 +250,24 @@ def _searching(state, used, first, budget):
     return state.has_path & (first >= 0) & (used + _cost_bound(state.path) <= budget.units)
 
 
+def _grad_round(cfg, params, path, hits, first, view, budget, used, tried):
+    """The gradient navigator's turn in a round (``navigator="grad"``): only when arc and
+    mutate both failed (``~tried``: neither accepted) and ``used`` plus its bound plus the
+    re-check and postProcess reserve of a path one point longer fits the tick's budget (the
+    round's own bound, :func:`_cost_bound`, covers arc and mutate only). Returns ``(path, hits,
+    checks, evals)``; ``hits`` is kept up to date as by arc and mutate."""
+    reserve = navigate.grad_bound(cfg.grad_steps) + 2 * (path.length + 1)
+    go = ~tried & (first >= 0) & (used + reserve <= budget.units)
+    out, ok, checks, evals = navigate.grad_insert(
+        path, jnp.where(go, first, -1), view, params.vicinity, cfg.grad_steps, cfg.grad_step)
+    if hits is not None:
+        hits = navigate.hits_after_insert(hits, first, ok)
+    return out, hits, checks, evals
+
+
 def _local_search(cfg, params, state, view, key, budget, used, first):
-    """Algorithm 2's navigation phase: arc then mutate on the first collision, repeatedly.
+    """Algorithm 2's navigation phase: arc then mutate on the first collision, repeatedly
+    (then, with ``cfg.navigator == "grad"``, the gradient navigator where both failed).
 
     The re-check after each round finds the first collision of the repaired path. With
     ``arc_fail="discard"`` it needs no geometry: the path's segment hits are tested once at
@@ -246,29 +279,43 @@ def _local_search(cfg, params, state, view, key, budget, used, first):
     the whole path.
     """
     tracked = cfg.arc_fail == "discard"
+    zero = jnp.zeros((), jnp.int32)
 
     def cond(carry):
-        path, _, used, _, first, _ = carry
+        path, _, used, _, first, _, _ = carry
         return _searching(state._replace(path=path), used, first, budget)
 
     def body(carry):
-        path, hits, used, key, first, checks = carry
+        path, hits, used, key, first, checks, evals = carry
         key, k_arc, k_mut = jax.random.split(key, 3)
         path, ok_arc, c_arc = P.arc(path, first, view, k_arc, params.vicinity, cfg.arc_fail)
         path, ok_mut, c_mut = P.mutate(path, first, view, k_mut, params.vicinity)
         if tracked:
             hits = P.hits_after_mutate(P.hits_after_arc(hits, first, ok_arc), first, ok_mut)
+        c_nav, e_nav = zero, zero
+        if cfg.navigator == "grad":
+            # Arc and mutate both failed: the path (and ``first``) is as it was (any fail mode
+            # that changed the path without accepting counts as tried: ``first`` moved).
+            tried = ok_arc | ok_mut | (path.length != carry[0].length)
+            path, hits, c_nav, e_nav = _grad_round(
+                cfg, params, path, hits if tracked else None, first, view, budget,
+                used + c_arc + c_mut, tried)
+        if tracked:
             first, c_chk = P.first_hit(hits, path.length)
         else:
             first, _, c_chk = P.first_collision(path, view)
-        c = c_arc + c_mut + c_chk
-        return path, hits, used + c, key, first, checks + c
+        c = c_arc + c_mut + c_nav + c_chk
+        used = used + c
+        if cfg.navigator == "grad":
+            used = used + cost.CLEARANCE_UNITS * e_nav.astype(jnp.float32)
+        return path, hits, used, key, first, checks + c, evals + e_nav
 
     hits = (P.segment_hits(state.path, view) if tracked
             else jnp.zeros((cfg.path_capacity - 1,), bool))
-    path, _, used, _, _, checks = jax.lax.while_loop(
-        cond, body, (state.path, hits, used, key, first, jnp.zeros((), jnp.int32)))
-    return state._replace(path=path, counters=state.counters.add(checks=checks)), used
+    path, _, used, _, _, checks, evals = jax.lax.while_loop(
+        cond, body, (state.path, hits, used, key, first, zero, zero))
+    counters = state.counters.add(checks=checks, clearance=evals)
+    return state._replace(path=path, counters=counters), used
 
 
 def _post_process(state, view):
