@@ -40,12 +40,13 @@ from jaxplan.validity import Counters
 DEFAULT_CHECKS_PER_SECOND = 4500.0
 DEFAULT_NN_WEIGHT = 0.0
 CLEARANCE_UNITS = 32.0
-"""Units per clearance evaluation with its gradient (``Counters.clearance``). By operation
+"""Units per clearance evaluation with its gradient (``Counters.clearance``), by operation
 count: ``segment_clearance`` evaluates the point SDF at 16 candidate parameters per box, each
-about the work of one box's separating-axis test, and reverse mode about doubles it (2 x 16).
-The JAX kernels' measured time ratio on a CPU is far higher (hundreds to thousands: the
-unfused nested ``vmap``; ``python scripts/grad_study.py price``); see docs/planners.md,
-"Gradient navigator"."""
+about one box's separating-axis test (XLA counts 19 checks of work for the value); a gradient
+through the minimising candidate adds little, JAX's reverse mode through every candidate makes
+it 107; 32 (2 x 16) lies between. The JAX kernels' wall-time ratio on a CPU is far higher
+(1,300-7,900: ``python scripts/grad_study.py price``); docs/planners.md, "Gradient navigator".
+"""
 
 
 class CostParams(NamedTuple):

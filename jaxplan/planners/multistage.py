@@ -2,9 +2,10 @@
 
 Stage 1, a bidirectional RRT, finds a first path. Stage 2, an informed local search, repairs
 the path's first collision (counted from the robot) with the arc operator, then the mutate
-operator, repeatedly within the tick's budget. Stage 3, the greedy postProcess, shortens it.
-When the path has been blocked by the same obstacle for ``restart_after`` seconds, the RRT
-starts over from the robot's position.
+operator, repeatedly within the tick's budget (with ``navigator="grad"``, then the gradient
+navigator of :mod:`jaxplan.navigate` where both failed). Stage 3, the greedy postProcess,
+shortens it. When the path has been blocked by the same obstacle for ``restart_after``
+seconds, the RRT starts over from the robot's position.
 
 One tick (``step``) is one call of the paper's ``process(time)``: the while loop "while time
 elapsed < time" becomes a loop bounded by the tick's budget of collision checks; the local
@@ -241,7 +242,8 @@ def _rrt_stage(cfg, state, view, key, budget, used, first):
 
 
 def _cost_bound(path):
-    # one arc (3) + one mutate (2) + re-check (length - 1) + postProcess reserve (length)
+    # one arc (3) + one mutate (2) + re-check (length - 1) + postProcess reserve (length); the
+    # gradient navigator is gated by its own bound inside the round (_grad_round)
     return 5 + 2 * (path.length + 2)
 
 

@@ -1,0 +1,180 @@
+"""The gradient navigator (``multistage-grad``) against the paper's operators (``multistage``).
+
+Three parts, each rerunnable::
+
+    python scripts/grad_study.py price                  # the clearance kernel's cost vs a check
+    python scripts/grad_study.py choose --trials 24     # its constants, on seed 1000
+    python scripts/grad_study.py study --trials 64 --write docs/grad-study.md
+
+``price`` times ``value_and_grad(segment_clearance)`` against the segment check
+(``segment_hits_any_set``) on the same segments and boxes, in one run. ``choose`` runs
+candidate ``(grad_steps, grad_step)`` pairs on office-dynamic with the experiment's
+calibration, on seed 1000 (disjoint from the reported seed 0). ``study`` runs both planners on
+both dynamic maps with the calibration, on the same seeds (trials matched by number), and
+prints (and with ``--write`` writes) the table and the paired comparison of time to goal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.stats as st
+
+from jaxplan import collision, compile_options, experiment, stats
+from jaxplan.planners import get_planner
+from jaxplan.planners.multistage import MultiStageConfig, make_multistage
+from jaxplan.reproduce.analysis import matched
+from jaxplan.reproduce.config import load_experiment
+from jaxplan.scenario import load_scenario
+
+EXPERIMENT = "configs/experiments/paper.toml"
+MAPS = ("office-dynamic", "800-dynamic")
+
+
+def _median_time(f, *args, repeats: int = 15) -> float:
+    jax.block_until_ready(f(*args))
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(f(*args))
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def _flops(f, *args) -> float:
+    """XLA's operation count of ``f`` compiled for ``args`` (its cost analysis)."""
+    c = jax.jit(f).lower(*args).compile().cost_analysis()
+    return float((c[0] if isinstance(c, list) else c)["flops"])
+
+
+def price(a) -> None:
+    """Per-segment time of a check and of a clearance evaluation with its gradient, and
+    XLA's operation counts of a check, a clearance value and a value with its gradient."""
+    opts = compile_options.cpu() if jax.default_backend() == "cpu" else None
+    hit_f = jax.vmap(collision.segment_hits_any_set, in_axes=(0, 0, None))
+    val_f = jax.vmap(collision.segment_clearance, in_axes=(0, 0, None, None))
+    vg_f = jax.vmap(jax.value_and_grad(collision.segment_clearance, argnums=1),
+                    in_axes=(0, 0, None, None))
+    hit, vg = jax.jit(hit_f, compiler_options=opts), jax.jit(vg_f, compiler_options=opts)
+    print(f"backend {jax.default_backend()}, {a.segments} segments (length ~40) in an 800 map")
+    print("| boxes | check us/segment | clearance+grad us/segment | time ratio | "
+          "flops/box: check, value, value+grad | flops ratios |")
+    print("|---|---|---|---|---|---|")
+    for b in (int(x) for x in a.boxes.split(",")):
+        k1, k2, k3 = jax.random.split(jax.random.key(0), 3)
+        lo = jax.random.uniform(k1, (b, 2)) * 800
+        boxes, mask = jnp.concatenate([lo, lo + 20], 1), jnp.ones(b, bool)
+        p0 = jax.random.uniform(k2, (a.segments, 2)) * 800
+        p1 = p0 + 40 * jax.random.normal(k3, (a.segments, 2))
+        bs = collision.prepare_boxes(boxes, mask)
+        th = _median_time(hit, p0, p1, bs)
+        tg = _median_time(vg, p0, p1, boxes, mask)
+        n = a.segments * b
+        fh, fv, fg = (_flops(hit_f, p0, p1, bs) / n, _flops(val_f, p0, p1, boxes, mask) / n,
+                      _flops(vg_f, p0, p1, boxes, mask) / n)
+        print(f"| {b} | {1e6 * th / a.segments:.3f} | {1e6 * tg / a.segments:.3f} | "
+              f"{tg / th:.0f} | {fh:.1f}, {fv:.0f}, {fg:.0f} | {fv / fh:.0f}, {fg / fh:.0f} |")
+
+
+def _setup(scenario: str):
+    cal = load_experiment(EXPERIMENT).calibration
+    return cal.scenario(load_scenario(scenario)), cal.cost()
+
+
+def _run(sc, cost, planner, trials, seed):
+    runner = experiment.Runner(planner, experiment.episode_config(sc))
+    t = time.perf_counter()
+    recs = experiment.run_trials(sc, planner.name, trials, seed=seed, runner=runner, **cost)
+    return recs, time.perf_counter() - t
+
+
+def _row(name, recs) -> str:
+    s = stats.summarize(recs)
+    t = s["time_s"]
+    mean = lambda k: np.mean([r[k] for r in recs])  # noqa: E731
+    return (f"| {name} | {t['mean']:.2f} ± {t['std']:.2f} | "
+            f"{100 * s['success_rate']['mean']:.0f} | {mean('collision_checks'):,.0f} | "
+            f"{mean('nn_lookups'):,.0f} | {mean('clearance_evals'):,.0f} | "
+            f"{mean('cost_units'):,.0f} |")
+
+
+HEAD = ("| planner | time s ± std | S.R. % | C.C. | N.N. | clearance evals | cost units |\n"
+        "|---|---|---|---|---|---|---|")
+
+
+def choose(a) -> None:
+    sc, cost = _setup(a.scenario)
+    print(f"{sc.name}, calibrated, seed {a.seed}, {a.trials} trials")
+    print(HEAD.replace("| planner |", "| grad_steps, grad_step |"))
+    for pair in a.candidates.split(","):
+        steps, frac = pair.split(":")
+        cfg = dataclasses.replace(MultiStageConfig(), navigator="grad", grad_steps=int(steps),
+                                  grad_step=float(frac))
+        recs, wall = _run(sc, cost, make_multistage(cfg, "multistage-grad"), a.trials, a.seed)
+        print(_row(f"{steps}, {frac}", recs) + f" <!-- {wall:.0f} s -->", flush=True)
+    recs, wall = _run(sc, cost, get_planner("multistage"), a.trials, a.seed)
+    print(_row("multistage (no navigator)", recs) + f" <!-- {wall:.0f} s -->")
+
+
+def _paired(base, grad) -> str:
+    a, b = matched(base, grad, "time_s")
+    d = b - a
+    p = float(st.wilcoxon(a, b).pvalue) if len(a) > 1 and np.any(d != 0) else 1.0
+    return (f"{len(a)} pairs (both reached the goal), grad - paper: median "
+            f"{np.median(d):+.2f} s, mean {np.mean(d):+.2f} s, grad faster in "
+            f"{int(np.sum(d < 0))}, slower in {int(np.sum(d > 0))}, equal in "
+            f"{int(np.sum(d == 0))}; Wilcoxon signed-rank two-sided p = {p:.3g}")
+
+
+def study(a) -> None:
+    cfg = get_planner("multistage-grad")
+    ms = MultiStageConfig(navigator="grad")
+    lines = [f"Seed {a.seed}, {a.trials} trials per cell, calibration of {EXPERIMENT} applied; "
+             f"multistage-grad with grad_steps {ms.grad_steps}, grad_step {ms.grad_step} "
+             "(`python scripts/grad_study.py study --trials "
+             f"{a.trials}`). Time over successful trials; C.C., N.N., clearance evaluations "
+             "and cost units are means over all trials.", ""]
+    for name in MAPS:
+        sc, cost = _setup(name)
+        base, w0 = _run(sc, cost, get_planner("multistage"), a.trials, a.seed)
+        grad, w1 = _run(sc, cost, cfg, a.trials, a.seed)
+        lines += [f"**{name}** (wall {w0:.0f} s and {w1:.0f} s)", "", HEAD,
+                  _row("multistage", base), _row("multistage-grad", grad), "",
+                  "Paired: " + _paired(base, grad), ""]
+        print("\n".join(lines[-8:]), flush=True)
+    if a.write:
+        with open(a.write, "w") as f:
+            f.write("\n".join(lines))
+        print(f"wrote {a.write}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("price")
+    p.add_argument("--segments", type=int, default=2048)
+    p.add_argument("--boxes", default="64,512")
+    c = sub.add_parser("choose")
+    c.add_argument("--scenario", default="office-dynamic")
+    c.add_argument("--trials", type=int, default=24)
+    c.add_argument("--seed", type=int, default=1000)
+    c.add_argument("--candidates", default="1:0.5,2:0.5,2:1.0,4:0.25")
+    s = sub.add_parser("study")
+    s.add_argument("--trials", type=int, default=64)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--write", default=None, help="write the markdown section here")
+    a = ap.parse_args(argv)
+    if a.cmd != "price":
+        from jaxplan.cli import _enable_compilation_cache
+        _enable_compilation_cache()
+    {"price": price, "choose": choose, "study": study}[a.cmd](a)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
