@@ -41,6 +41,41 @@ def split_clearance(m: chex.Array, a: chex.Array, b: chex.Array, boxes: chex.Arr
                        collision.segment_clearance(m, b, boxes, mask))
 
 
+DIRECTION_GRID = 8
+""":func:`direction` rounds the unit gradient's components to multiples of ``1 / 8``."""
+MIN_GRADIENT = 1e-3
+"""A gradient shorter than this has no direction. Where the clearance is differentiable its
+gradient in ``m`` is the point SDF's (unit length) times the candidate's parameter or its
+complement, so real directions are far longer; shorter ones are rounding noise (measured:
+``(0, -6e-8)`` for one trial and ``(0, 0)`` in a vmapped batch, at the same point)."""
+
+
+def direction(g: chex.Array) -> chex.Array:
+    """``(2,)`` the direction of ``g (2,)`` on a grid: ``g / |g|`` rounded to multiples of
+    ``1 / DIRECTION_GRID`` per component (length within ``sqrt(2) / 16`` of 1; zero when
+    ``|g|`` is below :data:`MIN_GRADIENT`).
+
+    Why a grid: the gradient's last bits depend on how XLA compiles the clearance (one trial,
+    or a vmapped batch), and so do multiply-adds (fused or not); the search would carry those
+    bits into the path, so results would depend on the batch. Rounded, both compilations give
+    the same direction (unless a component lies within those bits of a rounding boundary), and
+    with :func:`step_length` the step ``length * direction`` is exact in float32, so
+    ``m + step`` rounds once whether it is fused or not.
+    """
+    chex.assert_shape(g, (2,))
+    n = P._safe_norm(g)
+    big = n > MIN_GRADIENT
+    q = jnp.round(g / jnp.where(big, n, 1.0) * DIRECTION_GRID) / DIRECTION_GRID
+    return jnp.where(big, q, 0.0)
+
+
+def step_length(eta: chex.Array) -> chex.Array:
+    """``eta`` rounded to a multiple of ``1/16`` unit: below 32,768 units it then has at most
+    20 significant bits, so its product with a :func:`direction` component (``k / 8``,
+    ``|k| <= 8``) is exact."""
+    return jnp.round(eta * 16.0) / 16.0
+
+
 def grad_bound(steps: int) -> float:
     """The most one :func:`grad_insert` costs, in time units: ``2 * steps`` clearance
     evaluations (``cost.CLEARANCE_UNITS`` each) and 2 checks."""
@@ -54,12 +89,13 @@ def grad_insert(path: P.Path, first_col, view: validity.View, vicinity, steps: i
     With ``a, b`` the ends of segment ``first_col``, ``m`` starts at their midpoint. Up to
     ``steps`` (static) times: evaluate ``f(m) = min(clear(a, m), clear(m, b))`` and its
     gradient ``g`` (2 clearance evaluations); stop if ``f > 0`` (both pieces clear of every
-    known box); else move ``m <- clip(m + step_frac * vicinity * g / |g|, 0, bounds)`` (a
-    normalised ascent step of a fixed fraction of the vicinity, kept inside the map). A zero
-    gradient (no direction) also stops. Then ``a -> m`` and ``m -> b`` are tested in this order
-    (1 or 2 checks, as mutate counts them); if both are free ``m`` is inserted after
-    ``first_col`` (the path grows by one; robot, goal and every other point are untouched),
-    else the path is unchanged.
+    known box); else move ``m <- clip(m + eta * direction(g), 0, bounds)`` with ``eta =
+    step_length(step_frac * vicinity)`` (a normalised ascent step of a fixed fraction of the
+    vicinity along the gradient's direction on a grid of directions, :func:`direction`; kept
+    inside the map). A gradient without direction also stops. Then ``a -> m`` and ``m -> b``
+    are tested in this order (1 or 2 checks, as mutate counts them); if both are free ``m``
+    is inserted after ``first_col`` (the path grows by one; robot, goal and every other point
+    are untouched), else the path is unchanged.
 
     Nothing is evaluated or checked (0 and 0) when ``first_col`` is not a segment or the path
     is full. Returns ``(path, accepted, checks, evals)``, the last three int32/bool scalars;
@@ -73,7 +109,7 @@ def grad_insert(path: P.Path, first_col, view: validity.View, vicinity, steps: i
     possible = (first_col >= 0) & (first_col <= path.length - 2) & (path.length + 1 <= p)
     boxes, mask = known_boxes(view)
     value_grad = jax.value_and_grad(split_clearance)
-    eta = jnp.asarray(step_frac, dtype) * jnp.asarray(vicinity, dtype)
+    eta = step_length(jnp.asarray(step_frac, dtype) * jnp.asarray(vicinity, dtype))
 
     def cond(st):
         _, k, done = st
@@ -82,10 +118,9 @@ def grad_insert(path: P.Path, first_col, view: validity.View, vicinity, steps: i
     def body(st):
         m, k, _ = st
         f, g = value_grad(m, a, b, boxes, mask)
-        norm = P._safe_norm(g)
-        stop = (f > 0) | (norm <= 0)
-        step = eta * g / jnp.where(norm > 0, norm, 1.0)
-        m = jnp.where(stop, m, jnp.clip(m + step, 0.0, view.bounds))
+        u = direction(g)
+        stop = (f > 0) | ~jnp.any(u != 0)
+        m = jnp.where(stop, m, jnp.clip(m + eta * u, 0.0, view.bounds))
         return m, k + 1, stop
 
     m0 = 0.5 * (a + b)

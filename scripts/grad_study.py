@@ -4,7 +4,8 @@ Three parts, each rerunnable::
 
     python scripts/grad_study.py price                  # the clearance kernel's cost vs a check
     python scripts/grad_study.py choose --trials 24     # its constants, on seed 1000
-    python scripts/grad_study.py study --trials 64 --write docs/grad-study.md
+    python scripts/grad_study.py study --trials 100 --write section.md
+    python scripts/grad_study.py batch                  # records do not depend on --batch
 
 ``price`` times ``value_and_grad(segment_clearance)`` against the segment check
 (``segment_hits_any_set``) on the same segments and boxes, in one run. ``choose`` runs
@@ -153,6 +154,17 @@ def study(a) -> None:
         print(f"wrote {a.write}")
 
 
+def batch(a) -> None:
+    """``multistage-grad``'s records with one trial per program and with vmapped batches."""
+    sc, cost = _setup(a.scenario)
+    kw = dict(seed=a.seed, **cost)
+    one = experiment.run_trials(sc, "multistage-grad", a.trials, **kw)
+    vm = experiment.run_trials(sc, "multistage-grad", a.trials, batch=a.batch, workers=1, **kw)
+    print(f"{sc.name}, {a.trials} trials, seed {a.seed}: records with --batch 1 and --batch "
+          f"{a.batch} equal: {one == vm}; clearance evaluations "
+          f"{[r['clearance_evals'] for r in one]}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -168,11 +180,16 @@ def main(argv=None) -> int:
     s.add_argument("--trials", type=int, default=64)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--write", default=None, help="write the markdown section here")
+    b = sub.add_parser("batch")
+    b.add_argument("--scenario", default="office-dynamic")
+    b.add_argument("--trials", type=int, default=6)
+    b.add_argument("--batch", type=int, default=3)
+    b.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     if a.cmd != "price":
         from jaxplan.cli import _enable_compilation_cache
         _enable_compilation_cache()
-    {"price": price, "choose": choose, "study": study}[a.cmd](a)
+    {"price": price, "choose": choose, "study": study, "batch": batch}[a.cmd](a)
     return 0
 
 

@@ -132,3 +132,20 @@ def test_local_search_charges_the_navigator_within_the_budget():
 def test_config_is_validated(bad):
     with pytest.raises(ValueError):
         multistage.MultiStageConfig(**bad)
+
+
+def test_steps_are_on_a_grid_and_exact_in_float32():
+    """The step ``step_length(eta) * direction(g)`` is exact in float32 (so ``m + step`` rounds
+    once, fused or not: results do not depend on the batch), and noise has no direction."""
+    rng = np.random.default_rng(0)
+    g = rng.normal(size=(64, 2)).astype(np.float32)
+    q = np.asarray(jax.vmap(navigate.direction)(jnp.asarray(g)))
+    np.testing.assert_array_equal(q * navigate.DIRECTION_GRID,
+                                  np.round(q * navigate.DIRECTION_GRID))
+    nq, ng = np.linalg.norm(q, axis=1), np.linalg.norm(g, axis=1)
+    assert np.all(np.abs(nq - 1) <= np.sqrt(2) / 16)  # each component off by <= 1/16
+    assert np.all(np.sum(q * g, axis=1) > 0.99 * ng * nq)  # within about 8 degrees
+    assert not np.any(np.asarray(navigate.direction(jnp.array([0.0, -6e-8]))))
+    eta = np.asarray(navigate.step_length(jnp.asarray(rng.uniform(0, 3e4, 64), jnp.float32)))
+    exact = eta.astype(np.float64)[:, None] * q.astype(np.float64)
+    np.testing.assert_array_equal((eta[:, None] * q).astype(np.float64), exact)

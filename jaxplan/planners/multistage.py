@@ -28,6 +28,8 @@ from jaxplan import path as P
 from jaxplan.planners.base import Planner, PlannerStats
 from jaxplan.validity import Counters
 
+NAVIGATORS = ("none", "grad")  # MultiStageConfig.navigator: the local search's third operator
+
 
 @dataclasses.dataclass(frozen=True)
 class MultiStageConfig:
@@ -61,8 +63,6 @@ class MultiStageConfig:
         if self.grad_steps < 1:
             raise ValueError(f"grad_steps must be >= 1, got {self.grad_steps}")
 
-
-NAVIGATORS = ("none", "grad")
 
 class MultiStageParams(NamedTuple):
     """Traced parameters: changing them never recompiles; differentiable where it makes sense."""
