@@ -143,7 +143,7 @@ def test_info_lists_all_scenarios(capsys):
     from jaxplan.planners import PLANNERS
 
     assert out.splitlines()[-1] == "planners: " + ", ".join(PLANNERS)
-    assert {"multistage", "rrt-epn", "drrt-adv", "mprrt-noadv"} <= set(PLANNERS)
+    assert {"multistage", "rrt-epn", "drrt-adv", "mprrt-noadv", "multistage-grad"} <= set(PLANNERS)
 
 
 def test_info_one_scenario(capsys):

@@ -10,7 +10,8 @@ from jaxplan.planners.multistage import MultiStageConfig, MultiStageParams, make
 from jaxplan.planners.replan import ReplanConfig, ReplanParams
 from jaxplan.planners.rrt_epn import EPNConfig, EPNParams, make_rrt_epn
 
-PLANNERS = ("multistage", "rrt-epn", "drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv")
+PLANNERS = ("multistage", "rrt-epn", "drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv",
+            "multistage-grad")
 
 
 def get_planner(name: str) -> Planner:
@@ -19,6 +20,8 @@ def get_planner(name: str) -> Planner:
         return make_multistage(MultiStageConfig())
     if name == "rrt-epn":
         return make_rrt_epn(EPNConfig())
+    if name == "multistage-grad":  # the gradient navigator as third operator
+        return make_multistage(MultiStageConfig(navigator="grad"), name)
     if name in ("drrt-noadv", "drrt-adv"):
         return make_drrt(advance=name.endswith("-adv"))
     if name in ("mprrt-noadv", "mprrt-adv"):
