@@ -38,6 +38,12 @@ import jax.numpy as jnp
 from jaxplan.validity import Counters
 
 DEFAULT_CHECKS_PER_SECOND = 4500.0
+GAP_UNITS = 4.0
+"""Units per gap query (``Counters.gap``: the distance of one free segment to the whole known
+set, :func:`jaxplan.collision.segment_gap_set`, RRT-EP/N's clearance term), by the same rule
+as :data:`CLEARANCE_UNITS`, XLA's operation count: 83 operations per box against a check's
+21.5 (3.9x); wall time 2.2x at 64 boxes, 4.2x at 512 (``python scripts/grad_study.py
+price``)."""
 DEFAULT_NN_WEIGHT = 0.0
 CLEARANCE_UNITS = 32.0
 """Units per clearance evaluation with its gradient (``Counters.clearance``), by operation
@@ -85,7 +91,8 @@ def units(counters: Counters, nn_weight: chex.Array) -> chex.Array:
     """``() float32`` time units the work in ``counters`` costs."""
     return (counters.checks.astype(jnp.float32)
             + jnp.asarray(nn_weight, jnp.float32) * counters.scanned.astype(jnp.float32)
-            + CLEARANCE_UNITS * counters.clearance.astype(jnp.float32))
+            + CLEARANCE_UNITS * counters.clearance.astype(jnp.float32)
+            + GAP_UNITS * counters.gap.astype(jnp.float32))
 
 
 def iteration_bound(count_a: chex.Array, count_b: chex.Array, nn_weight: chex.Array

@@ -48,8 +48,9 @@ RECORD_FIELDS = ("trial", "seed", "success", "time_s", "collision_checks", "nn_l
                  "nn_scanned", "validation_checks", "cost_units", "busy_ticks")
 # Written after RECORD_FIELDS in every new record, not required of records read back (files
 # written before they existed stay valid): clearance evaluations (the gradient navigator's,
+# priced by jaxplan.cost; 0 for every other planner) and gap queries (RRT-EP/N's clearance term,
 # priced by jaxplan.cost; 0 for every other planner).
-EXTRA_FIELDS = ("clearance_evals",)
+EXTRA_FIELDS = ("clearance_evals", "gap_queries")
 
 
 def trial_keys(seed: int, trials) -> jax.Array:
@@ -219,7 +220,7 @@ def _summary(planner: Planner, state: episode.EpisodeState) -> dict:
                 collision_checks=s.counters.checks, nn_lookups=s.counters.nn,
                 nn_scanned=s.counters.scanned, validation_checks=s.validation,
                 cost_units=m.spent, busy_ticks=m.busy, restarts=s.restarts,
-                clearance_evals=s.counters.clearance)
+                clearance_evals=s.counters.clearance, gap_queries=s.counters.gap)
 
 
 def episode_config(scenario: Scenario) -> episode.EpisodeConfig:
@@ -320,5 +321,5 @@ def trial_record(trial: int, seed: int, r: dict) -> dict:
                 waited_ticks=int(r["waited_ticks"]), motion_checks=int(r["motion_checks"]),
                 nn_scanned=int(r["nn_scanned"]), validation_checks=int(r["validation_checks"]),
                 cost_units=round(float(r["cost_units"]), 3), busy_ticks=int(r["busy_ticks"]),
-                clearance_evals=int(r["clearance_evals"]))
+                clearance_evals=int(r["clearance_evals"]), gap_queries=int(r["gap_queries"]))
 

@@ -100,7 +100,8 @@ def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
     if cfg.algorithm == "connect":
         st = connect.grow(start, goal, view, key, cfg.connect, cfg.max_checks)
         raw, ok = connect.extract(st, cfg.connect)
-        grown = Counters(st.checks, st.nn, jnp.zeros_like(st.nn), jnp.zeros_like(st.nn))
+        grown = Counters(st.checks, st.nn, jnp.zeros_like(st.nn), jnp.zeros_like(st.nn),
+                         jnp.zeros_like(st.nn))
     else:
         state = rrt.birrt_init(start, goal, cfg.rrt)
         state, grown = rrt.grow(state, view, key, jnp.int32(cfg.max_checks), cfg.rrt)
@@ -183,7 +184,8 @@ def _reset(lane: Lane, start: chex.Array, goal: chex.Array, key: chex.Array, do:
                      jnp.where(do, fresh.bridge, t.bridge))
     w = lambda a, b: jnp.where(do, a, b)  # noqa: E731
     return Lane(tree, Counters(w(0, lane.counters.checks), w(0, lane.counters.nn),
-                                 w(0, lane.counters.scanned), w(0, lane.counters.clearance)),
+                                 w(0, lane.counters.scanned), w(0, lane.counters.clearance),
+                                 w(0, lane.counters.gap)),
                 w(0, lane.i).astype(jnp.int32), jax.random.wrap_key_data(
                     w(jax.random.key_data(key), jax.random.key_data(lane.key))))
 
@@ -212,6 +214,7 @@ def _ops(cfg: QueryConfig) -> _Ops:
                     lambda st, view, gate: connect.iteration(st, view, cc, mc, gate),
                     lambda st, s, g, k, do: connect.reset(st, s, g, k, do, cc),
                     c_extract, lambda st: Counters(st.checks, st.nn, jnp.zeros_like(st.nn),
+                                                   jnp.zeros_like(st.nn),
                                                    jnp.zeros_like(st.nn)))
 
     def p_extract(lane: Lane, done: chex.Array) -> tuple[Path, chex.Array]:
@@ -352,6 +355,7 @@ def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Ar
     short, shortcut_checks = jax.vmap(_shorten, in_axes=(0, None, 0, None))(st.raw, view, keys,
                                                                          cfg)
     return QueryResult(st.raw, short, st.ok, Counters(st.checks + shortcut_checks, st.nn,
+                                                       jnp.zeros_like(st.nn),
                                                        jnp.zeros_like(st.nn),
                                                        jnp.zeros_like(st.nn)))
 

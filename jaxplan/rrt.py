@@ -263,7 +263,8 @@ def birrt_iteration(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig,
                 jnp.where(met, jnp.stack([s_index, g_index]), state.bridge))
     live_i = (~done).astype(jnp.int32)
     counters = Counters((c_s.checks + c_g.checks) * live_i, (c_s.nn + c_g.nn) * live_i,
-                        (c_s.scanned + c_g.scanned) * live_i, jnp.zeros_like(live_i))
+                        (c_s.scanned + c_g.scanned) * live_i, jnp.zeros_like(live_i),
+                        jnp.zeros_like(live_i))
     return out, counters
 
 

@@ -37,20 +37,22 @@ class Counters(NamedTuple):
     nn: chex.Array  # () int32 nearest-neighbour lookups
     scanned: chex.Array  # () int32 nodes scanned by those lookups (linear scans)
     clearance: chex.Array  # () int32 clearance evaluations, each with its gradient
+    gap: chex.Array  # () int32 distance queries of free segments (segments_gap; RRT-EP/N)
 
     @staticmethod
     def zero() -> Counters:
         z = jnp.zeros((), jnp.int32)
-        return Counters(z, z, z, z)
+        return Counters(z, z, z, z, z)
 
-    def add(self, checks=0, nn=0, scanned=0, clearance=0) -> Counters:
+    def add(self, checks=0, nn=0, scanned=0, clearance=0, gap=0) -> Counters:
         return Counters(self.checks + jnp.asarray(checks, jnp.int32),
                         self.nn + jnp.asarray(nn, jnp.int32),
                         self.scanned + jnp.asarray(scanned, jnp.int32),
-                        self.clearance + jnp.asarray(clearance, jnp.int32))
+                        self.clearance + jnp.asarray(clearance, jnp.int32),
+                        self.gap + jnp.asarray(gap, jnp.int32))
 
     def plus(self, other: Counters) -> Counters:
-        return self.add(other.checks, other.nn, other.scanned, other.clearance)
+        return self.add(other.checks, other.nn, other.scanned, other.clearance, other.gap)
 
 
 def make_view(boxes: chex.Array, mask: chex.Array, bounds: chex.Array) -> View:
@@ -103,8 +105,8 @@ def points_blocked(view: View, p: chex.Array) -> chex.Array:
 
 def segments_gap(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
     """``(S,)`` distance from each segment to the nearest known obstacle, for segments known
-    to be free (:func:`jaxplan.collision.segment_gap_set`): S queries of the whole known set
-    (charged as S checks by the planners that use it)."""
+    to be free (:func:`jaxplan.collision.segment_gap_set`): S gap queries of the whole known
+    set (``Counters.gap``, priced by :data:`jaxplan.cost.GAP_UNITS`)."""
     return jax.vmap(collision.segment_gap_set, in_axes=(0, 0, None))(a, b, view.boxes)
 
 

@@ -54,18 +54,23 @@ def _flops(f, *args) -> float:
 
 
 def price(a) -> None:
-    """Per-segment time of a check and of a clearance evaluation with its gradient, and
-    XLA's operation counts of a check, a clearance value and a value with its gradient."""
+    """Per-segment time of a check, of a clearance evaluation with its gradient and of a gap
+    query (RRT-EP/N's clearance of a free segment), and XLA's operation counts of a check, a
+    clearance value, a value with its gradient and a gap query."""
     opts = compile_options.cpu() if jax.default_backend() == "cpu" else None
     hit_f = jax.vmap(collision.segment_hits_any_set, in_axes=(0, 0, None))
+    set_f = jax.vmap(collision.segment_hits_set, in_axes=(0, 0, None))
     val_f = jax.vmap(collision.segment_clearance, in_axes=(0, 0, None, None))
     vg_f = jax.vmap(jax.value_and_grad(collision.segment_clearance, argnums=1),
                     in_axes=(0, 0, None, None))
+    gap_f = jax.vmap(collision.segment_gap_set, in_axes=(0, 0, None))
     hit, vg = jax.jit(hit_f, compiler_options=opts), jax.jit(vg_f, compiler_options=opts)
+    gap = jax.jit(gap_f, compiler_options=opts)
     print(f"backend {jax.default_backend()}, {a.segments} segments (length ~40) in an 800 map")
-    print("| boxes | check us/segment | clearance+grad us/segment | time ratio | "
-          "flops/box: check, value, value+grad | flops ratios |")
-    print("|---|---|---|---|---|---|")
+    print("| boxes | check us/segment | clearance+grad us/segment | gap us/segment | time "
+          "ratios: clearance+grad, gap | flops/box: check, value, value+grad, gap | flops "
+          "ratios: value, value+grad, gap |")
+    print("|---|---|---|---|---|---|---|")
     for b in (int(x) for x in a.boxes.split(",")):
         k1, k2, k3 = jax.random.split(jax.random.key(0), 3)
         lo = jax.random.uniform(k1, (b, 2)) * 800
@@ -75,11 +80,17 @@ def price(a) -> None:
         bs = collision.prepare_boxes(boxes, mask)
         th = _median_time(hit, p0, p1, bs)
         tg = _median_time(vg, p0, p1, boxes, mask)
+        tq = _median_time(gap, p0, p1, bs)
         n = a.segments * b
-        fh, fv, fg = (_flops(hit_f, p0, p1, bs) / n, _flops(val_f, p0, p1, boxes, mask) / n,
-                      _flops(vg_f, p0, p1, boxes, mask) / n)
+        # A check's operation count per box from the per-box kernel: the any-hit scan's count
+        # is not credible at large box counts (XLA counts its rolled loop once).
+        fh = _flops(set_f, p0, p1, bs) / n
+        fv, fg, fq = (_flops(val_f, p0, p1, boxes, mask) / n,
+                      _flops(vg_f, p0, p1, boxes, mask) / n, _flops(gap_f, p0, p1, bs) / n)
         print(f"| {b} | {1e6 * th / a.segments:.3f} | {1e6 * tg / a.segments:.3f} | "
-              f"{tg / th:.0f} | {fh:.1f}, {fv:.0f}, {fg:.0f} | {fv / fh:.0f}, {fg / fh:.0f} |")
+              f"{1e6 * tq / a.segments:.3f} | {tg / th:.0f}, {tq / th:.1f} | "
+              f"{fh:.1f}, {fv:.0f}, {fg:.0f}, {fq:.0f} | {fv / fh:.0f}, {fg / fh:.0f}, "
+              f"{fq / fh:.1f} |")
 
 
 def _setup(scenario: str):

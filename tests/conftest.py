@@ -415,7 +415,8 @@ class Recorder:
             restarts=int(s.restarts), waited_ticks=int(m.waited),
             motion_checks=int(m.motion_checks), nn_scanned=int(s.counters.scanned),
             validation_checks=int(s.validation), cost_units=round(float(m.spent), 3),
-            busy_ticks=int(m.busy), clearance_evals=int(s.counters.clearance))
+            busy_ticks=int(m.busy), clearance_evals=int(s.counters.clearance),
+            gap_queries=int(s.counters.gap))
         rec["finished"] = bool(final.done)
         rec["initial"] = dict(checks=int(initial[0].checks), nn=int(initial[0].nn),
                               restarts=int(initial[1]))

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import collision, experiment, validity
+from jaxplan import collision, cost, experiment, validity
 from jaxplan import path as P
 from jaxplan.planners import epn_ops as E
 from jaxplan.planners import get_planner
@@ -60,8 +60,9 @@ def test_feasible_paths_rank_before_infeasible_ones_and_intersections_are_counte
     assert int(cut.hits[0]) == 2 and int(jnp.sum(cut.hits)) == 2
     # mu = 2 intersections, eta = 2 per infeasible segment (one such segment)
     assert float(cut.score) == pytest.approx(E.INFEASIBLE + 2 + 2)
-    # one check per segment and per interior node, plus the clearance of a feasible path
-    assert int(free.checks) == 5 + 4 + 5 and int(cut.checks) == 2 + 1
+    # a check per segment and per interior node; a gap query per segment of a feasible path
+    assert int(free.checks) == 5 + 4 and int(cut.checks) == 2 + 1
+    assert int(free.gaps) == 5 and int(cut.gaps) == 0
     # The feasible cost: length + turning + clearance shortfall, each term as documented.
     seg = np.diff(np.asarray(around.points[:6]), axis=0)
     length = np.sum(np.hypot(seg[:, 0], seg[:, 1]))
@@ -140,7 +141,10 @@ def test_static_scenario_is_solved_and_records_do_not_depend_on_the_split(small,
     records = _records(small, epn_runner, "static", 8)
     assert all(r["success"] for r in records), records
     assert all(r["contacts"] == 0 for r in records), records
-    assert all(r["validation_checks"] > 0 for r in records)
+    assert all(r["validation_checks"] > 0 and r["gap_queries"] > 0 for r in records)
+    # every unit spent is priced by the cost model (no lookups priced: nn_weight 0 here)
+    assert all(r["cost_units"] == pytest.approx(
+        r["collision_checks"] + cost.GAP_UNITS * r["gap_queries"], rel=1e-6) for r in records)
     # the robot only moves along free segments: never shorter than the straight line
     assert all(r["path_length"] >= 160 * 2 ** 0.5 - 1e-3 for r in records)
     assert _records(small, epn_runner, "static", 4, first_trial=2) == records[2:6]

@@ -13,8 +13,9 @@ the turning angles (radians) at its interior nodes and ``shortfall`` the sum ove
 ``max(0, clearance - d)``, ``d`` a segment's distance to the nearest known obstacle. An
 infeasible path ranks by ``INFEASIBLE + mu + eta`` (``mu`` the intersections of the whole path
 with obstacles, ``eta`` the mean intersections per infeasible segment), so any feasible path
-beats any infeasible one. The checks charged: one per segment and one per interior node
-(feasibility flags), plus one per segment for the clearance of a feasible path.
+beats any infeasible one. Charged: one check per segment and one per interior node (feasibility
+flags), and one gap query (``Counters.gap``, :data:`jaxplan.cost.GAP_UNITS`) per segment for
+the clearance of a feasible path.
 """
 
 from __future__ import annotations
@@ -47,7 +48,8 @@ class Evaluation(NamedTuple):
     feasible: chex.Array  # () bool
     hits: chex.Array  # (C-1,) int32 obstacles each valid segment crosses (0 past the path)
     blocked: chex.Array  # (C,) bool interior node inside an obstacle
-    checks: chex.Array  # () int32
+    checks: chex.Array  # () int32 segment and point checks
+    gaps: chex.Array  # () int32 gap queries (the clearance of a feasible path)
 
 
 def _i32(x):
@@ -88,14 +90,15 @@ def evaluate(path: Path, view: validity.View, w: Weights) -> Evaluation:
     eta = jnp.sum(hits) / jnp.maximum(jnp.sum(hits > 0), 1)
     score = jnp.where(feasible, good, INFEASIBLE + mu + eta).astype(jnp.float32)
     return Evaluation(score, feasible, hits.astype(jnp.int32), blocked,
-                      evaluate_checks(path, feasible))
+                      *evaluate_cost(path, feasible))
 
 
-def evaluate_checks(path: Path, feasible: chex.Array) -> chex.Array:
-    """``() int32`` checks :func:`evaluate` charges: one per segment and per interior node,
-    and one per segment for the clearance of a feasible path."""
+def evaluate_cost(path: Path, feasible: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """``(checks, gaps)`` :func:`evaluate` charges: a check per segment and per interior node,
+    and a gap query per segment of a feasible path (its clearance)."""
     n_seg = jnp.maximum(path.length - 1, 0)
-    return _i32(n_seg + jnp.maximum(path.length - 2, 0) + jnp.where(feasible, n_seg, 0))
+    return (_i32(n_seg + jnp.maximum(path.length - 2, 0)),
+            _i32(jnp.where(feasible, n_seg, 0)))
 
 
 # ---------------------------------------------------------------------------------------------

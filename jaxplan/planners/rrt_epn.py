@@ -97,7 +97,8 @@ class EPNState(NamedTuple):
     counters: Counters
     restarts: chex.Array  # () int32 RRTs started after the first
     goal: chex.Array  # (2,)
-    validation: chex.Array  # () int32 checks of the tick-start re-evaluation (in counters)
+    validation: chex.Array  # () int32 checks of the tick-start re-evaluation (in counters;
+    #                         its gap queries are in counters.gap)
 
 
 def default_params() -> EPNParams:
@@ -125,10 +126,15 @@ def _individuals(pop: Population) -> P.Path:
     return P.Path(pop.points, pop.length)
 
 
-def _evaluate_all(pop: Population, view, w) -> tuple[Population, chex.Array]:
+def _charged(ev: E.Evaluation) -> Counters:
+    """The work of one evaluation (or the sum of a batch of them) as counters."""
+    return Counters.zero().add(checks=jnp.sum(ev.checks), gap=jnp.sum(ev.gaps))
+
+
+def _evaluate_all(pop: Population, view, w) -> tuple[Population, Counters]:
     ev = jax.vmap(E.evaluate, in_axes=(0, None, None))(_individuals(pop), view, w)
     return pop._replace(score=ev.score, feasible=ev.feasible, hits=ev.hits,
-                        blocked=ev.blocked), jnp.sum(ev.checks)
+                        blocked=ev.blocked), _charged(ev)
 
 
 def _put(pop: Population, i, path: P.Path, ev: E.Evaluation) -> Population:
@@ -154,7 +160,7 @@ def _random_path(key, robot, goal, view, cfg: EPNConfig) -> P.Path:
     return P.Path(pts.astype(robot.dtype), (n + 2).astype(jnp.int32))
 
 
-def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, chex.Array]:
+def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, Counters]:
     """Take the RRT's path: a new population (first path) or the worst's place (restart)."""
     w = weights(params)
     robot = first.points[0]
@@ -170,11 +176,11 @@ def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, chex.
     fresh, c_fresh = _evaluate_all(fresh, view, w)
     # The RRT's path is row 0 of the fresh population; on a restart it alone is charged.
     ev = E.Evaluation(fresh.score[0], fresh.feasible[0], fresh.hits[0], fresh.blocked[0],
-                      E.evaluate_checks(first, fresh.feasible[0]))
+                      *E.evaluate_cost(first, fresh.feasible[0]))
     kept = _put(state.pop, jnp.argmax(state.pop.score), first, ev)
     pop = jax.tree.map(lambda a, b: jnp.where(state.has_pop, a, b), kept, fresh)
-    return state._replace(pop=pop, has_pop=jnp.ones((), bool)), jnp.where(
-        state.has_pop, ev.checks, c_fresh)
+    charged = jax.tree.map(lambda a, b: jnp.where(state.has_pop, a, b), _charged(ev), c_fresh)
+    return state._replace(pop=pop, has_pop=jnp.ones((), bool)), charged
 
 
 def _rrt_stage(cfg, params, state, view, key, budget, used):
@@ -195,14 +201,15 @@ def _rrt_stage(cfg, params, state, view, key, budget, used):
     over = state.growing & ((need & ~take) | (~tree.connected & full))
     fresh = rrt.birrt_init(state.pop.points[state.best, 0], state.goal, cfg.rrt)
     tree = jax.tree.map(lambda a, b: jnp.where(over, a, b), fresh, tree)
-    c_extra = jnp.where(need & ok, c_post, 0) + jnp.where(take, c_seed, 0)
+    extra = jax.tree.map(lambda x: jnp.where(take, x, 0), c_seed).add(
+        checks=jnp.where(need & ok, c_post, 0))
     state = jax.tree.map(lambda a, b: jnp.where(take, a, b), seeded, state)
     state = state._replace(
         tree=tree, growing=state.growing & ~take,
-        counters=state.counters.plus(c).add(checks=c_extra),
+        counters=state.counters.plus(c).plus(extra),
         restarts=state.restarts + over.astype(jnp.int32),
         infeasible_for=jnp.where(take, 0.0, state.infeasible_for))
-    return state, used + cost.units(c, budget.nn_weight) + c_extra
+    return state, used + cost.units(c.plus(extra), budget.nn_weight)
 
 
 @functools.cache
@@ -226,7 +233,7 @@ def _tournament(key, score, eligible):
 
 
 def _generation(cfg, params, view, pop, success, key):
-    """One steady-state generation: ``(pop, success, checks)``."""
+    """One steady-state generation: ``(pop, success, work)`` (work as :class:`Counters`)."""
     k_op, k_a, k_b, k_apply = jax.random.split(key, 4)
     probs = probabilities(success, cfg.min_prob)
     op = jax.random.categorical(k_op, jnp.log(probs)).astype(jnp.int32)
@@ -236,22 +243,24 @@ def _generation(cfg, params, view, pop, success, key):
     ind = _individuals(pop)
     parent = jax.tree.map(lambda x: x[i], ind)
     mate = jax.tree.map(lambda x: x[j], ind)
-    ev_parent = E.Evaluation(pop.score[i], pop.feasible[i], pop.hits[i], pop.blocked[i],
-                             jnp.zeros((), jnp.int32))
+    z = jnp.zeros((), jnp.int32)
+    ev_parent = E.Evaluation(pop.score[i], pop.feasible[i], pop.hits[i], pop.blocked[i], z, z)
     child, c_op = E.apply(op, k_apply, parent, ev_parent, mate, view, params)
     ev = E.evaluate(child, view, weights(params))
     pop = _put(pop, jnp.argmax(pop.score), child, ev)
     won = (ev.score < ev_parent.score).astype(jnp.float32)
     rate = jnp.where(jnp.arange(N_OPS) == op, cfg.adapt_rate, 0.0)
     success = (1.0 - rate) * success + rate * won
-    return pop, success, c_op + ev.checks
+    return pop, success, _charged(ev).add(checks=c_op)
 
 
 def _epn_stage(cfg, params, state, view, key, budget, used):
     """Steady-state EP/N while the budget allows another generation."""
 
     def bound(pop):
-        return 1.0 + 3.0 * (jnp.max(pop.length) + 1).astype(jnp.float32)
+        # the operator's check, then the child's evaluation (child points <= longest + 1)
+        n = (jnp.max(pop.length) + 1).astype(jnp.float32)
+        return 1.0 + 2.0 * n + cost.GAP_UNITS * n
 
     def cond(c):
         pop, _, used, g, _ = c
@@ -259,16 +268,16 @@ def _epn_stage(cfg, params, state, view, key, budget, used):
         return state.has_pop & (used + bound(pop) <= budget.units) & more
 
     def body(c):
-        pop, success, used, g, checks = c
+        pop, success, used, g, work = c
         pop, success, dc = _generation(cfg, params, view, pop, success,
                                        jax.random.fold_in(key, g))
-        return pop, success, used + dc, g + 1, checks + dc
+        return pop, success, used + cost.units(dc, budget.nn_weight), g + 1, work.plus(dc)
 
-    pop, success, used, _, checks = jax.lax.while_loop(
+    pop, success, used, _, work = jax.lax.while_loop(
         cond, body, (state.pop, state.success, used, jnp.zeros((), jnp.int32),
-                     jnp.zeros((), jnp.int32)))
+                     Counters.zero()))
     return state._replace(pop=pop, success=success,
-                          counters=state.counters.add(checks=checks)), used
+                          counters=state.counters.plus(work)), used
 
 
 def _follow(pop: Population, best: chex.Array, path: P.Path) -> Population:
@@ -324,11 +333,11 @@ def make_rrt_epn(cfg: EPNConfig = EPNConfig()) -> Planner:
     def step(params, state, view, key, budget):
         k_rrt, k_epn = jax.random.split(key)
         pop, c_val = _evaluate_all(state.pop, view, weights(params))
-        c_val = jnp.where(state.has_pop, c_val, 0)
+        c_val = jax.tree.map(lambda x: jnp.where(state.has_pop, x, 0), c_val)
         state = state._replace(
             pop=jax.tree.map(lambda a, b: jnp.where(state.has_pop, a, b), pop, state.pop),
-            counters=state.counters.add(checks=c_val), validation=state.validation + c_val)
-        used = c_val.astype(jnp.float32)
+            counters=state.counters.plus(c_val), validation=state.validation + c_val.checks)
+        used = cost.units(c_val, budget.nn_weight)
         state, used = rrt_stage(state.growing, (state, used), (params, view, k_rrt, budget))
         state, used = _epn_stage(cfg, params, state, view, k_epn, budget, used)
         best = jnp.argmin(state.pop.score).astype(jnp.int32)
