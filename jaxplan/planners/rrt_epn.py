@@ -105,7 +105,7 @@ def default_params() -> EPNParams:
     c = cost.default_params()
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return EPNParams(vicinity=f(50.0), small_step=f(5.0), large_step=f(80.0),
-                     offspring=jnp.asarray(8, jnp.int32), restart_after=f(2.0),
+                     offspring=jnp.asarray(32, jnp.int32), restart_after=f(2.0),
                      clearance=f(10.0), w_length=f(1.0), w_smooth=f(10.0), w_clear=f(2.0),
                      checks_per_second=c.checks_per_second, nn_weight=c.nn_weight)
 
