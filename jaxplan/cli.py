@@ -125,6 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="PNG (default: --out with .png)")
     sw.add_argument("--resume", action="store_true",
                     help="keep the items finished in --out and run only the rest")
+    sw.add_argument("--calibration", default=None, metavar="EXPERIMENT",
+                    help="apply an experiment's [calibration] (robot speed, budget, lookup "
+                         "price) to every item, as `run --calibration`; a swept cost field "
+                         "wins; part of the sweep's fingerprint")
 
     tv = sub.add_parser("tune-vicinity", help="tune the vicinity by gradient descent on a "
                                               "smooth relaxation of the local search (optax)")
@@ -243,17 +247,17 @@ def _run(args) -> int:
 def _calibrated(args, scenario):
     """``--calibration``: the experiment's fitted robot speed on the scenario, its budget and
     lookup price into ``args`` where the command line left them unset."""
-
-    from jaxplan.reproduce.config import load_experiment
-
-    cal = load_experiment(args.calibration).calibration
-    if cal is None:
-        raise ConfigError(args.calibration, "calibration", "the experiment has no "
-                          "[calibration] table")
+    cal = load_calibration(args.calibration)
     for name, value in cal.cost().items():
         if getattr(args, name) is None:
             setattr(args, name, value)
     return cal.scenario(scenario)
+
+
+def load_calibration(name: str):
+    from jaxplan.reproduce.config import load_calibration as load
+
+    return load(name)
 
 
 def _run_locked(args, scenario) -> int:
@@ -417,8 +421,12 @@ def _sweep(args) -> int:
                           f"{limits.MAX_SWEEP_ITEMS}")
     spec = sweep.SweepSpec(scenario.name, args.planner, args.param, values, args.trials,
                            args.seed)
+    tag = ""
+    if args.calibration is not None:
+        spec = sweep.calibrated_spec(spec, args.calibration, load_calibration(args.calibration))
+        tag = f"-{Path(args.calibration).stem}"
     out = outputs.check_file(args.out or Path(f"results/sweep-{scenario.name}-{args.planner}-"
-                                              f"{args.param}.json"))
+                                              f"{args.param}{tag}.json"))
     png = outputs.check_file(args.plot or out.with_suffix(".png"), "--plot")
     with outputs.lock_file(out):
         done = sweep_report.load_done(out, spec, log=print) if args.resume else {}

@@ -1,37 +1,51 @@
 """The vicinity study of docs/vicinity.md: grid sweeps, gradient tuning and their comparison.
 
     python scripts/vicinity_study.py [--scenarios office-dynamic 800-dynamic] [--trials 100]
-                                     [--values 2:60:15] [--out results/vicinity] [--docs docs]
+                                     [--values 2:60:15] [--calibration paper] [--horizon 1]
+                                     [--out results/vicinity] [--docs docs]
 
 For each scenario it runs (or, when ``--out`` holds a finished run of the same sweep, loads)
 ``jaxplan sweep --param vicinity`` over the grid, tunes the vicinity with
 ``jaxplan.tuning.tune_scenario`` (the relaxed objective, also evaluated on the grid), and
 checks whether the tuned value lies inside the 95 % bootstrap interval of the grid's best
-value. ``--docs`` rewrites the section "Sweep and validation" of ``docs/vicinity.md`` and the
+value. ``--calibration`` applies an experiment's calibration to the sweep and the harvest
+(``jaxplan sweep/tune-vicinity --calibration``); ``--horizon`` is the tuner's movers' horizon
+(0: movers frozen, the model before issue 16). Beside the tuned model it evaluates, on the same
+harvest and draws, the frozen-movers model at the starts and the grid (the baseline).
+``--docs`` rewrites the section "Sweep and validation" of ``docs/vicinity.md`` and the
 figures under ``docs/figures/vicinity/``. An interrupted run resumes from ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import re
 import time
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxplan import report, sweep
+from jaxplan.reproduce.config import load_calibration
 from jaxplan.scenario import load_scenario
 from jaxplan.sweep import report as sweep_report
-from jaxplan.tuning.pipeline import TuneConfig, tune_scenario
+from jaxplan.tuning.harvest import HarvestConfig, harvest
+from jaxplan.tuning.pipeline import NOISE_STREAM, TuneConfig, cost_model, tune_scenario
+from jaxplan.tuning.relax import draw_noise
+from jaxplan.tuning.tune import objective_at
 
 SECTION = "## Sweep and validation"
 
 
-def run_grid(name: str, values, trials: int, seed: int, out: Path):
+def run_grid(name: str, values, trials: int, seed: int, out: Path, calibration: str | None):
     scenario = load_scenario(name)
     spec = sweep.SweepSpec(scenario.name, "multistage", "vicinity", values, trials, seed)
+    if calibration:
+        spec = sweep.calibrated_spec(spec, calibration, load_calibration(calibration))
     path = out / f"sweep-{scenario.name}.json"
     done = sweep_report.load_done(path, spec) if path.exists() else {}
     t0 = time.perf_counter()
@@ -55,16 +69,45 @@ def run_grid(name: str, values, trials: int, seed: int, out: Path):
     return spec, sweep.summarize(spec, recs), sweep.best_value(spec, recs), wall
 
 
-def run_tune(name: str, values, seed: int, out: Path) -> dict:
+def run_tune(name: str, values, seed: int, out: Path, calibration: str | None,
+             horizon: float) -> dict:
     path = out / f"tune-{name}.json"
-    cfg = TuneConfig(grid=tuple(v for v in values if v >= TuneConfig.lo))
+    cal = load_calibration(calibration) if calibration else None
+    hc = HarvestConfig(horizon=horizon, **(cal.cost() if cal else {}))
+    cfg = TuneConfig(grid=tuple(v for v in values if v >= TuneConfig.lo), harvest=hc)
     if path.exists():
         old = json.loads(path.read_text())
-        if old.get("config", {}).get("grid") == list(cfg.grid):
+        if old.get("config") == json.loads(json.dumps(dataclasses.asdict(cfg))):
             return old
-    res = tune_scenario(load_scenario(name), seed, cfg)
+    scenario = load_scenario(name)
+    scenario = cal.scenario(scenario) if cal else scenario
+    t0 = time.perf_counter()
+    rs, info = harvest(scenario, seed, hc)
+    t_harvest = time.perf_counter() - t0
+    res = tune_scenario(scenario, seed, cfg, data=(rs, info))
+    res["wall_s"]["harvest"] = t_harvest
+    res["wall_s"]["total"] += t_harvest
+    res["calibration"] = calibration
+    if rs.movers is not None:
+        res["frozen"] = frozen_baseline(rs, info, seed, cfg)
     report.write_json(path, res)
     return res
+
+
+def frozen_baseline(rs, info, seed: int, cfg: TuneConfig) -> list[dict]:
+    """The model before issue 16 (movers frozen: a repair is final) on the same problems and
+    draws: relaxed and unrelaxed J at the starts and the grid values."""
+    frozen = rs._replace(movers=None, mover_mask=None)
+    noise = draw_noise(jax.random.fold_in(jax.random.key(seed), NOISE_STREAM),
+                       rs.points.shape[0], info.attempts, rs.points.dtype)
+    vs = sorted(set(cfg.starts) | set(cfg.grid))
+    v = jnp.asarray(vs, rs.points.dtype)
+    soft = jax.device_get(objective_at(v, frozen, noise, cost_model(info, cfg.temperature),
+                                       info.restart_ticks)[0])
+    hard = jax.device_get(objective_at(v, frozen, noise, cost_model(info, 0.0),
+                                       info.restart_ticks)[0])
+    return [dict(vicinity=float(x), relaxed=float(a), unrelaxed=float(b))
+            for x, a, b in zip(vs, soft, hard, strict=True)]
 
 
 def tuning_plot(name: str, res: dict, rows: list[dict], path: Path) -> None:
@@ -113,24 +156,48 @@ def verdict(best: dict, tuned: float) -> str:
             f"({best['value']:.4g})")
 
 
+def _frozen_line(res: dict) -> list[str]:
+    fr = res.get("frozen")
+    if not fr:
+        return []
+    soft = min(fr, key=lambda x: x["relaxed"])
+    hard = min(fr, key=lambda x: x["unrelaxed"])
+    return ["Baseline, the same harvest and draws with the movers frozen (a repair is final, "
+            "the model before issue 16): relaxed J " + ", ".join(
+                f"{x['relaxed']:.3f}" for x in fr) + " and unrelaxed J " + ", ".join(
+                f"{x['unrelaxed']:.3f}" for x in fr) + " at " + ", ".join(
+                f"{x['vicinity']:g}" for x in fr) + f"; lowest at {soft['vicinity']:g} "
+            f"(relaxed) and {hard['vicinity']:g} (unrelaxed).", ""]
+
+
 def section(results: list[dict], command: str) -> str:
     lines = [SECTION, "", f"Written by `{command}`.", ""]
     for r in results:
         spec, best, res = r["spec"], r["best"], r["tune"]
         tr = res["trajectory"]
+        h = res["harvest"]
+        cal = f" --calibration {res['calibration']}" if res.get("calibration") else ""
+        horizon = res["config"]["harvest"]["horizon"]
         lines += [f"### {spec.scenario}", "",
                   f"Sweep: {len(spec.values)} values x {spec.trials} trials (seed {spec.seed}, "
                   f"common random numbers across values), {r['wall']:.0f} s wall "
                   "(one-trial programs on 2 threads).", "",
                   sweep_report.markdown(spec, r["rows"], best),
                   sweep_report.best_line(spec, best) + ".", "",
-                  f"Gradient tuning (`jaxplan tune-vicinity --scenario {spec.scenario}`): "
+                  f"Gradient tuning (`jaxplan tune-vicinity --scenario {spec.scenario}{cal}"
+                  f" --horizon {horizon:g}`): "
                   f"{len(tr) - 1} Adam steps from {tr[0]['vicinity']:.3g}, "
-                  f"{res['harvest']['problems']} harvested repair problems, "
+                  f"{h['problems']} harvested repair problems of {h['blocked_ticks']} blocked "
+                  f"ticks, up to {h['attempts']} rounds per tick ({h['mean_rounds']:.1f} on "
+                  f"average), restart cost {h['restart_cost']:.3f} s, "
                   f"{res['wall_s']['total']:.0f} s: final vicinity **{res['final']:.3g}** "
                   f"(dJ/dv there {tr[-1]['grad']:.2e} s per unit"
                   + (f"; ES estimate of the hard-feasibility gradient {res['es']['grad']:.2e}"
                      f" ± {res['es']['stderr']:.1e}" if res.get("es") else "") + ").", "",
+                  "Grid of the tuned model (relaxed / unrelaxed J, s per blocked path): "
+                  + ", ".join(f"{g['vicinity']:.4g}: {g['relaxed']:.3f} / {g['unrelaxed']:.3f}"
+                              for g in res["grid"]) + ".", "",
+                  *_frozen_line(res),
                   f"Verdict: {verdict(best, res['final'])}.", "",
                   f"![sweep](figures/vicinity/sweep-{spec.scenario}.png)", "",
                   f"![tuning](figures/vicinity/tune-{spec.scenario}.png)", ""]
@@ -155,13 +222,16 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("results/vicinity"))
     ap.add_argument("--docs", type=Path, default=None)
+    ap.add_argument("--calibration", default=None, help="e.g. paper")
+    ap.add_argument("--horizon", type=float, default=HarvestConfig.horizon)
     args = ap.parse_args()
     values = sweep.parse_values(args.values)
     results = []
     for name in args.scenarios:
-        spec, rows, best, wall = run_grid(name, values, args.trials, args.seed, args.out)
+        spec, rows, best, wall = run_grid(name, values, args.trials, args.seed, args.out,
+                                          args.calibration)
         sweep_report.print_table(spec, rows, best)
-        res = run_tune(name, values, args.seed, args.out)
+        res = run_tune(name, values, args.seed, args.out, args.calibration, args.horizon)
         print(f"{name}: {verdict(best, res['final'])}")
         results.append(dict(spec=spec, rows=rows, best=best, tune=res, wall=wall))
         if args.docs:
@@ -171,7 +241,9 @@ def main() -> None:
             tuning_plot(name, res, rows, fig / f"tune-{name}.png")
     if args.docs:
         cmd = ("python scripts/vicinity_study.py --trials "
-               f"{args.trials} --values {args.values} --docs {args.docs}")
+               f"{args.trials} --values {args.values}"
+               + (f" --calibration {args.calibration}" if args.calibration else "")
+               + f" --horizon {args.horizon:g} --docs {args.docs}")
         write_section(args.docs / "vicinity.md", section(results, cmd))
         print(f"wrote {args.docs / 'vicinity.md'}")
 

@@ -188,3 +188,61 @@ def test_the_journal_keeps_every_finished_item_and_skips_a_torn_line(tmp_path):
     other = sweep.SweepSpec("s", "multistage", "vicinity", (1.0,), TRIALS)
     with pytest.raises(ConfigError, match="different sweep"):
         sweep_report.load_done(out, other)
+
+
+def test_calibration_enters_the_spec_fingerprint_and_the_runner(small, tmp_path):
+    from jaxplan.reproduce.config import load_calibration
+
+    plain = sweep.SweepSpec("s", "multistage", "vicinity", VALUES, TRIALS)
+    # An uncalibrated spec hashes as before the calibration fields existed (old files resume).
+    old = dict(scenario="s", planner="multistage", param="vicinity", values=VALUES,
+               trials=TRIALS, seed=0)
+    assert sweep_report.fingerprint(plain) == sweep_report.hashlib.sha256(
+        json.dumps(old, sort_keys=True).encode()).hexdigest()[:16]
+    cal = load_calibration("paper")
+    spec = sweep.calibrated_spec(plain, "paper", cal)
+    assert (spec.calibration, spec.robot_speed) == ("paper", cal.value("robot_speed"))
+    assert spec.cost() == cal.cost() and spec.checks_per_second == 9000
+    assert sweep_report.fingerprint(spec) != sweep_report.fingerprint(plain)
+    # resume never mixes calibrated and uncalibrated items, from the file or the journal
+    out = tmp_path / "s.json"
+    sweep_report.write(out, plain, _fake(plain), complete=False)
+    with pytest.raises(ConfigError, match="different sweep.*calibration"):
+        sweep_report.load_done(out, spec)
+    sweep_report.Journal(tmp_path / "c.json", spec, {0: _fake(spec)[0]}).close()
+    with pytest.raises(ConfigError, match="different sweep"):
+        sweep_report.load_done(tmp_path / "c.json", plain)
+    assert sweep_report.load_done(tmp_path / "c.json", spec) == {0: _fake(spec)[0]}
+    # a swept cost field wins over the calibration's
+    p = sweep.stacked_params("multistage", "checks_per_second", (100.0, 200.0), 1, spec.cost())
+    np.testing.assert_array_equal(p.checks_per_second, [100.0, 200.0])
+    np.testing.assert_allclose(p.nn_weight, [0.08, 0.08])
+
+    class Recorder:  # the runner's inputs, no episode run
+        per_slot_params, seen = False, []
+
+        def warm(self, wp, params, n):
+            pass
+
+        def run(self, wp, params, keys, rows, report, batch, out):
+            self.seen.append((float(wp.robot_speed), float(params.checks_per_second),
+                              float(params.nn_weight), float(params.vicinity)))
+            for i in rows:
+                out[int(i)] = _fake(spec)[int(i)]
+
+    rec = Recorder()
+    sweep.run_sweep(spec, small.scenario("dynamic"), batch=1, workers=1, runner=rec)
+    np.testing.assert_allclose([s[:3] for s in rec.seen],
+                               [(cal.value("robot_speed"), 9000.0, 0.08)] * len(VALUES) * TRIALS,
+                               rtol=1e-6)
+    assert sorted({s[3] for s in rec.seen}) == list(VALUES)
+
+
+@pytest.mark.parametrize("name, frag", [("nope", "unknown experiment"),
+                                        ("configs/scenarios/office-dynamic.toml", "experiment")])
+def test_cli_sweep_bad_calibration_is_one_line(tmp_path, capsys, name, frag):
+    rc = cli.main(["sweep", "--calibration", name, "--values", "10", "--trials", "1",
+                   "--out", str(tmp_path / "x.json")])
+    err = capsys.readouterr().err
+    assert rc == 2 and frag in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "x.json").exists()

@@ -24,12 +24,18 @@ CAP, BOXES, K, R = 6, 4, 8, 20
 BOUNDS = (200.0, 100.0)
 
 
-def _problems(dtype=jnp.float32) -> RepairSet:
+BAND = (30.0, 52.0, 80.0, 60.0)  # a box a mover sweeps, just above problem 0's path
+
+
+def _problems(dtype=jnp.float32, live: bool = False) -> RepairSet:
     """Three blocked paths on a 200 x 100 map.
 
     0: robot segment blocked by a 20 x 30 box (arc in y or a mutation of point 1 repairs it);
     1: a two-point path (nothing to mutate: the candidate is the goal);
     2: segment 1 blocked, the mutation moves point 1.
+
+    Every problem has one mover window, :data:`BAND`, counted when ``live`` (else the robot
+    has passed it: the frozen model), so that both share one compiled program.
     """
     paths = [[(10, 50), (100, 50), (190, 50)],
              [(10, 20), (190, 20)],
@@ -46,7 +52,9 @@ def _problems(dtype=jnp.float32) -> RepairSet:
     f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
     return RepairSet(points=f(pts), length=jnp.array([3, 2, 4], jnp.int32),
                      first=jnp.array([0, 0, 1], jnp.int32), boxes=f(bx), mask=jnp.asarray(mk),
-                     rounds=jnp.array([K, K, 5], jnp.int32), bounds=f(BOUNDS))
+                     rounds=jnp.array([K, K, 5], jnp.int32), bounds=f(BOUNDS),
+                     movers=jnp.broadcast_to(f(BAND), (3, 1, 1, 4)),
+                     mover_mask=jnp.full((3, 1, 1), live))
 
 
 def _model(temperature=0.5, dtype=jnp.float32) -> CostModel:
@@ -63,20 +71,20 @@ def _noise(dtype=jnp.float32, seed=0):
 STEPS = 30
 
 
-def _tune64(init: float, lr: float = 0.15):
+def _tune64(init: float, lr: float = 0.15, live: bool = False):
     """``tune_vicinity`` in float64: row 0 of its trace is ``(v, J(v), dJ/dv)`` at ``init``.
 
     Every test that needs J or its gradient goes through this one compiled program (``init``
     and ``lr`` are traced), which keeps the file's compile time down."""
     with jax.enable_x64(True):
-        tr = tune.tune_vicinity(_problems(jnp.float64), _noise(jnp.float64),
+        tr = tune.tune_vicinity(_problems(jnp.float64, live), _noise(jnp.float64),
                                 _model(0.5, jnp.float64), R, steps=STEPS, lr=lr, init=init,
                                 lo=2.0, hi=120.0)
         return jax.device_get(tr)
 
 
-def _vg64(v: float) -> tuple[float, float]:
-    tr = _tune64(v)
+def _vg64(v: float, live: bool = False) -> tuple[float, float]:
+    tr = _tune64(v, live=live)
     return float(tr.objective[0]), float(tr.grad[0])
 
 
@@ -249,3 +257,87 @@ def test_near_boxes_keeps_the_nearest_within_reach():
     b, m, dropped = harvest._near_boxes(points, np.array([0]), boxes, mask, 2, 150.0)
     np.testing.assert_array_equal(b[0], boxes[0, [1, 3]])  # nearest first, far and masked out
     assert m[0].all() and dropped == 1  # three were in reach, two kept
+
+
+def test_a_mover_crossing_a_small_arc_blocks_it_again_a_larger_one_survives():
+    """Problem 0's arc in +y (u = (0.5, 0.5): dev = v / 2) moves the robot's segment
+    (10, 50) -> (100, 50) to y = 50 + v / 2; a mover sweeps :data:`BAND`, y in [52, 60] over
+    x in [30, 80] (the arc's legs at x = 10 and 100 stay clear of it)."""
+    data, frozen = _problems(live=True), _problems()
+    u = jnp.array([0.5, 0.5])
+    up, down = jnp.array([0.0, 0.9]), jnp.array([0.0, -0.9])  # moves point 1 by -+0.9 v
+    zero = jnp.float32(0.0)
+
+    def surv(v, w=up):
+        return [float(x) for x in relax.repair_survival(
+            data.points[0], data.first[0], u, w, jnp.float32(v), data.movers[0],
+            data.mover_mask[0], zero)]
+
+    assert surv(10.0) == [0.0, 0.0]  # the arc at y = 55; (10, 50) -> (100, 59) crosses it
+    assert surv(40.0) == [1.0, 0.0]  # y = 70 clears it; (10, 50) -> (100, 86) does not
+    assert surv(4.0) == [0.0, 0.0]  # y = 52 touches it (touching is a hit)
+    assert surv(3.0) == [1.0, 0.0]  # y = 51.5 passes below
+    assert surv(10.0, down) == [0.0, 1.0]  # the mutation away from the mover survives
+    noise, model = _noise(), _model(0.0)
+    costs = jax.jit(relax.problem_costs, static_argnames="restart_ticks")
+    obj = jax.jit(relax.objective, static_argnames="restart_ticks")
+    b = {}
+    for v in (8.0, 40.0):
+        c0, b0 = costs(jnp.float32(v), frozen, noise, model, restart_ticks=R)
+        c1, b[v] = costs(jnp.float32(v), data, noise, model, restart_ticks=R)
+        np.testing.assert_array_equal(c0, c1)  # the movers' future does not touch the cost
+        np.testing.assert_allclose(b0, 0.0, atol=1e-6)  # passed windows: the frozen model
+        j0 = obj(jnp.float32(v), frozen, noise, model, restart_ticks=R)
+        j1 = obj(jnp.float32(v), data, noise, model, restart_ticks=R)
+        np.testing.assert_allclose(j1, jnp.mean(c1) / (1 - jnp.mean(b[v])), rtol=1e-6)
+        np.testing.assert_allclose(j0, jnp.mean(c0), rtol=1e-5)
+        assert float(j1) > float(j0)
+    # problem 0 is re-blocked more at 8 (arcs to y in [46, 54]) than at 40
+    assert 1.0 >= float(b[8.0][0]) > float(b[40.0][0]) >= 0.0
+
+
+def test_gradient_with_movers_equals_finite_differences():
+    h, grads = 1e-5, []
+    for v in (9.0, 23.0, 47.0):
+        j, g = _vg64(v, live=True)
+        fd = (_vg64(v + h, live=True)[0] - _vg64(v - h, live=True)[0]) / (2 * h)
+        np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-9)
+        assert j > _vg64(v)[0]  # the re-blocked repairs cost
+        grads.append(g)
+    assert max(abs(g) for g in grads) > 1e-3
+
+
+def test_future_movers_keeps_the_nearest_sweeps_and_stops_once_passed():
+    # one problem: robot at 0, blocked segment 0 -> (30, 0); two frames a window apart
+    points = np.array([[[0.0, 0.0], [30.0, 0.0], [60.0, 0.0]]])
+    track = np.zeros((1, 4, 3, 4))  # W + 1 = 4 frames, 3 movers
+    for f in range(4):
+        track[0, f, 0] = (10 + 5 * f, 5, 12 + 5 * f, 7)  # near, moving +x
+        track[0, f, 1] = (500, 500, 502, 502)  # far
+        track[0, f, 2] = (15, 0, 17, 2)  # nearest, but not a real mover
+    valid = np.array([[True, True, False]])
+    # the robot reaches point 1 after 30 units, at speed 100: 0.3 s; windows of 0.1 s
+    b, m = harvest.future_movers(points, np.array([3]), np.array([0]), track, valid, 1,
+                                 horizon=1.0, window_s=0.1, speed=100.0)
+    assert b.shape == (1, 3, 1, 4) and m.shape == (1, 3, 1)
+    np.testing.assert_array_equal(b[0, :, 0], [(10, 5, 17, 7), (15, 5, 22, 7), (20, 5, 27, 7)])
+    np.testing.assert_array_equal(m[0, :, 0], [True, True, True])
+    _, m = harvest.future_movers(points, np.array([3]), np.array([0]), track, valid, 1,
+                                 horizon=1.0, window_s=0.1, speed=150.0)  # passed at 0.2 s
+    np.testing.assert_array_equal(m[0, :, 0], [True, True, False])
+    _, m = harvest.future_movers(points, np.array([3]), np.array([0]), track, valid, 1,
+                                 horizon=0.1, window_s=0.1, speed=100.0)  # the horizon
+    np.testing.assert_array_equal(m[0, :, 0], [True, False, False])
+
+
+def test_command_calibration():
+    with pytest.raises(ConfigError, match="unknown experiment"):
+        command.run(_args("--calibration", "nope"))
+    from jaxplan.reproduce.config import load_calibration
+
+    cal = load_calibration("paper")
+    c = command.config_from_args(_args("--calibration", "paper"), cal)
+    assert (c.harvest.checks_per_second, c.harvest.nn_weight) == (9000, 0.08)
+    assert command.config_from_args(_args()).harvest.checks_per_second is None
+    with pytest.raises(ConfigError, match="horizon"):
+        command.config_from_args(_args("--horizon", "-1"))

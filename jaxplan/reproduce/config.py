@@ -156,6 +156,16 @@ class Experiment:
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def load_calibration(name_or_path: str) -> Calibration:
+    """The ``[calibration]`` of an experiment (``--calibration`` of ``run``, ``sweep`` and
+    ``tune-vicinity``), or a one-line :class:`ConfigError` when it has none."""
+    cal = load_experiment(name_or_path).calibration
+    if cal is None:
+        raise ConfigError(name_or_path, "calibration",
+                          "the experiment has no [calibration] table")
+    return cal
+
+
 def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
     """Load a built-in experiment by name or a file by path; ``trials`` overrides its count."""
     path = configs.resolve(name_or_path, "experiments")

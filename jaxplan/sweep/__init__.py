@@ -9,6 +9,7 @@ from jaxplan.sweep.core import (
     PARAM_DOMAINS,
     SweepSpec,
     best_value,
+    calibrated_spec,
     check_values,
     param_names,
     parse_values,
@@ -18,6 +19,6 @@ from jaxplan.sweep.core import (
     summarize,
 )
 
-__all__ = ["OBJECTIVE", "PARAM_DOMAINS", "SweepSpec", "best_value", "check_values",
-           "param_names",
+__all__ = ["OBJECTIVE", "PARAM_DOMAINS", "SweepSpec", "best_value", "calibrated_spec",
+           "check_values", "param_names",
            "parse_values", "records_by_value", "run_sweep", "stacked_params", "summarize"]

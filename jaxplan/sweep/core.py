@@ -49,10 +49,36 @@ class SweepSpec:
     values: tuple[float, ...]
     trials: int
     seed: int = 0
+    # An experiment's [calibration] applied to every item (``jaxplan sweep --calibration``):
+    # its name and the fitted values it set. None: the scenario's speed and the cost model's
+    # defaults. Part of the fingerprint (reproduce.config.Calibration).
+    calibration: str | None = None
+    robot_speed: float | None = None
+    checks_per_second: float | None = None
+    nn_weight: float | None = None
 
     def items(self) -> list[tuple[int, int]]:
         """(value index, trial) pairs in slot order: value-major."""
         return [(v, t) for v in range(len(self.values)) for t in range(self.trials)]
+
+    def cost(self) -> dict[str, float]:
+        """The calibrated cost-model fields (those set), as ``experiment.with_cost`` keywords."""
+        return {k: v for k in ("checks_per_second", "nn_weight")
+                if (v := getattr(self, k)) is not None}
+
+    def scenario_of(self, scenario: Scenario) -> Scenario:
+        """``scenario`` with the calibrated robot speed (unchanged when none is set)."""
+        if self.robot_speed is None:
+            return scenario
+        return dataclasses.replace(scenario, robot=dataclasses.replace(
+            scenario.robot, speed=float(self.robot_speed)))
+
+
+def calibrated_spec(spec: SweepSpec, name: str, cal) -> SweepSpec:
+    """``spec`` with the fitted values of ``cal`` (a :class:`jaxplan.reproduce.config.
+    Calibration`) of experiment ``name``."""
+    return dataclasses.replace(spec, calibration=name, robot_speed=cal.value("robot_speed"),
+                               **cal.cost())
 
 
 def parse_values(text: str, field: str = "--values") -> tuple[float, ...]:
@@ -129,10 +155,16 @@ def param_names(planner_name: str) -> tuple[str, ...]:
     return tuple(get_planner(planner_name).default_params()._fields)
 
 
-def stacked_params(planner_name: str, param: str, values, repeat: int):
-    """The planner's default params with ``param`` set per row: row ``v * repeat + t`` holds
-    ``values[v]`` (leading axis ``len(values) * repeat``)."""
-    default = get_planner(planner_name).default_params()
+def _base_params(planner_name: str, cost: dict | None):
+    return experiment.with_cost(get_planner(planner_name).default_params(), **(cost or {}))
+
+
+def stacked_params(planner_name: str, param: str, values, repeat: int,
+                   cost: dict | None = None):
+    """The planner's default params (with the calibrated ``cost`` fields, if any) with
+    ``param`` set per row: row ``v * repeat + t`` holds ``values[v]`` (leading axis
+    ``len(values) * repeat``); a swept cost field wins over the calibration's."""
+    default = _base_params(planner_name, cost)
     if param is not None and param not in default._fields:
         raise ConfigError("command line", "--param",
                           f"{param!r} is not a parameter of {planner_name} "
@@ -146,9 +178,10 @@ def stacked_params(planner_name: str, param: str, values, repeat: int):
     return type(default)(**rows)
 
 
-def one_value_params(planner_name: str, param: str, value):
-    """The planner's default params with ``param = value`` (every field an array)."""
-    default = get_planner(planner_name).default_params()
+def one_value_params(planner_name: str, param: str, value, cost: dict | None = None):
+    """The planner's default params (with the calibrated ``cost`` fields) with
+    ``param = value`` (every field an array)."""
+    default = _base_params(planner_name, cost)
     default = type(default)(*(jnp.asarray(x) for x in default))
     dtype = jnp.asarray(getattr(default, param)).dtype
     return default._replace(**{param: jnp.asarray(value, dtype)})
@@ -180,6 +213,7 @@ def run_sweep(spec: SweepSpec, scenario: Scenario, batch: int = 1, workers: int 
     if len(todo) == 0:
         return done
     planner = get_planner(spec.planner)
+    scenario = spec.scenario_of(scenario)
     wp = world.make_params(scenario, capacity)
     lock = threading.Lock()
 
@@ -200,7 +234,7 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
     keys = experiment.trial_keys(spec.seed, [items[i][1] for i in rows])
     if batch > 1:
         runner = runner or experiment.Runner(planner, cfg, per_slot_params=True)
-        every = stacked_params(spec.planner, spec.param, spec.values, spec.trials)
+        every = stacked_params(spec.planner, spec.param, spec.values, spec.trials, spec.cost())
         params = experiment.take_rows(every, rows)
         runner.run(wp, params, keys, rows, report, batch=min(batch, len(rows)), compact=False,
                    out=done)
@@ -208,7 +242,7 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
         runner = runner or experiment.Runner(planner, cfg)
 
         def params_of(v):  # every value with the same dtypes: one compiled program
-            return one_value_params(spec.planner, spec.param, spec.values[v])
+            return one_value_params(spec.planner, spec.param, spec.values[v], spec.cost())
 
         runner.warm(wp, params_of(0), 1)
 

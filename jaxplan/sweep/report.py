@@ -24,7 +24,8 @@ PANELS = (("success", "success rate [%]", 100.0), (OBJECTIVE, "time to goal [s]"
 
 def print_table(spec: SweepSpec, rows: list[dict], best: dict) -> None:
     t = Table(title=f"{spec.planner} on {spec.scenario}: {spec.param} sweep, "
-                    f"{spec.trials} trials per value, seed {spec.seed}")
+                    f"{spec.trials} trials per value, seed {spec.seed}"
+                    + (f", calibration {spec.calibration}" if spec.calibration else ""))
     for col in (spec.param, "S.R. %", "S.R. 95% CI", "time s (95% CI)", "C.C.", "N.N.",
                 "contacts", "restarts"):
         t.add_column(col, justify="right")
@@ -101,9 +102,19 @@ def plot(spec: SweepSpec, rows: list[dict], best: dict, path: Path,
     plt.close(fig)
 
 
+CALIBRATION_FIELDS = ("calibration", "robot_speed", "checks_per_second", "nn_weight")
+
+
+def spec_dict(spec: SweepSpec) -> dict:
+    """The spec as written to the file and hashed: the calibration fields only where set, so
+    an uncalibrated sweep's file and fingerprint are those written before they existed."""
+    d = dataclasses.asdict(spec)
+    return {k: v for k, v in d.items() if not (k in CALIBRATION_FIELDS and v is None)}
+
+
 def fingerprint(spec: SweepSpec) -> str:
     """A hash of the sweep's spec: every item and journal line carries it."""
-    return hashlib.sha256(json.dumps(dataclasses.asdict(spec), sort_keys=True).encode()
+    return hashlib.sha256(json.dumps(spec_dict(spec), sort_keys=True).encode()
                           ).hexdigest()[:16]
 
 
@@ -127,7 +138,7 @@ def write(path: Path, spec: SweepSpec, done: dict[int, dict], complete: bool,
     (by item index) with a checksum per item, and, when complete, the summary rows and the
     best value."""
     items = {str(k): _canonical(v) for k, v in sorted(dict(done).items())}
-    data = dict(spec=dataclasses.asdict(spec), fingerprint=fingerprint(spec),
+    data = dict(spec=spec_dict(spec), fingerprint=fingerprint(spec),
                 complete=complete, items=items,
                 item_sha256={k: _record_sha(v) for k, v in items.items()})
     report.write_json(path, dict(data, **(extra or {})))
@@ -187,7 +198,7 @@ class Journal(dict):
         self._lock = threading.Lock()
         self._items = spec.items()
         # Start from what resume kept (rewritten atomically: no torn line to append after).
-        lines = [dict(sweep=dataclasses.asdict(spec), fingerprint=self.fp)]
+        lines = [dict(sweep=spec_dict(spec), fingerprint=self.fp)]
         lines += [self._line(i, rec) for i, rec in sorted(self.items())]
         from jaxplan import outputs
 
@@ -243,9 +254,9 @@ def _read_file(path: Path, spec: SweepSpec, problems: list[str]) -> dict[int, di
         problems.append(f"{path}: unreadable ({type(e).__name__}: {str(e)[:60]}); its items "
                         "run again")
         return {}
-    want = dataclasses.asdict(spec)
+    want = spec_dict(spec)
     if old != want:
-        diff = [k for k in want if old.get(k) != want[k]]
+        diff = [k for k in {**want, **old} if old.get(k) != want.get(k)]
         raise ConfigError(path, "spec", "was written by a different sweep (differs in "
                           f"{', '.join(diff) or 'fields'}); use another --out")
     out, bad = {}, []

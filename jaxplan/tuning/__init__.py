@@ -15,6 +15,7 @@ import importlib
 _WHERE = {
     "arc_attempt": "relax", "draw_noise": "relax", "mutate_attempt": "relax",
     "objective": "relax", "problem_cost": "relax", "problem_costs": "relax",
+    "problem_terms": "relax", "repair_survival": "relax",
     "round_attempt": "relax", "soft_free": "relax",
     "es_gradient": "tune", "objective_at": "tune", "tune_vicinity": "tune",
     "value_and_grad": "tune",

@@ -25,7 +25,8 @@ class _Defaults:
 # import jax (tests/test_tuning.py checks that they agree).
 _TUNE_DEFAULTS = _Defaults(steps=40, lr=0.1, lo=2.0, hi=120.0, temperature=0.2, es_pairs=8,
                            starts=(5.0, 10.0, 20.0, 35.0, 50.0, 80.0))
-_HARVEST_DEFAULTS = _Defaults(trials=16, ticks=200, max_problems=96)
+_HARVEST_DEFAULTS = _Defaults(trials=16, ticks=200, max_problems=96, attempts=None,
+                             horizon=1.0)
 
 
 def _grid(text: str) -> tuple[float, ...]:
@@ -66,6 +67,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"ticks recorded per episode (default {h.ticks})")
     parser.add_argument("--problems", type=int, default=h.max_problems,
                         help=f"repair problems kept (default {h.max_problems})")
+    parser.add_argument("--attempts", type=int, default=h.attempts,
+                        help="cap K on the arc+mutate rounds per tick the model counts "
+                             "(default: what the tick's budget allows)")
+    parser.add_argument("--horizon", type=float, default=h.horizon,
+                        help="seconds of the movers' recorded future a repair must stay free "
+                             "of until the robot has passed it (0: movers frozen, a repair is "
+                             f"final; default {h.horizon:g})")
+    parser.add_argument("--calibration", default=None, metavar="EXPERIMENT",
+                        help="harvest under an experiment's [calibration] (robot speed, "
+                             "budget, lookup price), as `jaxplan run --calibration`, e.g. "
+                             "paper")
     parser.add_argument("--es-pairs", type=int, default=c.es_pairs,
                         help="antithetic pairs of the ES estimate of the unrelaxed gradient at "
                              f"the final value (default {c.es_pairs}; 0: skip)")
@@ -76,12 +88,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write the trajectory and the final value as JSON")
 
 
-def config_from_args(args: argparse.Namespace):
-    """A :class:`~jaxplan.tuning.pipeline.TuneConfig` or :class:`ConfigError` (one line)."""
+def config_from_args(args: argparse.Namespace, calibration=None):
+    """A :class:`~jaxplan.tuning.pipeline.TuneConfig` or :class:`ConfigError` (one line);
+    ``calibration`` (a :class:`~jaxplan.reproduce.config.Calibration`) sets the harvest's
+    cost model."""
     from jaxplan.tuning.harvest import HarvestConfig
     from jaxplan.tuning.pipeline import TuneConfig, check_config
 
-    for name in ("lr", "init", "lo", "hi", "temperature"):
+    for name in ("lr", "init", "lo", "hi", "temperature", "horizon"):
         v = getattr(args, name)
         if v is not None and not math.isfinite(v):
             raise ConfigError(f"--{name}", "", f"must be finite, got {v}")
@@ -89,7 +103,9 @@ def config_from_args(args: argparse.Namespace):
         steps=args.steps, lr=args.lr, init=args.init, lo=args.lo, hi=args.hi,
         temperature=args.temperature, es_pairs=args.es_pairs, grid=tuple(args.grid),
         harvest=HarvestConfig(trials=args.trials, ticks=args.ticks,
-                              max_problems=args.problems))
+                              max_problems=args.problems, attempts=args.attempts,
+                              horizon=args.horizon,
+                              **(calibration.cost() if calibration is not None else {})))
     try:
         check_config(cfg)
     except ValueError as e:
@@ -101,13 +117,21 @@ def run(args: argparse.Namespace) -> int:
     """Harvest, tune, print the trajectory table and the final vicinity; 0 on success."""
     from jaxplan.scenario import load_scenario
 
-    cfg = config_from_args(args)
+    cal = None
+    if args.calibration is not None:
+        from jaxplan.reproduce.config import load_calibration
+
+        cal = load_calibration(args.calibration)  # ConfigError: unknown, or no [calibration]
+    cfg = config_from_args(args, cal)
     scenario = load_scenario(args.scenario)  # ConfigError for unknown names / bad files
+    if cal is not None:
+        scenario = cal.scenario(scenario)
     _enable_compilation_cache()
     from jaxplan.tuning.pipeline import tune_scenario
 
     try:
         result = tune_scenario(scenario, args.seed, cfg)
+        result["calibration"] = args.calibration
     except ValueError as e:  # e.g. no blocked tick to learn from
         raise ConfigError(args.scenario, "", str(e)) from None
     print_result(result)

@@ -33,7 +33,9 @@ class HarvestInfo(NamedTuple):
     blocked_ticks: int  # ticks where the local search ran (before subsampling)
     problems: int  # problems kept
     restart_cost: float  # s: mean time from a (re)start of the RRT to its first path
-    mean_rounds: float  # mean arc+mutate rounds per tick the budget allows
+    mean_rounds: float  # mean arc+mutate rounds per tick the budget allows, capped at K
+    budget_rounds: float  # the same without the cap
+    attempts: int  # K: the cap (HarvestConfig.attempts, or what the budget allows)
     robot_blocked: float  # fraction of problems whose first collision is the robot's segment
     boxes_dropped: int  # problems where boxes within reach did not fit the box capacity
     budget: int  # collision checks per tick
@@ -47,12 +49,31 @@ class HarvestConfig:
     trials: int = 16  # episodes (trial ids 0 .. trials-1)
     ticks: int = 200  # ticks recorded per episode (10 s at dt 0.05)
     max_problems: int = 96  # N: problems kept (evenly spaced over all blocked ticks)
-    attempts: int = 32  # K: cap on rounds per tick (the budget allows ~40 on office)
+    # K: cap on the rounds per tick the model counts; None: as many as the tick's budget
+    # allows the most generous harvested problem (rounded up to a multiple of 8; ~40 on
+    # office at the default budget, ~90 at the paper's calibrated one)
+    attempts: int | None = None
     box_capacity: int = 32  # B: nearest known boxes kept per problem
     reach: float = 160.0  # boxes within this of the blocked segment's neighbourhood are kept
+    # The movers' future (docs/vicinity.md, "Movers move on"): a repair is re-checked every
+    # tick until the robot has passed it; the movers' boxes swept over windows of ``stride``
+    # ticks up to ``horizon`` seconds after the blocked tick, the ``mover_capacity`` movers
+    # nearest the blocked segment. horizon 0: movers frozen (a repair is final).
+    horizon: float = 1.0  # s (the planner's restart_after)
+    stride: int = 2  # ticks per window
+    mover_capacity: int = 8
+    # The cost model of the harvested episodes (None: jaxplan.cost's defaults); a
+    # calibration sets them (jaxplan tune-vicinity --calibration).
+    checks_per_second: float | None = None
+    nn_weight: float | None = None
+
+    def windows(self, dt: float) -> int:
+        """``W``: windows of ``stride`` ticks covering ``horizon`` seconds (0: none)."""
+        return int(np.ceil(self.horizon / (self.stride * dt) - 1e-9)) if self.horizon > 0 else 0
 
 
 def _recorder(scenario: Scenario, ticks: int):
+    """A jitted, trial-vmapped episode of ``ticks`` ticks recording each tick's planner input."""
     planner = make_multistage(MultiStageConfig())
     cfg = experiment.episode_config(scenario)
 
@@ -87,16 +108,22 @@ def harvest(scenario: Scenario, seed: int = 0, hc: HarvestConfig = HarvestConfig
     Raises ``ValueError`` when no episode ever blocked.
     """
     for name in ("trials", "ticks", "max_problems", "attempts", "box_capacity"):
-        if getattr(hc, name) < 1:
+        if getattr(hc, name) is not None and getattr(hc, name) < 1:
             raise ValueError(f"harvest: {name} must be >= 1, got {getattr(hc, name)}")
-    planner, cfg, rec_fn = _recorder(scenario, hc.ticks)
-    wp = world.make_params(scenario)
-    params = planner.default_params()
-    keys = experiment.trial_keys(seed, np.arange(hc.trials))
-    rec = jax.device_get(rec_fn(wp, params, keys))  # arrays (T, ticks, ...)
+    if hc.stride < 1 or hc.mover_capacity < 1 or not hc.horizon >= 0:
+        raise ValueError(f"harvest: need stride >= 1, mover_capacity >= 1, horizon >= 0, got "
+                         f"{hc.stride}, {hc.mover_capacity}, {hc.horizon}")
     dt = float(scenario.clock.dt)
-    restart_cost = _restart_cost(rec["waiting"], rec["restarts"], dt)
-    where = np.argwhere(rec["search"])  # (n, 2) trial, tick
+    extra = hc.windows(dt) * hc.stride  # ticks recorded past the last harvested one
+    planner, cfg, rec_fn = _recorder(scenario, hc.ticks + extra)
+    wp = world.make_params(scenario)
+    params = experiment.with_cost(planner.default_params(), hc.checks_per_second,
+                                  hc.nn_weight)
+    keys = experiment.trial_keys(seed, np.arange(hc.trials))
+    rec = jax.device_get(rec_fn(wp, params, keys))  # arrays (T, ticks + extra, ...)
+    restart_cost = _restart_cost(rec["waiting"][:, :hc.ticks], rec["restarts"][:, :hc.ticks],
+                                 dt)
+    where = np.argwhere(rec["search"][:, :hc.ticks])  # (n, 2) trial, tick
     if len(where) == 0:
         raise ValueError(f"harvest: no blocked tick in {hc.trials} episodes of {scenario.name}")
     pick = where[np.unique(np.linspace(0, len(where) - 1, min(hc.max_problems, len(where)))
@@ -106,13 +133,27 @@ def harvest(scenario: Scenario, seed: int = 0, hc: HarvestConfig = HarvestConfig
     boxes, mask, dropped = _near_boxes(get["points"], get["first"], get["boxes"], get["mask"],
                                        hc.box_capacity, hc.reach)
     budget = int(round(float(episode.budget(wp, params).units)))
-    rounds = _rounds(get["length"], get["first"], budget, hc.attempts)
+    allowed = _rounds(get["length"], get["first"], budget, 10**6)
+    k = hc.attempts or max(8, -(-int(allowed.max()) // 8) * 8)
+    rounds = np.minimum(allowed, k).astype(np.int32)
+    movers = mover_mask = None
+    if extra:
+        rows = wp.boxes.shape[0] + np.arange(wp.mover_mask.shape[0])  # the movers' rows
+        frames = pick[:, 1, None] + hc.stride * np.arange(hc.windows(dt) + 1)  # (N, W + 1)
+        track = rec["boxes"][pick[:, 0, None, None], frames[:, :, None], rows]  # (N, W+1, M, 4)
+        movers, mover_mask = future_movers(
+            get["points"], get["length"], get["first"], track,
+            np.broadcast_to(np.asarray(wp.mover_mask), track.shape[:1] + track.shape[2:3]),
+            hc.mover_capacity, hc.horizon, hc.stride * dt, float(scenario.robot.speed))
+        movers, mover_mask = jnp.asarray(movers), jnp.asarray(mover_mask)
     data = RepairSet(points=jnp.asarray(get["points"]), length=jnp.asarray(get["length"]),
                      first=jnp.asarray(get["first"]), boxes=jnp.asarray(boxes),
-                     mask=jnp.asarray(mask), rounds=jnp.asarray(rounds), bounds=wp.bounds)
+                     mask=jnp.asarray(mask), rounds=jnp.asarray(rounds), bounds=wp.bounds,
+                     movers=movers, mover_mask=mover_mask)
     info = HarvestInfo(
         trials=hc.trials, ticks=hc.ticks, blocked_ticks=len(where), problems=len(pick),
         restart_cost=restart_cost, mean_rounds=float(np.mean(rounds)),
+        budget_rounds=float(np.mean(allowed)), attempts=k,
         robot_blocked=float(np.mean(get["first"] == 0)), boxes_dropped=dropped,
         budget=budget, dt=dt, speed=float(scenario.robot.speed),
         restart_ticks=max(1, int(round(float(params.restart_after) / dt))))
@@ -171,3 +212,39 @@ def _near_boxes(points, first, boxes, mask, capacity: int, reach: float):
         out_b[i, : len(rows)] = b[rows]
         out_m[i, : len(rows)] = True
     return out_b, out_m, dropped
+
+
+def future_movers(points, length, first, track, valid, capacity: int, horizon: float,
+                  window_s: float, speed: float):
+    """The movers a repair meets before the robot has passed it.
+
+    ``track (N, W + 1, M, 4)``: every mover's box at the blocked tick and every ``window_s``
+    seconds after it (``valid (N, M)``: real movers). Keeps the ``capacity`` movers nearest
+    the blocked segment at the blocked tick; window ``w`` is the box each sweeps from frame
+    ``w`` to ``w + 1`` (the bounding box of the two: it covers the straight move between
+    them). Window ``w`` counts while ``w window_s`` is below both ``horizon`` and the time the
+    robot needs to reach the end of the repaired piece (the path's length up to point
+    ``first + 1``, at ``speed``): after that the repair is behind the robot. Returns
+    ``(boxes (N, W, capacity, 4), mask (N, W, capacity))``.
+    """
+    n, w1, m = track.shape[:3]
+    w = w1 - 1
+    out_b = np.zeros((n, w, capacity, 4), track.dtype)
+    out_m = np.zeros((n, w, capacity), bool)
+    seg = np.linalg.norm(np.diff(points, axis=1), axis=-1)  # (N, P - 1)
+    for i in range(n):
+        f = int(first[i])
+        end = min(f + 1, int(length[i]) - 1)
+        reach_s = float(seg[i, :end].sum()) / speed  # robot -> end of the repaired piece
+        mid = 0.5 * (points[i, f] + points[i, min(f + 1, points.shape[1] - 1)])
+        now = track[i, 0]  # (M, 4)
+        centre = 0.5 * (now[:, :2] + now[:, 2:])
+        dist = np.where(valid[i], np.hypot(*(centre - mid).T), np.inf)
+        rows = np.argsort(dist, kind="stable")[:capacity]
+        rows = rows[np.isfinite(dist[rows])]
+        a, b = track[i, :-1][:, rows], track[i, 1:][:, rows]  # (W, k, 4)
+        out_b[i, :, : len(rows)] = np.concatenate([np.minimum(a[..., :2], b[..., :2]),
+                                                   np.maximum(a[..., 2:], b[..., 2:])], -1)
+        live = np.arange(w) * window_s < min(horizon, reach_s)
+        out_m[i, :, : len(rows)] = live[:, None]
+    return out_b, out_m

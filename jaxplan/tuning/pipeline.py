@@ -17,6 +17,7 @@ from jaxplan.tuning.types import CostModel, RepairSet
 
 NOISE_STREAM = 0x71C1  # fold_in tag of the local-search draws (distinct from the episodes')
 ES_STREAM = 0xE5  # fold_in tag of the ES perturbations
+MAX_HORIZON = 10.0  # s of the movers' future recorded per problem (200 windows at dt 0.05)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,9 +59,12 @@ def check_config(cfg: TuneConfig) -> None:
         raise ValueError(f"need es_pairs >= 0 and es_sigma > 0, got {cfg.es_pairs}, "
                          f"{cfg.es_sigma}")
     h = cfg.harvest
-    for name in ("trials", "ticks", "max_problems", "attempts", "box_capacity"):
-        if getattr(h, name) < 1:
+    for name in ("trials", "ticks", "max_problems", "attempts", "box_capacity", "stride",
+                 "mover_capacity"):
+        if getattr(h, name) is not None and getattr(h, name) < 1:
             raise ValueError(f"{name} must be >= 1, got {getattr(h, name)}")
+    if not 0 <= h.horizon <= MAX_HORIZON:
+        raise ValueError(f"horizon must lie in [0, {MAX_HORIZON:g}] s, got {h.horizon}")
 
 
 def tune_scenario(scenario: Scenario, seed: int = 0, cfg: TuneConfig = TuneConfig(),
@@ -82,7 +86,7 @@ def tune_scenario(scenario: Scenario, seed: int = 0, cfg: TuneConfig = TuneConfi
     model = cost_model(info, cfg.temperature, rs.points.dtype)
     key = jax.random.key(seed)
     noise = draw_noise(jax.random.fold_in(key, NOISE_STREAM), rs.points.shape[0],
-                       cfg.harvest.attempts, rs.points.dtype)
+                       info.attempts, rs.points.dtype)
     # The relaxed J is bumpy (a sample average over ~100 problems): unless told where to
     # start, Adam starts from the best of a coarse grid, evaluated with the --grid values in
     # one program.

@@ -146,19 +146,42 @@ def round_attempt(points, length, first, boxes, mask, bounds, u, w, vicinity, te
     return a, la, m, lm
 
 
-def problem_cost(vicinity: chex.Array, points: chex.Array, length: chex.Array,
-                 first: chex.Array, boxes: chex.Array, mask: chex.Array, rounds: chex.Array,
-                 bounds: chex.Array, u_arc: chex.Array, u_mut: chex.Array, model: CostModel,
-                 restart_ticks: int) -> chex.Array:
-    """Relaxed expected cost (seconds) of one repair problem; ``u_arc, u_mut (K, 2)``.
+def repair_survival(points, first, u, w, vicinity, movers, mover_mask, temperature
+                    ) -> tuple[chex.Array, chex.Array]:
+    """``(survive_arc, survive_mutate)``: the soft probability that the new segments of the
+    round's arc (``point1-new1-new2-point2``) and of its mutation (``prev-moved-next``) stay
+    free of every mover over every window of ``movers (W, M, 4)`` (``mover_mask (W, M)``),
+    i.e. that the repair is not blocked again before the robot has passed it."""
+    a1, b1, _ = _arc_geometry(points, first, u, vicinity)
+    a2, b2, _ = _mutate_geometry(points, first, w, vicinity)
+    a = jnp.concatenate([a1[:3], a2])  # (5, 2): the arc's 3 new segments, the mutation's 2
+    b = jnp.concatenate([b1[:3], b2])
+    c = jax.vmap(_clear, in_axes=(None, None, 0, 0))(a, b, movers, mover_mask)  # (W, 5)
+    f = jnp.prod(soft_free(c, temperature), axis=0)
+    return f[0] * f[1] * f[2], f[3] * f[4]
 
-    Round ``k`` succeeds with ``s_k = a_k + (1 - a_k) m_k`` (the arc, else the mutation on the
-    unchanged path) and adds ``g_k = a_k La_k + (1 - a_k) m_k Lm_k``; a tick runs ``rounds``
-    rounds and fails with ``q = prod_k (1 - s_k)``, the detour of its first success being
-    ``G = sum_k prod_{j<k} (1 - s_j) g_k``. Every tick retries the same problem with the same
-    ``q`` (independent rounds), so the repair waits ``sum_{t=1}^{R} q^t`` ticks of ``dt``,
-    restarts with probability ``q^R`` at ``restart_cost``, and otherwise pays the detour:
+
+def problem_terms(vicinity: chex.Array, points: chex.Array, length: chex.Array,
+                  first: chex.Array, boxes: chex.Array, mask: chex.Array, rounds: chex.Array,
+                  bounds: chex.Array, u_arc: chex.Array, u_mut: chex.Array, model: CostModel,
+                  restart_ticks: int, movers: chex.Array | None = None,
+                  mover_mask: chex.Array | None = None) -> tuple[chex.Array, chex.Array]:
+    """``(cost, reblocked)`` of one repair problem; ``u_arc, u_mut (K, 2)``.
+
+    ``cost`` (seconds): round ``k`` succeeds with ``s_k = a_k + (1 - a_k) m_k`` (the arc,
+    else the mutation on the unchanged path) and adds ``g_k = a_k La_k + (1 - a_k) m_k Lm_k``;
+    a tick runs ``rounds`` rounds and fails with ``q = prod_k (1 - s_k)``, the detour of its
+    first success being ``G = sum_k prod_{j<k} (1 - s_j) g_k``. Every tick retries the same
+    problem with the same ``q`` (independent rounds), so the repair waits
+    ``sum_{t=1}^{R} q^t`` ticks of ``dt``, restarts with probability ``q^R`` at
+    ``restart_cost``, and otherwise pays the detour:
     ``cost = dt sum_{t=1}^{R} q^t + q^R restart_cost + sum_{t<R} q^t G / speed``.
+
+    ``reblocked``: the probability that the problem ends in a repair that a mover blocks
+    again before the robot has passed it (``movers (W, M, 4)``, :func:`repair_survival`):
+    ``(1 - q^R) - sum_{t<R} q^t H`` with ``H = sum_k prod_{j<k} (1 - s_j) (a_k S^a_k +
+    (1 - a_k) m_k S^m_k)`` the probability of a tick's first success surviving. 0 without
+    movers.
     """
     k = u_arc.shape[0]
     chex.assert_shape([u_arc, u_mut], (k, 2))
@@ -177,30 +200,55 @@ def problem_cost(vicinity: chex.Array, points: chex.Array, length: chex.Array,
         powers.append(powers[-1] * q)
     waited = sum(powers[1:])
     tries = sum(powers[:-1])
-    return (model.dt * waited + powers[-1] * model.restart_cost
+    cost = (model.dt * waited + powers[-1] * model.restart_cost
             + tries * detour / model.speed)
+    if movers is None:
+        return cost, jnp.zeros_like(cost)
+    sa, sm = jax.vmap(repair_survival, in_axes=(None, None, 0, 0, None, None, None, None))(
+        points, first, u_arc, u_mut, v, movers, mover_mask, model.temperature)
+    kept = jnp.sum(before * jnp.where(active, a * sa + (1.0 - a) * m * sm, 0.0))
+    return cost, jnp.clip((1.0 - powers[-1]) - tries * kept, 0.0, 1.0)
+
+
+def problem_cost(vicinity, points, length, first, boxes, mask, rounds, bounds, u_arc, u_mut,
+                 model: CostModel, restart_ticks: int) -> chex.Array:
+    """The ``cost`` of :func:`problem_terms` (movers frozen)."""
+    return problem_terms(vicinity, points, length, first, boxes, mask, rounds, bounds, u_arc,
+                         u_mut, model, restart_ticks)[0]
 
 
 def problem_costs(vicinity: chex.Array, data: RepairSet, noise: Noise, model: CostModel,
-                  restart_ticks: int) -> chex.Array:
-    """Relaxed expected cost of every problem, ``(N,)`` seconds."""
+                  restart_ticks: int) -> tuple[chex.Array, chex.Array]:
+    """``(cost (N,) seconds, reblocked (N,))`` of every problem (:func:`problem_terms`)."""
     n = data.points.shape[0]
     chex.assert_shape([data.length, data.first, data.rounds], (n,))
     chex.assert_rank(noise.arc, 3)
     chex.assert_axis_dimension(noise.arc, 0, n)
     chex.assert_equal_shape([noise.arc, noise.mutate])
     chex.assert_shape(data.mask, data.boxes.shape[:2])
+    if data.movers is not None:
+        chex.assert_rank(data.movers, 4)
+        chex.assert_shape(data.mover_mask, data.movers.shape[:3])
+        chex.assert_axis_dimension(data.movers, 0, n)
     if restart_ticks < 1:
         raise ValueError(f"restart_ticks must be >= 1, got {restart_ticks}")
-    f = jax.vmap(problem_cost, in_axes=(None, 0, 0, 0, 0, 0, 0, None, 0, 0, None, None))
+    f = jax.vmap(problem_terms, in_axes=(None, 0, 0, 0, 0, 0, 0, None, 0, 0, None, None, 0, 0))
     return f(vicinity, data.points, data.length, data.first, data.boxes, data.mask, data.rounds,
-             data.bounds, noise.arc, noise.mutate, model, restart_ticks)
+             data.bounds, noise.arc, noise.mutate, model, restart_ticks, data.movers,
+             data.mover_mask)
+
+
+MIN_KEPT = 1e-3  # numerical floor of 1 - mean(reblocked) (never reached on the harvests)
 
 
 def objective(vicinity: chex.Array, data: RepairSet, noise: Noise, model: CostModel,
               restart_ticks: int) -> chex.Array:
-    """``J(v)``: the mean relaxed expected cost over the problems, seconds. Differentiable."""
-    return jnp.mean(problem_costs(vicinity, data, noise, model, restart_ticks))
+    """``J(v)``, seconds per blocked path: the mean problem cost, renewed for every repair a
+    mover blocks again, ``mean(cost) / (1 - mean(reblocked))`` (a re-blocked repair is a new
+    repair problem drawn like the harvested ones). Differentiable. Without movers in ``data``
+    it is ``mean(cost)``."""
+    cost, reblocked = problem_costs(vicinity, data, noise, model, restart_ticks)
+    return jnp.mean(cost) / jnp.maximum(1.0 - jnp.mean(reblocked), MIN_KEPT)
 
 
 def draw_noise(key: chex.PRNGKey, problems: int, attempts: int, dtype=jnp.float32) -> Noise:

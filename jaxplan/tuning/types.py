@@ -24,6 +24,13 @@ class RepairSet(NamedTuple):
     mask: chex.Array  # (N, B) bool, False for padding rows
     rounds: chex.Array  # (N,) int32 arc+mutate rounds the tick's budget allows (<= K)
     bounds: chex.Array  # (2,) map width, height
+    # The movers' future: per problem, ``W`` windows of ``stride`` ticks after the blocked
+    # tick, each the box swept by each of the ``M`` nearest movers over that window (inflated
+    # like ``boxes``); ``mover_mask`` is False for padding and for windows after the robot has
+    # passed the repaired piece (or past the horizon). None: the movers are frozen (a repair
+    # is final, the model before issue 16).
+    movers: chex.Array | None = None  # (N, W, M, 4)
+    mover_mask: chex.Array | None = None  # (N, W, M) bool
 
 
 class CostModel(NamedTuple):

@@ -1,0 +1,108 @@
+"""The relaxation's bias against large vicinities (issue 16): frozen movers against moving ones.
+
+    python scripts/vicinity_bias.py --scenario office-dynamic --seed 1000 --calibration paper \
+        [--horizons 0,0.5,1,2] [--grid 5,10,20,35,50,80] [--out FILE.json]
+
+Harvests the scenario once per horizon (the same episodes: the horizon only decides how much
+of the movers' recorded future each repair problem keeps) and prints, on the grid and on the
+same local-search draws, the relaxed (temperature 0.2) and unrelaxed (hard test) objective
+``J(v)`` and the mean probability that a repair is blocked again by a mover before the robot
+has passed it (``reblocked``). Horizon 0 is the model before the fix (movers frozen: a repair
+is final). Then it tunes the vicinity (``jaxplan.tuning.tune_scenario``, the command's
+defaults) per horizon. docs/vicinity.md, "Movers move on", quotes its output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplan.reproduce.config import load_calibration
+from jaxplan.scenario import load_scenario
+from jaxplan.tuning.harvest import HarvestConfig, harvest
+from jaxplan.tuning.pipeline import NOISE_STREAM, TuneConfig, cost_model, tune_scenario
+from jaxplan.tuning.relax import draw_noise, problem_costs
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    return tuple(float(x) for x in text.split(",") if x.strip())
+
+
+_costs = jax.jit(problem_costs, static_argnames=("restart_ticks",))
+
+
+def grid_rows(rs, info, seed: int, attempts: int, grid, temperature: float) -> list[dict]:
+    """Relaxed and unrelaxed J, mean cost and mean reblocked at each grid value."""
+    noise = draw_noise(jax.random.fold_in(jax.random.key(seed), NOISE_STREAM),
+                       rs.points.shape[0], attempts, rs.points.dtype)
+    rows = []
+    for v in grid:
+        row = dict(vicinity=v)
+        for name, t in (("relaxed", temperature), ("unrelaxed", 0.0)):
+            model = cost_model(info, t, rs.points.dtype)
+            c, b = jax.device_get(_costs(jnp.asarray(v, rs.points.dtype), rs, noise, model,
+                                         info.restart_ticks))
+            row[name] = float(np.mean(c) / max(1.0 - np.mean(b), 1e-3))
+            row[f"{name}_cost"], row[f"{name}_reblocked"] = float(np.mean(c)), float(np.mean(b))
+        rows.append(row)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="office-dynamic")
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--calibration", default="paper")
+    ap.add_argument("--horizons", type=_floats, default=(0.0, 0.5, 1.0, 2.0))
+    ap.add_argument("--grid", type=_floats, default=(5.0, 10.0, 20.0, 35.0, 50.0, 80.0))
+    ap.add_argument("--attempts", type=int, default=HarvestConfig.attempts)
+    ap.add_argument("--stride", type=int, default=HarvestConfig.stride)
+    ap.add_argument("--movers", type=int, default=HarvestConfig.mover_capacity)
+    ap.add_argument("--no-tune", action="store_true", help="only the grid")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    cal = load_calibration(args.calibration) if args.calibration else None
+    scenario = load_scenario(args.scenario)
+    if cal is not None:
+        scenario = cal.scenario(scenario)
+    out = dict(scenario=args.scenario, seed=args.seed, calibration=args.calibration, runs=[])
+    for h in args.horizons:
+        hc = HarvestConfig(attempts=args.attempts, horizon=h, stride=args.stride,
+                           mover_capacity=args.movers, **(cal.cost() if cal else {}))
+        t0 = time.perf_counter()
+        rs, info = harvest(scenario, args.seed, hc)
+        t1 = time.perf_counter()
+        rows = grid_rows(rs, info, args.seed, info.attempts, args.grid, TuneConfig.temperature)
+        print(f"  harvest {t1 - t0:.0f} s, grid {time.perf_counter() - t1:.0f} s")
+        run = dict(horizon=h, harvest=info._asdict(), grid=rows)
+        print(f"{args.scenario} seed {args.seed} horizon {h:g} s: {info.problems} problems of "
+              f"{info.blocked_ticks} blocked ticks, {info.mean_rounds:.1f} rounds per tick "
+              f"(budget: {info.budget_rounds:.1f}), "
+              f"restart cost {info.restart_cost:.3f} s")
+        print("  v      relaxed J (cost, reblocked)    unrelaxed J (cost, reblocked)")
+        for r in rows:
+            print(f"  {r['vicinity']:<5g}  {r['relaxed']:.4f} ({r['relaxed_cost']:.4f}, "
+                  f"{r['relaxed_reblocked']:.3f})      {r['unrelaxed']:.4f} "
+                  f"({r['unrelaxed_cost']:.4f}, {r['unrelaxed_reblocked']:.3f})")
+        if not args.no_tune:
+            res = tune_scenario(scenario, args.seed, TuneConfig(harvest=hc), data=(rs, info))
+            run["final"], run["init"] = res["final"], res["init"]
+            run["es"] = res["es"]
+            print(f"  tuned: {res['init']:g} -> {res['final']:.2f} (ES unrelaxed dJ/dv "
+                  f"{res['es']['grad']:+.2e} ± {res['es']['stderr']:.1e})")
+        run["wall_s"] = time.perf_counter() - t0
+        print(f"  wall {run['wall_s']:.0f} s", flush=True)
+        out["runs"].append(run)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(out, f, indent=1, default=lambda o: dataclasses.asdict(o))
+
+
+if __name__ == "__main__":
+    main()
