@@ -3,8 +3,8 @@
     python scripts/vicinity_bias.py --scenario office-dynamic --seed 1000 --calibration paper \
         [--horizons 0,0.5,1,2] [--grid 5,10,20,35,50,80] [--out FILE.json]
 
-Harvests the scenario once per horizon (the same episodes: the horizon only decides how much
-of the movers' recorded future each repair problem keeps) and prints, on the grid and on the
+Harvests the scenario once (at the longest horizon; a shorter horizon masks the later
+windows, so every row has the same problems and draws) and prints, on the grid and on the
 same local-search draws, the relaxed (temperature 0.2) and unrelaxed (hard test) objective
 ``J(v)`` and the mean probability that a repair is blocked again by a mover before the robot
 has passed it (``reblocked``). Horizon 0 is the model before the fix (movers frozen: a repair
@@ -72,19 +72,27 @@ def main() -> None:
     if cal is not None:
         scenario = cal.scenario(scenario)
     out = dict(scenario=args.scenario, seed=args.seed, calibration=args.calibration, runs=[])
+    # One harvest at the longest horizon; a shorter one masks the later windows (the same
+    # problems and draws for every row), horizon 0 drops the movers' future altogether.
+    hc = HarvestConfig(horizon=max(args.horizons), stride=args.stride,
+                       mover_capacity=args.movers, **(cal.cost() if cal else {}))
+    t0 = time.perf_counter()
+    full, info = harvest(scenario, args.seed, hc)
+    print(f"{args.scenario} seed {args.seed}: {info.problems} problems of "
+          f"{info.blocked_ticks} blocked ticks, {info.mean_rounds:.1f} rounds per tick "
+          f"(budget: {info.budget_rounds:.1f}, K {info.attempts}), restart cost "
+          f"{info.restart_cost:.3f} s; harvest {time.perf_counter() - t0:.0f} s", flush=True)
+    window_s = hc.stride * info.dt
     for h in args.horizons:
-        hc = HarvestConfig(attempts=args.attempts, horizon=h, stride=args.stride,
-                           mover_capacity=args.movers, **(cal.cost() if cal else {}))
         t0 = time.perf_counter()
-        rs, info = harvest(scenario, args.seed, hc)
-        t1 = time.perf_counter()
+        if h > 0:
+            live = jnp.arange(full.movers.shape[1]) * window_s < h - 1e-9
+            rs = full._replace(mover_mask=full.mover_mask & live[None, :, None])
+        else:
+            rs = full._replace(movers=None, mover_mask=None)
         rows = grid_rows(rs, info, args.seed, info.attempts, args.grid, TuneConfig.temperature)
-        print(f"  harvest {t1 - t0:.0f} s, grid {time.perf_counter() - t1:.0f} s")
-        run = dict(horizon=h, harvest=info._asdict(), grid=rows)
-        print(f"{args.scenario} seed {args.seed} horizon {h:g} s: {info.problems} problems of "
-              f"{info.blocked_ticks} blocked ticks, {info.mean_rounds:.1f} rounds per tick "
-              f"(budget: {info.budget_rounds:.1f}), "
-              f"restart cost {info.restart_cost:.3f} s")
+        run = dict(horizon=h, grid=rows)
+        print(f"horizon {h:g} s")
         print("  v      relaxed J (cost, reblocked)    unrelaxed J (cost, reblocked)")
         for r in rows:
             print(f"  {r['vicinity']:<5g}  {r['relaxed']:.4f} ({r['relaxed_cost']:.4f}, "
@@ -92,13 +100,13 @@ def main() -> None:
                   f"({r['unrelaxed_cost']:.4f}, {r['unrelaxed_reblocked']:.3f})")
         if not args.no_tune:
             res = tune_scenario(scenario, args.seed, TuneConfig(harvest=hc), data=(rs, info))
-            run["final"], run["init"] = res["final"], res["init"]
-            run["es"] = res["es"]
+            run["final"], run["init"], run["es"] = res["final"], res["init"], res["es"]
             print(f"  tuned: {res['init']:g} -> {res['final']:.2f} (ES unrelaxed dJ/dv "
                   f"{res['es']['grad']:+.2e} ± {res['es']['stderr']:.1e})")
         run["wall_s"] = time.perf_counter() - t0
         print(f"  wall {run['wall_s']:.0f} s", flush=True)
         out["runs"].append(run)
+    out["harvest"] = info._asdict()
     if args.out:
         with open(args.out, "w") as f:
             json.dump(out, f, indent=1, default=lambda o: dataclasses.asdict(o))

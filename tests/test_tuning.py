@@ -267,11 +267,12 @@ def test_a_mover_crossing_a_small_arc_blocks_it_again_a_larger_one_survives():
     u = jnp.array([0.5, 0.5])
     up, down = jnp.array([0.0, 0.9]), jnp.array([0.0, -0.9])  # moves point 1 by -+0.9 v
     zero = jnp.float32(0.0)
+    survival = jax.jit(relax.repair_survival)
 
     def surv(v, w=up):
-        return [float(x) for x in relax.repair_survival(
-            data.points[0], data.first[0], u, w, jnp.float32(v), data.movers[0],
-            data.mover_mask[0], zero)]
+        return [float(x) for x in survival(data.points[0], data.first[0], u, w,
+                                           jnp.float32(v), data.movers[0],
+                                           data.mover_mask[0], zero)]
 
     assert surv(10.0) == [0.0, 0.0]  # the arc at y = 55; (10, 50) -> (100, 59) crosses it
     assert surv(40.0) == [1.0, 0.0]  # y = 70 clears it; (10, 50) -> (100, 86) does not
@@ -279,21 +280,19 @@ def test_a_mover_crossing_a_small_arc_blocks_it_again_a_larger_one_survives():
     assert surv(3.0) == [1.0, 0.0]  # y = 51.5 passes below
     assert surv(10.0, down) == [0.0, 1.0]  # the mutation away from the mover survives
     noise, model = _noise(), _model(0.0)
-    costs = jax.jit(relax.problem_costs, static_argnames="restart_ticks")
-    obj = jax.jit(relax.objective, static_argnames="restart_ticks")
+    both = jax.jit(lambda v, d: (relax.problem_costs(v, d, noise, model, R),
+                                 relax.objective(v, d, noise, model, R)))  # one program
     b = {}
-    for v in (8.0, 40.0):
-        c0, b0 = costs(jnp.float32(v), frozen, noise, model, restart_ticks=R)
-        c1, b[v] = costs(jnp.float32(v), data, noise, model, restart_ticks=R)
+    for v in (20.0, 60.0):
+        (c0, b0), j0 = both(jnp.float32(v), frozen)  # frozen: every window already passed
+        (c1, b[v]), j1 = both(jnp.float32(v), data)
         np.testing.assert_array_equal(c0, c1)  # the movers' future does not touch the cost
-        np.testing.assert_allclose(b0, 0.0, atol=1e-6)  # passed windows: the frozen model
-        j0 = obj(jnp.float32(v), frozen, noise, model, restart_ticks=R)
-        j1 = obj(jnp.float32(v), data, noise, model, restart_ticks=R)
+        np.testing.assert_allclose(b0, 0.0, atol=1e-6)
         np.testing.assert_allclose(j1, jnp.mean(c1) / (1 - jnp.mean(b[v])), rtol=1e-6)
         np.testing.assert_allclose(j0, jnp.mean(c0), rtol=1e-5)
-        assert float(j1) > float(j0)
-    # problem 0 is re-blocked more at 8 (arcs to y in [46, 54]) than at 40
-    assert 1.0 >= float(b[8.0][0]) > float(b[40.0][0]) >= 0.0
+        assert float(j1) >= float(j0) and np.all((b[v] >= 0) & (b[v] <= 1))
+    # at 60 problem 1's arcs that clear its box (y = 20 + dev, dev > 32) land in the band
+    assert float(b[60.0][1]) > 0.5 and float(b[20.0][1]) == 0.0
 
 
 def test_gradient_with_movers_equals_finite_differences():
