@@ -80,7 +80,7 @@ def write_gif(scenario: Scenario, frames: dict, out, fps: int = 20, max_frames: 
                 seg = [(nodes[j], nodes[parent[j]]) for j in range(c) if parent[j] >= 0]
                 for a, b in seg:
                     ax.plot([a[0], b[0]], [a[1], b[1]], color=color, linewidth=0.5)
-        points, lengths = f["population"]
+        points, lengths = f.get("population", _NO_POPULATION)
         for pts, n in zip(points, lengths, strict=True):
             if int(n) >= 2:
                 ax.plot(pts[: int(n), 0], pts[: int(n), 1], color=POPULATION_COLOR,

@@ -321,5 +321,5 @@ def trial_record(trial: int, seed: int, r: dict) -> dict:
                 waited_ticks=int(r["waited_ticks"]), motion_checks=int(r["motion_checks"]),
                 nn_scanned=int(r["nn_scanned"]), validation_checks=int(r["validation_checks"]),
                 cost_units=round(float(r["cost_units"]), 3), busy_ticks=int(r["busy_ticks"]),
-                clearance_evals=int(r["clearance_evals"]), gap_queries=int(r["gap_queries"]))
+                **{k: int(r[k]) for k in EXTRA_FIELDS if k in r})
 
