@@ -329,14 +329,9 @@ def _animate(args) -> int:
 
 
 def _enable_compilation_cache() -> None:
-    import os
+    from jaxplan.compile_options import enable_cache
 
-    import jax
-
-    path = os.environ.get("JAXPLAN_CACHE_DIR",
-                          os.path.join(os.path.expanduser("~"), ".cache", "jaxplan", "xla"))
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    enable_cache()
 
 
 def _save(fig, out: Path) -> None:

@@ -36,3 +36,15 @@ def cpu(backend: str | None = None) -> dict:
     """:data:`CPU_OPTIONS` when ``backend`` (default: JAX's default backend) is the CPU, else
     no options."""
     return dict(CPU_OPTIONS) if (backend or jax.default_backend()) == "cpu" else {}
+
+
+def enable_cache() -> None:
+    """JAX's persistent compilation cache, where every jaxplan command keeps it
+    (``$JAXPLAN_CACHE_DIR``, default ``~/.cache/jaxplan/xla``): a second run skips compiling.
+    The one home of the cache setup (the CLI, ``tune-vicinity`` and the scripts call it)."""
+    import os
+
+    path = os.environ.get("JAXPLAN_CACHE_DIR",
+                          os.path.join(os.path.expanduser("~"), ".cache", "jaxplan", "xla"))
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 
 from jaxplan import collision, cost, validity
 from jaxplan import path as P
+from jaxplan.collision.distance import safe_norm
 
 
 def known_boxes(view: validity.View) -> tuple[chex.Array, chex.Array]:
@@ -63,7 +64,7 @@ def direction(g: chex.Array) -> chex.Array:
     ``m + step`` rounds once whether it is fused or not.
     """
     chex.assert_shape(g, (2,))
-    n = P._safe_norm(g)
+    n = safe_norm(g)
     big = n > MIN_GRADIENT
     q = jnp.round(g / jnp.where(big, n, 1.0) * DIRECTION_GRID) / DIRECTION_GRID
     return jnp.where(big, q, 0.0)

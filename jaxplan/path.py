@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxplan import validity
+from jaxplan.collision.distance import safe_norm
 
 
 class Path(NamedTuple):
@@ -44,13 +45,6 @@ def _check_path(path: Path) -> int:
 
 def _i32(x) -> chex.Array:
     return jnp.asarray(x, jnp.int32)
-
-
-def _safe_norm(d: chex.Array) -> chex.Array:
-    """Euclidean norm over the last axis with a finite gradient at zero (double ``where``)."""
-    d2 = jnp.sum(d * d, axis=-1)
-    pos = d2 > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, d2, 1.0)), 0.0)
 
 
 def _inside(view: validity.View, p: chex.Array) -> chex.Array:
@@ -90,7 +84,7 @@ def segment_ends(path: Path) -> tuple[chex.Array, chex.Array, chex.Array]:
 def path_cost(path: Path) -> chex.Array:
     """Sum of the valid segments' lengths (the paper's evaluation). Differentiable."""
     a, b, valid = segment_ends(path)
-    return jnp.sum(jnp.where(valid, _safe_norm(b - a), 0.0))
+    return jnp.sum(jnp.where(valid, safe_norm(b - a), 0.0))
 
 
 def segment_hits(path: Path, view: validity.View) -> chex.Array:
@@ -338,7 +332,7 @@ def advance(path: Path, view: validity.View, distance, max_segments: int = 4
         a, b = pth.points[0], pth.points[1]
         free = validity.segment_free(view, a, b)
         go = active & free
-        seg = _safe_norm(b - a)
+        seg = safe_norm(b - a)
         whole = go & (left >= seg)
         part = go & ~whole
         t = jnp.where(part, left / jnp.where(seg > 0, seg, 1.0), 0.0)

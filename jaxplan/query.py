@@ -5,7 +5,7 @@ RRTConnect (:mod:`jaxplan.connect`); ``"paper"``, the multistage planner's bidir
 (:func:`jaxplan.rrt.grow`, unchanged).
 
 :func:`solve` answers one query (start, goal) on one :class:`jaxplan.validity.View`; it is
-pure and written for one query: ``jax.vmap`` it at the edge (:func:`solve_batch_vmap`) and
+pure and written for one query: ``jax.vmap`` it at the edge and
 ``jax.jit`` at the caller's boundary. Two faster batch drivers give the same per-query
 results (query ``i`` uses ``fold_in(key, i)``; for ``"connect"``, node coordinates may
 differ by an ulp between :func:`solve` and the batch programs, XLA rounding differently)::
@@ -46,7 +46,6 @@ import jax
 import jax.numpy as jnp
 
 from jaxplan import connect, fastrng, rrt, shortcut
-from jaxplan import path as path_ops
 from jaxplan.path import Path
 from jaxplan.validity import Counters, View
 
@@ -56,7 +55,7 @@ class QueryConfig:
     """Static configuration of a one-shot query (hashable: pass it as a static argument)."""
 
     algorithm: str = "connect"  # "connect": RRT-Connect (jaxplan.connect); "paper": rrt.grow
-    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)  # "paper", as multistage
+    rrt: rrt.RRTConfig = rrt.PLANNER_RRT  # "paper", as multistage
     connect: connect.ConnectConfig = connect.ConnectConfig()  # "connect"
     max_checks: int = 4096  # collision-check budget of the RRT (post-processing not included)
     # "converge": jaxplan.shortcut.converge (its own budget, shortcut.max_checks); "greedy":
@@ -160,13 +159,6 @@ def lane_step(lane: Lane, view: View, cfg: QueryConfig, gate: chex.Array | None 
                 lane.key)
 
 
-def lane_finish(lane: Lane, view: View, cfg: QueryConfig) -> QueryResult:
-    """Extract and shortcut the lane's path, as :func:`solve` does after ``rrt.grow``."""
-    raw, ok = rrt.extract_path(lane.tree, cfg.rrt)
-    short, shortcut_checks = _shorten(raw, view, lane.key, cfg)
-    return QueryResult(raw, short, ok, lane.counters.add(checks=shortcut_checks))
-
-
 def _reset(lane: Lane, start: chex.Array, goal: chex.Array, key: chex.Array, do: chex.Array,
            cfg: QueryConfig) -> Lane:
     """``lane_init(start, goal, key)`` where ``do``, else ``lane``; O(1) (rows past ``count``
@@ -265,13 +257,6 @@ def solve_batch(starts: chex.Array, goals: chex.Array, view: View, key: chex.Arr
     return jax.vmap(finish)(lanes, keys)
 
 
-def solve_batch_vmap(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
-                     cfg: QueryConfig, first: int | chex.Array = 0) -> QueryResult:
-    """:func:`solve_batch` as a plain ``vmap`` of :func:`solve` (same results; slower)."""
-    return jax.vmap(solve, in_axes=(0, 0, None, 0, None))(
-        starts, goals, view, _keys(key, starts.shape[0], first), cfg)
-
-
 class _Stream(NamedTuple):
     lanes: Lane | connect.State  # (L, ...) queries in flight
     qid: chex.Array  # (L,) int32 query of each lane, -1 once the queries have run out
@@ -359,7 +344,3 @@ def solve_stream(starts: chex.Array, goals: chex.Array, view: View, key: chex.Ar
                                                        jnp.zeros_like(st.nn),
                                                        jnp.zeros_like(st.nn)))
 
-
-def path_length(p: Path) -> chex.Array:
-    """Length of one path, ``()`` (vmap for a batch)."""
-    return path_ops.path_cost(p)

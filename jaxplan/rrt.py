@@ -41,6 +41,12 @@ class RRTConfig:
     path_capacity: int = 64  # capacity of extracted paths
 
 
+PLANNER_RRT = RRTConfig(capacity=1024, path_capacity=128)
+"""The trees every planner and the paper-RRT query use: 1,024 nodes per tree; raw paths are
+extracted into 128 points (the blocked-midpoint rule makes short edges: median 36 points on
+office, 60 on 800) and shortened before they enter a planner's working path."""
+
+
 class Tree(NamedTuple):
     """A fixed-capacity tree; rows at and after ``count`` are unused."""
 

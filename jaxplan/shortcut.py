@@ -60,6 +60,7 @@ import jax.numpy as jnp
 
 from jaxplan import fastrng, validity
 from jaxplan import path as path_ops
+from jaxplan.collision.distance import safe_norm
 from jaxplan.path import Path
 
 MODES = ("greedy", "converge")
@@ -117,7 +118,7 @@ def _vertex(path: Path, v) -> _Loc:
 def cumulative(path: Path) -> chex.Array:
     """``(P,)`` length of the path from ``points[0]`` to each vertex (padding: the total)."""
     a, b, valid = path_ops.segment_ends(path)
-    seg = jnp.where(valid, path_ops._safe_norm(b - a), 0.0)
+    seg = jnp.where(valid, safe_norm(b - a), 0.0)
     p = path.points.shape[0]
     tri = jnp.arange(p)[:, None] > jnp.arange(p - 1)[None, :]  # (P, P-1): cheaper than cumsum
     return jnp.sum(jnp.where(tri, seg[None, :], 0.0), axis=1)

@@ -115,8 +115,8 @@ def main(argv=None) -> int:
     ap.add_argument("--weights", default="0,0.005,0.02")
     ap.add_argument("--write", help="experiment file to write the [calibration] table into")
     a = ap.parse_args(argv)
-    from jaxplan.cli import _enable_compilation_cache
-    _enable_compilation_cache()
+    from jaxplan.compile_options import enable_cache
+    enable_cache()
     if a.seed == load_experiment(a.experiment).seed:
         print(f"--seed must differ from the reported seed {a.seed}", file=sys.stderr)
         return 2

@@ -37,8 +37,8 @@ def main(argv=None) -> int:
     ap.add_argument("--planner", default="multistage", choices=("multistage", "rrt-epn"))
     ap.add_argument("--offspring", default="2,4,8,16,32", help="rrt-epn: values to compare")
     a = ap.parse_args(argv)
-    from jaxplan.cli import _enable_compilation_cache
-    _enable_compilation_cache()
+    from jaxplan.compile_options import enable_cache
+    enable_cache()
     exp = load_experiment(a.experiment)
     if a.seed == exp.seed:
         raise SystemExit(f"--seed must differ from the reported seed {exp.seed}")

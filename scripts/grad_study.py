@@ -198,8 +198,8 @@ def main(argv=None) -> int:
     b.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     if a.cmd != "price":
-        from jaxplan.cli import _enable_compilation_cache
-        _enable_compilation_cache()
+        from jaxplan.compile_options import enable_cache
+        enable_cache()
     {"price": price, "choose": choose, "study": study, "batch": batch}[a.cmd](a)
     return 0
 

@@ -23,7 +23,9 @@ FAR = 1e30
 """Distance reported for masked-out boxes and empty box sets (finite on purpose)."""
 
 
-def _safe_norm(v: chex.Array) -> chex.Array:
+def safe_norm(v: chex.Array) -> chex.Array:
+    """Euclidean norm over the last axis with a finite gradient at zero (double ``where``):
+    the one norm helper of jaxplan."""
     sq = jnp.sum(v * v, axis=-1)
     pos = sq > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
@@ -36,7 +38,7 @@ def point_box_distance(p: chex.Array, box: chex.Array) -> chex.Array:
     center = 0.5 * (box[:2] + box[2:])
     half = 0.5 * (box[2:] - box[:2])
     q = jnp.abs(p - center) - half
-    outside = _safe_norm(jnp.maximum(q, 0.0))
+    outside = safe_norm(jnp.maximum(q, 0.0))
     inside = jnp.minimum(jnp.max(q), 0.0)
     return outside + inside
 

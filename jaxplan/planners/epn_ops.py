@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxplan import validity
+from jaxplan.collision.distance import safe_norm
 from jaxplan.path import Path, delete_point, insert_points, segment_ends
 
 INFEASIBLE = 1e6  # offset of an infeasible path's score: above any feasible path's cost
@@ -56,10 +57,6 @@ def _i32(x):
     return jnp.asarray(x, jnp.int32)
 
 
-def _norm(d: chex.Array) -> chex.Array:
-    return jnp.sqrt(jnp.maximum(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1], 1e-12))
-
-
 def turning(path: Path) -> tuple[chex.Array, chex.Array]:
     """``(angles (C,), interior (C,) bool)``: the turning angle (radians, in ``[0, pi]``) at
     each interior node ``1 <= i <= length - 2`` (0 elsewhere)."""
@@ -82,7 +79,7 @@ def evaluate(path: Path, view: validity.View, w: Weights) -> Evaluation:
     angles, interior = turning(path)
     blocked = validity.points_blocked(view, path.points) & interior
     feasible = ~jnp.any(hits > 0) & ~jnp.any(blocked)
-    seg_len = jnp.where(valid, _norm(b - a), 0.0)
+    seg_len = jnp.where(valid, safe_norm(b - a), 0.0)
     clear = validity.segments_gap(view, a, b)
     shortfall = jnp.sum(jnp.where(valid, jnp.maximum(w.clearance - clear, 0.0), 0.0))
     good = w.length * jnp.sum(seg_len) + w.smooth * jnp.sum(angles) + w.clear * shortfall
@@ -230,7 +227,7 @@ def repair(key, parent, ev, mate, view, prm):
     xs = jnp.stack([box[0] - 1.0, box[2] + 1.0, box[0] - 1.0, box[2] + 1.0])
     ys = jnp.stack([box[1] - 1.0, box[1] - 1.0, box[3] + 1.0, box[3] + 1.0])
     corners = _clip(view, jnp.stack([xs, ys], axis=-1))
-    detour = _norm(corners - a) + _norm(b - corners)
+    detour = safe_norm(corners - a) + safe_norm(b - corners)
     q = corners[jnp.argmin(detour)]
     ok = (s >= 0) & (box_i >= 0)
     child = insert_points(parent, jnp.where(ok, k, -1), jnp.stack([q, q]), 1)

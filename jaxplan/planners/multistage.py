@@ -35,10 +35,9 @@ NAVIGATORS = ("none", "grad")  # MultiStageConfig.navigator: the local search's 
 class MultiStageConfig:
     """Static configuration (hashable: part of the compiled program)."""
 
-    # Raw RRT paths are long (the blocked-midpoint rule makes short edges: median 36 points on
-    # office, 60 on 800), so they are extracted into a 128-point buffer and shortened by
+    # Raw RRT paths are extracted into rrt.PLANNER_RRT's 128 points and shortened by
     # postProcess before they enter the working path of ``path_capacity`` points.
-    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)
+    rrt: rrt.RRTConfig = rrt.PLANNER_RRT
     path_capacity: int = 32
     # Reading of Algorithm 3's "drop new point2" (see docs/planners.md): "discard" keeps the
     # path unchanged when the arc is not free. Chosen on seeds disjoint from the reported ones

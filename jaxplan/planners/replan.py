@@ -55,7 +55,7 @@ class ReplanConfig:
 
     name: str = "drrt-noadv"
     advance: bool = False  # adv: move toward the robot tree's node nearest the goal meanwhile
-    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)
+    rrt: rrt.RRTConfig = rrt.PLANNER_RRT
     waypoints: int = 0  # DRRT's waypoint cache size (trimmed nodes), 0 for none
     forest_size: int = 0  # MP-RRT's forest capacity (subtrees), 0 for none (DRRT trims)
     forest_min_nodes: int = 5  # smallest subtree saved to the forest

@@ -46,7 +46,7 @@ N_OPS = len(E.OPERATORS)
 class EPNConfig:
     """Static configuration (hashable)."""
 
-    rrt: rrt.RRTConfig = rrt.RRTConfig(capacity=1024, path_capacity=128)  # as multi-stage
+    rrt: rrt.RRTConfig = rrt.PLANNER_RRT  # as multi-stage
     population: int = 10  # individuals
     capacity: int = 16  # points per individual
     random_nodes: int = 3  # a random initial path has 1 to this many intermediate points

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 from pathlib import Path
 
 from jaxplan.errors import ConfigError
@@ -186,10 +185,6 @@ def print_result(result: dict) -> None:
 
 
 def _enable_compilation_cache() -> None:
-    """JAX's persistent cache, where ``jaxplan run`` keeps it (a second run skips compiling)."""
-    import jax
+    from jaxplan.compile_options import enable_cache
 
-    path = os.environ.get("JAXPLAN_CACHE_DIR",
-                          os.path.join(os.path.expanduser("~"), ".cache", "jaxplan", "xla"))
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    enable_cache()

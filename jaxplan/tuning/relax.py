@@ -24,14 +24,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxplan import collision
+from jaxplan.collision.distance import safe_norm
 from jaxplan.tuning.types import CostModel, Noise, RepairSet
-
-
-def _norm(d: chex.Array) -> chex.Array:
-    """Euclidean norm over the last axis, finite gradient at 0."""
-    d2 = jnp.sum(d * d, axis=-1)
-    pos = d2 > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, d2, 1.0)), 0.0)
 
 
 def soft_free(clearance: chex.Array, temperature: chex.Array) -> chex.Array:
@@ -73,13 +67,13 @@ def _arc_score(f: chex.Array, aux, points, length, first, bounds, temperature):
     free = f[0] * f[1] * f[2]
     inside = _in_map(n1, bounds, temperature) * _in_map(n2, bounds, temperature)
     possible = (first >= 0) & (first <= length - 2) & (length + 2 <= points.shape[0])
-    added = _norm(n1 - p1) + _norm(n2 - n1) + _norm(p2 - n2) - _norm(p2 - p1)
+    added = safe_norm(n1 - p1) + safe_norm(n2 - n1) + safe_norm(p2 - n2) - safe_norm(p2 - p1)
     # postProcess's first pass over the new corners: before -> n1 (drops p1) and n2 -> after
     # (drops p2), each taken with its soft free probability.
-    cut1 = jnp.where(i >= 1, f[3], 0.0) * (_norm(n1 - before) - _norm(p1 - before)
-                                           - _norm(n1 - p1))
-    cut2 = jnp.where(i + 2 <= length - 1, f[4], 0.0) * (_norm(after - n2) - _norm(p2 - n2)
-                                                        - _norm(after - p2))
+    cut1 = jnp.where(i >= 1, f[3], 0.0) * (safe_norm(n1 - before) - safe_norm(p1 - before)
+                                           - safe_norm(n1 - p1))
+    cut2 = jnp.where(i + 2 <= length - 1, f[4], 0.0) * (safe_norm(after - n2) - safe_norm(p2 - n2)
+                                                        - safe_norm(after - p2))
     return jnp.where(possible, free * inside, 0.0), added + cut1 + cut2
 
 
@@ -99,7 +93,8 @@ def _mutate_score(f: chex.Array, aux, length, first, bounds, temperature):
     idx, prev, old, nxt, moved = aux
     possible = (first >= 0) & (first <= length - 2) & (idx <= length - 2)
     free = f[0] * f[1] * _in_map(moved, bounds, temperature)
-    added = _norm(moved - prev) + _norm(nxt - moved) - _norm(old - prev) - _norm(nxt - old)
+    added = (safe_norm(moved - prev) + safe_norm(nxt - moved) - safe_norm(old - prev)
+             - safe_norm(nxt - old))
     return jnp.where(possible, free, 0.0), added
 
 
