@@ -243,6 +243,11 @@ def birrt_init(start: chex.Array, goal: chex.Array, cfg: RRTConfig) -> BiRRT:
                  bridge=jnp.where(same, jnp.zeros((2,), jnp.int32), jnp.full((2,), -1, jnp.int32)))
 
 
+def drawable(state: BiRRT) -> list[tuple[chex.Array, chex.Array, chex.Array]]:
+    """Both trees as ``(nodes, parent, count)``: what a planner's ``visual`` lists as trees."""
+    return [(t.nodes, t.parent, t.count) for t in (state.start, state.goal)]
+
+
 def _sample(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig) -> chex.Array:
     k_bias, k_uniform = jax.random.split(key)
     to_goal = jax.random.uniform(k_bias, ()) < cfg.goal_bias

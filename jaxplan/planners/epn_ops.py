@@ -62,7 +62,7 @@ def turning(path: Path) -> tuple[chex.Array, chex.Array]:
     each interior node ``1 <= i <= length - 2`` (0 elsewhere)."""
     c = path.points.shape[0]
     i = jnp.arange(c)
-    interior = (i >= 1) & (i <= path.length - 2)
+    interior = _interior(path)
     prev = path.points[jnp.clip(i - 1, 0, c - 1)]
     nxt = path.points[jnp.clip(i + 1, 0, c - 1)]
     u, v = path.points - prev, nxt - path.points
@@ -87,14 +87,14 @@ def evaluate(path: Path, view: validity.View, w: Weights) -> Evaluation:
     eta = jnp.sum(hits) / jnp.maximum(jnp.sum(hits > 0), 1)
     score = jnp.where(feasible, good, INFEASIBLE + mu + eta).astype(jnp.float32)
     return Evaluation(score, feasible, hits.astype(jnp.int32), blocked,
-                      *evaluate_cost(path, feasible))
+                      *evaluate_cost(path.length, feasible))
 
 
-def evaluate_cost(path: Path, feasible: chex.Array) -> tuple[chex.Array, chex.Array]:
-    """``(checks, gaps)`` :func:`evaluate` charges: a check per segment and per interior node,
-    and a gap query per segment of a feasible path (its clearance)."""
-    n_seg = jnp.maximum(path.length - 1, 0)
-    return (_i32(n_seg + jnp.maximum(path.length - 2, 0)),
+def evaluate_cost(length: chex.Array, feasible: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """``(checks, gaps)`` :func:`evaluate` charges a path of ``length`` points: a check per
+    segment and per interior node, and a gap query per segment of a feasible path."""
+    n_seg = jnp.maximum(length - 1, 0)
+    return (_i32(n_seg + jnp.maximum(length - 2, 0)),
             _i32(jnp.where(feasible, n_seg, 0)))
 
 
@@ -103,7 +103,7 @@ def evaluate_cost(path: Path, feasible: chex.Array) -> tuple[chex.Array, chex.Ar
 # that does not apply (too few nodes, a feasible parent for a repair) returns the parent.
 
 
-def _pick(key: chex.Array, mask: chex.Array, logits: chex.Array | None = None) -> chex.Array:
+def pick(key: chex.Array, mask: chex.Array, logits: chex.Array | None = None) -> chex.Array:
     """``() int32``: a random index where ``mask`` holds (weighted by ``exp(logits)``), -1 if
     none. Gumbel-max over a masked row: no argsort, one pass."""
     g = jax.random.gumbel(key, mask.shape)
@@ -135,8 +135,8 @@ def crossover(key, parent, ev, mate, view, prm):
     c = parent.points.shape[0]
     ka, kb = jax.random.split(key)
     i = jnp.arange(c)
-    a = _pick(ka, i <= parent.length - 2)
-    b = _pick(kb, (i >= 1) & (i <= mate.length - 1))
+    a = pick(ka, i <= parent.length - 2)
+    b = pick(kb, (i >= 1) & (i <= mate.length - 1))
     length = a + 1 + mate.length - b
     ok = (a >= 0) & (b >= 1) & (length <= c)
     j = jnp.minimum(i, length - 1)
@@ -150,7 +150,7 @@ def mutate_1(key, parent, ev, mate, view, prm):
     """A small Gaussian move (``small_step`` std) of one random interior node."""
     del ev, mate
     ki, kd = jax.random.split(key)
-    i = _pick(ki, _interior(parent))
+    i = pick(ki, _interior(parent))
     p = parent.points[jnp.maximum(i, 0)] + prm.small_step * jax.random.normal(kd, (2,))
     return _set(parent, i, _clip(view, p)), _i32(0)
 
@@ -159,7 +159,7 @@ def mutate_2(key, parent, ev, mate, view, prm):
     """A large uniform move (within ``large_step`` per axis) of one random interior node."""
     del ev, mate
     ki, kd = jax.random.split(key)
-    i = _pick(ki, _interior(parent))
+    i = pick(ki, _interior(parent))
     d = jax.random.uniform(kd, (2,), minval=-1.0, maxval=1.0) * prm.large_step
     return _set(parent, i, _clip(view, parent.points[jnp.maximum(i, 0)] + d)), _i32(0)
 
@@ -169,8 +169,8 @@ def insert_delete(key, parent, ev, mate, view, prm):
     ``vicinity`` of its midpoint per axis) into a random infeasible segment."""
     del mate
     kd, ks, kp = jax.random.split(key, 3)
-    gone = delete_point(parent, _pick(kd, ev.blocked))
-    s = _pick(ks, ev.hits > 0)
+    gone = delete_point(parent, pick(kd, ev.blocked))
+    s = pick(ks, ev.hits > 0)
     mid = 0.5 * (parent.points[jnp.maximum(s, 0)] + parent.points[jnp.maximum(s, 0) + 1])
     q = _clip(view, mid + jax.random.uniform(kp, (2,), minval=-1.0, maxval=1.0) * prm.vicinity)
     grown = insert_points(parent, jnp.where(s >= 0, s, -1), jnp.stack([q, q]), 1)
@@ -181,7 +181,7 @@ def delete(key, parent, ev, mate, view, prm):
     """Delete a node: a random one from an infeasible path; from a feasible path a random one
     whose neighbours see each other (one check), so the child stays feasible."""
     del mate, prm
-    i = _pick(key, _interior(parent))
+    i = pick(key, _interior(parent))
     k = jnp.maximum(i, 1)
     free = validity.segment_free(view, parent.points[k - 1], parent.points[k + 1])
     ok = (i >= 1) & (~ev.feasible | free)
@@ -192,7 +192,7 @@ def delete(key, parent, ev, mate, view, prm):
 def swap(key, parent, ev, mate, view, prm):
     """Exchange the coordinates of two adjacent interior nodes."""
     del ev, mate, view, prm
-    i = _pick(key, _interior(parent) & (jnp.arange(parent.points.shape[0]) <= parent.length - 3))
+    i = pick(key, _interior(parent) & (jnp.arange(parent.points.shape[0]) <= parent.length - 3))
     k = jnp.maximum(i, 1)
     a, b = parent.points[k], parent.points[k + 1]
     return _set(_set(parent, jnp.where(i >= 1, k, -1), b), jnp.where(i >= 1, k + 1, -1), a), _i32(0)
@@ -204,7 +204,7 @@ def smooth(key, parent, ev, mate, view, prm):
     del ev, mate, view, prm
     ki, ku = jax.random.split(key)
     angles, interior = turning(parent)
-    i = _pick(ki, interior & (angles > 1e-3), jnp.log(jnp.maximum(angles, 1e-6)))
+    i = pick(ki, interior & (angles > 1e-3), jnp.log(jnp.maximum(angles, 1e-6)))
     k = jnp.maximum(i, 1)
     u = jax.random.uniform(ku, (2,), minval=0.1, maxval=0.5)
     p = parent.points[k]
@@ -219,7 +219,7 @@ def repair(key, parent, ev, mate, view, prm):
     """Pull a random infeasible segment around the first obstacle it crosses (one check): a
     node is inserted at the box corner that makes the shortest detour, 1 unit outside it."""
     del mate, prm
-    s = _pick(key, ev.hits > 0)
+    s = pick(key, ev.hits > 0)
     k = jnp.maximum(s, 0)
     a, b = parent.points[k], parent.points[k + 1]
     _, box_i = validity.segment_contact(view, a, b)

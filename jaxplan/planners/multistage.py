@@ -141,9 +141,7 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig(),
         return PlannerStats(state.counters, state.restarts, state.validation)
 
     def visual(state):
-        t = state.tree
-        return {"trees": [(t.start.nodes, t.start.parent, t.start.count),
-                          (t.goal.nodes, t.goal.parent, t.goal.count)]}
+        return {"trees": rrt.drawable(state.tree)}
 
     return Planner(name, init, step, plan, moved, stats, default_params, visual)
 

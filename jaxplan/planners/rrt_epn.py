@@ -105,7 +105,7 @@ def default_params() -> EPNParams:
     c = cost.default_params()
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return EPNParams(vicinity=f(50.0), small_step=f(5.0), large_step=f(80.0),
-                     offspring=jnp.asarray(32, jnp.int32), restart_after=f(2.0),
+                     offspring=jnp.asarray(8, jnp.int32), restart_after=f(2.0),
                      clearance=f(10.0), w_length=f(1.0), w_smooth=f(10.0), w_clear=f(2.0),
                      checks_per_second=c.checks_per_second, nn_weight=c.nn_weight)
 
@@ -176,7 +176,7 @@ def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, Count
     fresh, c_fresh = _evaluate_all(fresh, view, w)
     # The RRT's path is row 0 of the fresh population; on a restart it alone is charged.
     ev = E.Evaluation(fresh.score[0], fresh.feasible[0], fresh.hits[0], fresh.blocked[0],
-                      *E.evaluate_cost(first, fresh.feasible[0]))
+                      *E.evaluate_cost(first.length, fresh.feasible[0]))
     kept = _put(state.pop, jnp.argmax(state.pop.score), first, ev)
     pop = jax.tree.map(lambda a, b: jnp.where(state.has_pop, a, b), kept, fresh)
     charged = jax.tree.map(lambda a, b: jnp.where(state.has_pop, a, b), _charged(ev), c_fresh)
@@ -228,7 +228,7 @@ def _tournament(key, score, eligible):
     """Binary tournament among ``eligible`` (all when none is)."""
     eligible = jnp.where(jnp.any(eligible), eligible, jnp.ones_like(eligible))
     ka, kb = jax.random.split(key)
-    a, b = E._pick(ka, eligible), E._pick(kb, eligible)
+    a, b = E.pick(ka, eligible), E.pick(kb, eligible)
     return jnp.where(score[a] <= score[b], a, b)
 
 
@@ -259,8 +259,8 @@ def _epn_stage(cfg, params, state, view, key, budget, used):
 
     def bound(pop):
         # the operator's check, then the child's evaluation (child points <= longest + 1)
-        n = (jnp.max(pop.length) + 1).astype(jnp.float32)
-        return 1.0 + 2.0 * n + cost.GAP_UNITS * n
+        checks, gaps = E.evaluate_cost(jnp.max(pop.length) + 1, True)
+        return 1.0 + cost.units(Counters.zero().add(checks=checks, gap=gaps), budget.nn_weight)
 
     def cond(c):
         pop, _, used, g, _ = c
@@ -365,10 +365,7 @@ def make_rrt_epn(cfg: EPNConfig = EPNConfig()) -> Planner:
         return PlannerStats(state.counters, state.restarts, state.validation)
 
     def visual(state):
-        t = state.tree
-        return {"trees": [(t.start.nodes, t.start.parent, t.start.count),
-                          (t.goal.nodes, t.goal.parent, t.goal.count)],
-                "population": (state.pop.points, jnp.where(state.has_pop, state.pop.length, 0)),
-                "best": state.best}
+        return {"trees": rrt.drawable(state.tree),
+                "population": (state.pop.points, jnp.where(state.has_pop, state.pop.length, 0))}
 
     return Planner("rrt-epn", init, step, plan, moved, stats, default_params, visual)
