@@ -154,6 +154,41 @@ def run(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
     return jax.lax.while_loop(cond, body, (state, jnp.zeros((), jnp.int32)))[0]
 
 
+def run_lockstep(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
+                 states: EpisodeState, keys: chex.Array, ticks: int, stop: chex.Array,
+                 params_axis: int | None = None) -> EpisodeState:
+    """Up to ``ticks`` ticks of a batch of trials (leading axis B), in lockstep.
+
+    One batch-level loop over ticks (the whole batch's ``tick`` per iteration, vmapped):
+    not a vmapped per-trial loop, which would select the whole carry once more per tick.
+    It ends when every trial is done, after ``ticks`` ticks, or once ``stop`` (``()`` int32)
+    more trials than at entry are done, so the caller can refill their slots. A finished
+    trial is left unchanged by later ticks (:func:`tick`), so each trial's result is what
+    :func:`run` gives it, whatever the batch, ``ticks`` or ``stop``. A batch of one runs
+    :func:`run` unbatched (its conds then skip what the trial does not need).
+    """
+    b = keys.shape[0]
+    if b == 1:
+        one = (lambda x: x[0]) if params_axis == 0 else (lambda x: x)
+        row = jax.tree.map(lambda x: x[0], (states, keys))
+        out = run(planner, cfg, wp, jax.tree.map(one, params), row[0], row[1], ticks)
+        return jax.tree.map(lambda x: x[None], out)
+    step = jax.vmap(lambda p, s, k: tick(planner, cfg, wp, p, s, k),
+                    in_axes=(params_axis, 0, 0))
+    at_entry = jnp.sum(states.done.astype(jnp.int32))
+
+    def cond(c):
+        s, i = c
+        done = s.done.astype(jnp.int32)
+        return (jnp.min(done) == 0) & (i < ticks) & (jnp.sum(done) - at_entry < stop)
+
+    def body(c):
+        s, i = c
+        return step(params, s, keys), i + 1
+
+    return jax.lax.while_loop(cond, body, (states, jnp.zeros((), jnp.int32)))[0]
+
+
 def vmap_trials(fn, in_axes):
     """``jax.vmap(fn, in_axes)``, except that a batch of one trial runs ``fn`` unbatched.
 

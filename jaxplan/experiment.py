@@ -41,6 +41,10 @@ from jaxplan.scenario import Scenario
 # Trials run at once per program: one, with one worker thread per core (see the module
 # docstring for when vmapped batches are faster).
 DEFAULT_BATCH = 1
+# A batch leaves its program to refill slots once 1/REFILL_FRACTION of them are free (while
+# trials are pending); NO_STOP: run until every slot is done or the chunk ends.
+REFILL_FRACTION = 8
+NO_STOP = 2 ** 30
 RECORD_FIELDS = ("trial", "seed", "success", "time_s", "collision_checks", "nn_lookups",
                  "contacts", "path_length", "restarts", "waited_ticks", "motion_checks",
                  # the cost breakdown (jaxplan.cost): nodes scanned by the lookups, the checks
@@ -70,6 +74,8 @@ class Runner:
     # order of ``keys``), and every slot runs with its own row: a parameter sweep is one
     # vmapped program over (value, trial) pairs. False: one ``params`` for every trial.
     per_slot_params: bool = False
+    # A batch leaves its program to refill slots once 1/refill_fraction of them are free.
+    refill_fraction: int = REFILL_FRACTION
 
     def __post_init__(self):
         p, cfg, n = self.planner, self.cfg, self.chunk_ticks
@@ -78,9 +84,7 @@ class Runner:
         pa = 0 if self.per_slot_params else None
         # vmap_trials: a batch of one runs unbatched, so the planners' conds skip work.
         self._init_fn = episode.vmap_trials(partial(episode.init, p), in_axes=(None, pa, 0))
-        self._run_fn = episode.vmap_trials(
-            lambda wp, params, s, k: episode.run(p, cfg, wp, params, s, k, n),
-            in_axes=(None, pa, 0, 0))
+        self._run_fn = partial(_lockstep, p, cfg, n, pa)
         self._init = jax.jit(self._init_fn)
         self._run = jax.jit(self._run_fn)
         # Every slot's record fields at once (fixed shapes: no compile per number of rows).
@@ -99,7 +103,7 @@ class Runner:
             params = take_rows(params, np.zeros(batch, int))
         state = self._init(wp, params, keys)
         state = state._replace(done=jnp.ones_like(state.done))  # every slot finished: no work
-        jax.block_until_ready(self._run(wp, params, state, keys))
+        jax.block_until_ready(self._run(wp, params, state, keys, jnp.int32(NO_STOP)))
         return time.perf_counter() - t
 
     def _per_device(self, mesh):
@@ -114,7 +118,7 @@ class Runner:
                 jax.jit(jax.shard_map(f, mesh=mesh, in_specs=specs, out_specs=t,
                                       check_vma=False))
                 for f, specs in ((self._init_fn, (P(), pp, t)),
-                                 (self._run_fn, (P(), pp, t, t))))
+                                 (self._run_fn, (P(), pp, t, t, P()))))
         return self._meshes[mesh]
 
     def run(self, wp: world.WorldParams, params, keys: jax.Array, trial_ids: np.ndarray,
@@ -145,11 +149,20 @@ class Runner:
         every = params
         params = take_rows(every, slot_pos) if self.per_slot_params else every
         pending = list(range(size, n))
+        refill_at = max(1, size // self.refill_fraction)
         state = init(wp, params, slot_keys)
         out = {} if out is None else out
         live = np.ones(size, bool)
         while live.any():
-            state = run(wp, params, state, slot_keys)
+            # Leave the program once a slice of the slots is free while trials are pending
+            # (to refill them), or, compacting, once at most half the slots are live.
+            if pending:
+                stop = min(refill_at, len(pending))
+            elif compact:
+                stop = max(1, int(live.sum()) - len(live) // 2)
+            else:
+                stop = NO_STOP
+            state = run(wp, params, state, slot_keys, jnp.int32(stop))
             done = np.asarray(state.done)
             newly = done & live
             if newly.any():
@@ -186,6 +199,11 @@ class Runner:
                     params = take_rows(every, slot_pos)
                 live = np.concatenate([np.ones(n_live, bool), np.zeros(len(pad), bool)])
         return out
+
+
+def _lockstep(planner, cfg, ticks, params_axis, wp, params, states, keys, stop):
+    return episode.run_lockstep(planner, cfg, wp, params, states, keys, ticks, stop,
+                                params_axis)
 
 
 def _placement(devices, size: int):
@@ -259,8 +277,10 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
     params = with_cost(params, checks_per_second, nn_weight)
     ids = np.arange(first_trial, first_trial + trials)
     keys = trial_keys(seed, ids)
-    batch = batch or DEFAULT_BATCH
-    workers = max(1, workers or ((os.cpu_count() or 1) if batch == 1 else 1))
+    if devices is None:
+        local = jax.local_devices()
+        devices = local if len(local) > 1 else None
+    batch, groups, workers = schedule(trials, batch, workers, devices)
     records: dict[int, dict] = {}
     lock = threading.Lock()
 
@@ -269,23 +289,11 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
             with lock:
                 progress(len(records), t)
 
-    if devices is None:
-        local = jax.local_devices()
-        devices = local if len(local) > 1 else None
-
     def one_group(rows, where=devices):
         runner.run(wp, params, keys[rows], ids[rows], report, batch=batch, compact=compact,
                    out=records, devices=where)
 
-    if workers == 1 or (batch > 1 and devices and len(devices) > 1):
-        groups = [np.arange(trials)]  # one streaming batch of `batch` slots (maybe sharded)
-        workers = 1
-    elif batch == 1:
-        groups = [np.arange(lo, lo + 1) for lo in range(trials)]
-    else:  # one streaming batch of `batch` slots per thread, over contiguous shares
-        groups = [g for g in np.array_split(np.arange(trials), workers) if len(g)]
-        workers = len(groups)
-    for size in sorted({min(batch, len(g)) for g in groups}):
+    for size in batch_sizes(batch, groups):
         runner.warm(wp, params, size)  # compile once per size, before any thread starts
     try:
         if workers == 1:
@@ -303,6 +311,32 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
         raise Interrupted([trial_record(i, seed, records[int(i)]) for i in ids
                            if int(i) in records]) from None
     return [trial_record(i, seed, records[int(i)]) for i in ids]
+
+
+def schedule(trials: int, batch: int | None = None, workers: int | None = None,
+             devices: Sequence[jax.Device] | None = None
+             ) -> tuple[int, list[np.ndarray], int]:
+    """How :func:`run_trials` runs ``trials`` trials: ``(batch, groups, threads)``.
+
+    ``groups`` are positions ``0..trials-1``, each group one :meth:`Runner.run` call:
+    with ``batch == 1`` one trial each, run by ``threads`` threads in turn (default one per
+    core); else one streaming batch of ``batch`` slots per thread over a contiguous share
+    (default one thread; one group for all when sharded over several devices).
+    """
+    batch = batch or DEFAULT_BATCH
+    workers = max(1, workers or ((os.cpu_count() or 1) if batch == 1 else 1))
+    every = np.arange(trials)
+    if workers == 1 or (batch > 1 and devices and len(devices) > 1):
+        return batch, [every], 1  # one streaming batch of `batch` slots (maybe sharded)
+    if batch == 1:
+        return batch, [every[i:i + 1] for i in range(trials)], workers
+    groups = [g for g in np.array_split(every, workers) if len(g)]
+    return batch, groups, len(groups)
+
+
+def batch_sizes(batch: int, groups: Sequence[np.ndarray]) -> list[int]:
+    """The batch sizes (compiled programs) these groups run with."""
+    return sorted({min(batch, len(g)) for g in groups})
 
 
 class Interrupted(KeyboardInterrupt):

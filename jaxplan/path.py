@@ -8,7 +8,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import validity
+from jaxplan import fastrng, validity
 from jaxplan.collision.distance import safe_norm
 
 
@@ -218,7 +218,7 @@ def arc(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity,
     p = _check_path(path)
     dtype = path.points.dtype
     first_col = _i32(first_col)
-    u = jax.random.uniform(key, (2,), dtype, -1.0, 1.0)
+    u = fastrng.uniform(key, (2,), dtype, -1.0, 1.0)
     dev = jnp.asarray(vicinity, dtype) * u[0]
     along_x = u[1] < 0
     offset = dev * jnp.where(along_x, jnp.array([1.0, 0.0], dtype), jnp.array([0.0, 1.0], dtype))
@@ -262,7 +262,7 @@ def mutate(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicini
     idx = jnp.where(first_col == 0, 1, first_col)
     possible = (first_col >= 0) & (first_col <= path.length - 2) & (idx <= path.length - 2)
     j = jnp.clip(idx, 1, p - 2)
-    delta = jnp.asarray(vicinity, dtype) * jax.random.uniform(key, (2,), dtype, -1.0, 1.0)
+    delta = jnp.asarray(vicinity, dtype) * fastrng.uniform(key, (2,), dtype, -1.0, 1.0)
     moved = path.points[j] + delta
     possible &= _inside(view, moved)
     free = validity.segments_free(view, jnp.stack([path.points[j - 1], moved]),

@@ -219,79 +219,92 @@ def _met(ok: bool) -> str:
 # Episodes: batched against one at a time
 
 
-def bench_episodes(scenario_name: str = "office-dynamic", planner_name: str = "multistage",
-                   batches=(64, 256), single: int = 8, seed: int = 0, stream: int = 1024
-                   ) -> dict:
-    """Seconds per episode one at a time (the baseline) against the default (one-trial
-    programs on every core) and vmapped batches; records are compared with the baseline's.
-    ``stream``: also run that many trials through the largest batch's slots (one program per
-    core, freed slots refilled), as a Monte Carlo run of many trials does."""
+def median_spread(xs) -> tuple[float, float, float]:
+    """``(median, min, max)`` of repeated measurements."""
+    import statistics
+
+    return statistics.median(xs), min(xs), max(xs)
+
+
+def fmt_ms(xs) -> str:
+    """A median with its spread (min-max over the repeats), in milliseconds."""
+    m, lo, hi = median_spread(xs)
+    return f"{1e3 * m:.1f} ({1e3 * lo:.1f}-{1e3 * hi:.1f})"
+
+
+EPISODE_TARGETS = {"multistage": 20.0}  # batched vs one at a time per episode; others 10x
+EPISODE_TRIALS = {"multistage": 64, "rrt-epn": 32}  # trials per mode; the baselines' are long
+
+
+def bench_episodes(scenario_name: str = "office-dynamic", planners=None, trials=None,
+                   batch: int = 32, repeats: int = 3, seed: int = 0) -> dict:
+    """Seconds per episode of the same trials one at a time (the baseline: the batch-1
+    program, one thread), as ``jaxplan run`` runs them by default (``run_trials`` with no
+    ``batch`` or ``workers``) and as one vmapped program of ``batch`` slots per core
+    (refilled); medians over ``repeats`` rounds, records compared with the baseline's."""
     import numpy as np
 
     from jaxplan import world
-    from jaxplan.experiment import Runner, episode_config, run_trials
-    from jaxplan.planners import get_planner
+    from jaxplan.experiment import Runner, episode_config, run_trials, schedule
+    from jaxplan.planners import PLANNERS, get_planner
     from jaxplan.scenario import load_scenario
 
     scenario = load_scenario(scenario_name)
-    planner = get_planner(planner_name)
-    runner = Runner(planner, episode_config(scenario))
     wp = world.make_params(scenario)
-    params = planner.default_params()
-
-    t_c1 = runner.warm(wp, params, 1)
-    base, t = [], time.perf_counter()
-    for i in range(single):
-        base += run_trials(scenario, planner_name, 1, seed=seed, first_trial=i, batch=1,
-                           runner=runner, workers=1)
-    per_base = (time.perf_counter() - t) / single
-    data = [dict(mode="one at a time (baseline)", compile=t_c1, trials=single,
-                 per_episode=per_base, ratio=1.0, same=True)]
-
-    def measure(mode, n, batch, workers, t_c):
-        t = time.perf_counter()
-        recs = run_trials(scenario, planner_name, n, seed=seed, batch=batch, runner=runner,
-                          workers=workers)
-        per = (time.perf_counter() - t) / n
-        shared = min(n, single)
-        data.append(dict(mode=mode, compile=t_c, trials=n, per_episode=per,
-                         ratio=per_base / per, same=recs[:shared] == base[:shared],
-                         success=float(np.mean([r["success"] for r in recs]))))
-
     cores = os.cpu_count() or 1
-    measure(f"batch 1 x {cores} threads (default)", single, 1, cores, 0.0)
-    for b in batches:
-        measure(f"batch {b} (vmapped)", b, b, 1, runner.warm(wp, params, b))
-        if cores > 1 and b >= 2 * cores:  # the same trials as one program per core
-            per = b // cores
-            measure(f"{cores} threads x batch {per} (vmapped)", b, per, cores,
-                    runner.warm(wp, params, per))
-    if stream and cores > 1 and max(batches) >= 2 * cores:
-        per = max(batches) // cores
-        measure(f"{cores} threads x batch {per}, refilled (vmapped)", stream, per, cores,
-                runner.warm(wp, params, per))
-    rows = [[d["mode"], d["trials"], f"{d['compile']:.1f}", f"{d['per_episode']:.3f}",
-             f"{d['ratio']:.2f}x", "yes" if d["same"] else "NO"] for d in data]
-    table = md_table(["mode", "trials", "compile s", "s per episode", "vs one at a time",
+    planners = planners or [p for p in PLANNERS if p != "multistage-grad"]
+    data = []
+    for name in planners:
+        n = trials or EPISODE_TRIALS.get(name, 16)
+        planner = get_planner(name)
+        runner = Runner(planner, episode_config(scenario))
+        params = planner.default_params()
+        per = max(1, min(batch, n // cores))
+        auto, groups, threads = schedule(n)
+        modes = [("one at a time (baseline)", 1, 1),
+                 (f"default (batch {auto} x {threads} threads)", None, None),
+                 (f"{cores} threads x batch {per}, refilled", per, cores)]
+        compile_s = {b: runner.warm(wp, params, b) for b in sorted({1, auto, per})}
+        times = {m: [] for m, _, _ in modes}
+        recs = {}
+        for _ in range(repeats):
+            for mode, b, w in modes:
+                t = time.perf_counter()
+                recs[mode] = run_trials(scenario, name, n, seed=seed, batch=b, workers=w,
+                                        runner=runner)
+                times[mode].append((time.perf_counter() - t) / n)
+        base = median_spread(times[modes[0][0]])[0]
+        for mode, b, _ in modes:
+            data.append(dict(planner=name, mode=mode, trials=n, times=times[mode],
+                             compile=compile_s[b or auto],
+                             ratio=base / median_spread(times[mode])[0],
+                             same=recs[mode] == recs[modes[0][0]],
+                             ticks=float(np.mean([r["time_s"] for r in recs[mode]]))
+                             / scenario.clock.dt))
+    rows = [[d["planner"], d["mode"], d["trials"], f"{d['compile']:.1f}",
+             fmt_ms(d["times"]), f"{d['ratio']:.2f}x", "yes" if d["same"] else "NO"]
+            for d in data]
+    table = md_table(["planner", "mode", "trials", "compile s",
+                      "ms per episode: median (min-max)", "vs one at a time",
                       "records equal"], rows)
-    best = max(d["ratio"] for d in data[1:])
-    notes = (f"{scenario_name}, {planner_name}, seed {seed}; wall time after compilation. "
-             f"Baseline: trials 0..{single - 1} one after another with the batch-1 program. "
-             f"*N threads x batch B*: the batch's trials in one contiguous share per thread, "
-             f"each share one program of B slots (`run_trials(..., workers=N)`); *refilled*: "
-             f"more trials than slots, a finished trial's slot takes the next one. "
-             f"Target: batched >= 50x one at a time ({_met(best >= 50)}: best {best:.2f}x). "
-             f"A vmapped while loop runs until its slowest lane is done. The multi-stage "
-             f"planner runs its RRT stage and local search only on the trials that need them, "
-             f"in compacted groups of lanes (`jaxplan.compact`), which the one-at-a-time "
-             f"baseline gains from too (a `cond` skips the stages there); what remains is "
-             f"per-lane work (small collision tests, gathers) that a batch does not share, "
-             f"and the cores ({os.cpu_count()} here).")
-    cmd = (f"python scripts/bench.py episodes --scenario {scenario_name} --planner "
-           f"{planner_name} --batches {' '.join(map(str, batches))} --single {single} "
-           f"--stream {stream}")
-    return section(f"Episodes: batched vs one at a time ({planner_name}, {scenario_name})",
-                   cmd, table, notes, data)
+    met = []
+    for name in planners:
+        best = max(d["ratio"] for d in data if d["planner"] == name)
+        target = EPISODE_TARGETS.get(name, 10.0)
+        met.append(f"{name} {best:.2f}x of {target:.0f}x ({_met(best >= target)})")
+    notes = (f"{scenario_name}, seed {seed}, the planners' default parameters; wall time "
+             f"after compilation, per episode, median and spread (min-max) over {repeats} "
+             f"rounds, each round running every mode on the same trials (0..n-1). *one at a "
+             f"time*: the batch-1 program, one thread, trial after trial. *default*: "
+             f"`run_trials` with no `batch` or `workers` (what `jaxplan run` does). *N threads "
+             f"x batch B, refilled*: one vmapped program of B slots per thread over a "
+             f"contiguous share of the trials, a finished trial's slot refilled with the next "
+             f"(`episode.run_lockstep`: the batch leaves its loop once 1/8 of its slots are "
+             f"free). Targets (batched against one at a time): " + "; ".join(met) + ".")
+    cmd = (f"python scripts/bench.py episodes --scenario {scenario_name} --batch {batch} "
+           f"--repeats {repeats}")
+    return section(f"Episodes: batched vs one at a time ({scenario_name})", cmd, table, notes,
+                   data)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -303,7 +316,7 @@ def _memory_child(scenario_name: str, planner_name: str, trials: int, ticks: int
     import jax
 
     from jaxplan import world
-    from jaxplan.experiment import Runner, episode_config, trial_keys
+    from jaxplan.experiment import NO_STOP, Runner, episode_config, trial_keys
     from jaxplan.planners import get_planner
     from jaxplan.scenario import load_scenario
 
@@ -320,7 +333,8 @@ def _memory_child(scenario_name: str, planner_name: str, trials: int, ticks: int
     before = _rss()
     state = runner._init(wp, params, keys)
     t = time.perf_counter()
-    state = jax.block_until_ready(runner._run(wp, params, state, keys))
+    state = jax.block_until_ready(runner._run(wp, params, state, keys,
+                                              jax.numpy.int32(NO_STOP)))
     wall = time.perf_counter() - t
     peak = _rss("VmHWM") or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(json.dumps(dict(peak=peak, before=before, after=_rss(), wall=wall,
@@ -761,11 +775,11 @@ def main(argv=None) -> None:
     c.add_argument("--big", action="store_true", help="also 1M x 64 and 100k x 400")
     e = sub.add_parser("episodes", help="batched vs one-at-a-time episodes")
     e.add_argument("--scenario", default="office-dynamic")
-    e.add_argument("--planner", default="multistage")
-    e.add_argument("--batches", type=int, nargs="+", default=[64, 256])
-    e.add_argument("--single", type=int, default=8, help="trials run one at a time")
-    e.add_argument("--stream", type=int, default=1024,
-                   help="trials run through the largest batch's slots, refilled (0: none)")
+    e.add_argument("--planners", nargs="+", default=None, help="default: all but -grad")
+    e.add_argument("--trials", type=int, default=None,
+                   help="trials per mode (default: 64 multistage, 32 rrt-epn, 16 the others)")
+    e.add_argument("--batch", type=int, default=32, help="slots per thread, batched mode")
+    e.add_argument("--repeats", type=int, default=3)
     m = sub.add_parser("memory", help="peak RSS of a large batch (subprocess)")
     m.add_argument("--trials", type=int, default=1000)
     m.add_argument("--ticks", type=int, default=20)
@@ -809,8 +823,8 @@ def main(argv=None) -> None:
     if args.cmd == "collision":
         print_section(bench_collision(args.repeats, args.big))
     elif args.cmd == "episodes":
-        print_section(bench_episodes(args.scenario, args.planner, args.batches, args.single,
-                                     stream=args.stream))
+        print_section(bench_episodes(args.scenario, args.planners, args.trials, args.batch,
+                                     args.repeats))
     elif args.cmd == "memory":
         print_section(bench_memory(args.trials, args.ticks, args.planners))
     elif args.cmd == "profile":
@@ -830,7 +844,7 @@ def main(argv=None) -> None:
     elif args.cmd == "all":
         sections = []
         for make in (lambda: bench_collision(3, args.big),
-                     lambda: bench_episodes("office-dynamic", "multistage", (64, 256), 8),
+                     lambda: bench_episodes("office-dynamic"),
                      lambda: bench_memory(1000, 20, ("multistage", "mprrt-adv")),
                      lambda: profile_section(
                          profile("office-dynamic", ("multistage", "mprrt-adv"), 16, 2,

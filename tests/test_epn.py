@@ -15,11 +15,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import collision, cost, experiment, validity
+from jaxplan import collision, cost, episode, experiment, validity, world
 from jaxplan import path as P
 from jaxplan.planners import epn_ops as E
 from jaxplan.planners import get_planner
 from jaxplan.planners import rrt_epn as R
+from jaxplan.scenario import load_scenario
 
 BOXES = np.array([[60.0, 0.0, 70.0, 140.0], [130.0, 60.0, 140.0, 200.0]], np.float32)
 VIEW = validity.make_view(jnp.asarray(BOXES), jnp.ones(2, bool), jnp.asarray([200.0, 200.0]))
@@ -175,3 +176,25 @@ def test_after_a_move_every_individual_starts_at_the_robot_without_passed_waypoi
     np.testing.assert_array_equal(pts[1, :3], [[70, 150], [100, 40], [180, 180]])
     np.testing.assert_array_equal(pts[2, :3], [[70, 150], [120, 20], [180, 180]])
     np.testing.assert_array_equal(pts[0, :3], np.asarray(left.points[:3]))
+
+
+def test_a_trial_evolves_bit_for_bit_the_same_alone_and_in_a_batch():
+    """RRT-EP/N ranks paths by float scores, so a last-bit difference in a path length
+    changes its run. On office-unknown, trial 0 alone and in a batch of 16 scored a path
+    differently at tick 6 when ``safe_norm`` summed the squares with a reduction (XLA fused a
+    multiply-add into it in one program and not in the other); per-axis arithmetic is exact.
+    (With the reduction this test fails; with a batch of 4 it did not show.)"""
+    sc = load_scenario("office-unknown")
+    planner = get_planner("rrt-epn")
+    cfg, wp = experiment.episode_config(sc), world.make_params(sc)
+    params = planner.default_params()
+    keys = experiment.trial_keys(0, np.arange(16))
+
+    init = jax.jit(lambda k: episode.init(planner, wp, params, k))
+    tick = jax.jit(lambda s, k: episode.tick(planner, cfg, wp, params, s, k))
+    alone, batch = init(keys[0]), jax.vmap(init)(keys)
+    tick_b = jax.jit(jax.vmap(lambda s, k: episode.tick(planner, cfg, wp, params, s, k)))
+    for _ in range(8):
+        alone, batch = tick(alone, keys[0]), tick_b(batch, keys)
+    for a, b in zip(jax.tree.leaves(alone), jax.tree.leaves(batch), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[0])

@@ -37,10 +37,10 @@ def _spy(runner, monkeypatch) -> list[tuple[int, bool]]:
     calls = []
     real = runner._run
 
-    def spy(wp, params, state, keys):
+    def spy(wp, params, state, keys, stop):
         tick, done = np.asarray(state.tick), np.asarray(state.done)
         calls.append((len(tick), bool((tick == 0).any() and ((tick > 0) & ~done).any())))
-        return real(wp, params, state, keys)
+        return real(wp, params, state, keys, stop)
 
     monkeypatch.setattr(runner, "_run", spy)
     return calls
@@ -104,8 +104,8 @@ def test_refilling_slots_compiles_nothing_new(small, short, monkeypatch):
     freed, compiles = [], []
     real = short._run
 
-    def spy(wp, params, state, keys):
-        out = real(wp, params, state, keys)
+    def spy(wp, params, state, keys, stop):
+        out = real(wp, params, state, keys, stop)
         freed.append(int(np.asarray(out.done).sum() - np.asarray(state.done).sum()))
         return out
 
@@ -114,9 +114,11 @@ def test_refilling_slots_compiles_nothing_new(small, short, monkeypatch):
             compiles.append(duration)
 
     monkeypatch.setattr(short, "_run", spy)
+    monkeypatch.setattr(short, "refill_fraction", 7)  # leave the program for every free slot
     _run(small, short, 7, trials=12, first_trial=12)
     first = set(freed)
     freed.clear()
+    monkeypatch.setattr(short, "refill_fraction", 2)  # only once three slots are free
     jax.monitoring.register_event_duration_secs_listener(listen)
     try:
         _run(small, short, 7, trials=12)
@@ -130,9 +132,9 @@ def test_batches_on_threads_give_the_same_records(small, runner, monkeypatch):
     """Two threads, each a program of 8 slots over its half of 16 trials."""
     real, threads = runner._run, []
 
-    def spy(wp, params, state, keys):
+    def spy(wp, params, state, keys, stop):
         threads.append((threading.get_ident(), len(np.asarray(state.tick))))
-        return real(wp, params, state, keys)
+        return real(wp, params, state, keys, stop)
 
     monkeypatch.setattr(runner, "_run", spy)
     both = _run(small, runner, 8, trials=2 * TRIALS, workers=2)

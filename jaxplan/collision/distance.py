@@ -26,7 +26,12 @@ FAR = 1e30
 def safe_norm(v: chex.Array) -> chex.Array:
     """Euclidean norm over the last axis with a finite gradient at zero (double ``where``):
     the one norm helper of jaxplan."""
-    sq = jnp.sum(v * v, axis=-1)
+    # Per-axis arithmetic, not a reduction: XLA may lower a small reduction with or without a
+    # fused multiply-add depending on the surrounding program (batched or not), which made
+    # lengths differ in the last bit between a trial run alone and in a batch.
+    sq = v[..., 0] * v[..., 0]
+    for i in range(1, v.shape[-1]):
+        sq = sq + v[..., i] * v[..., i]
     pos = sq > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 

@@ -23,7 +23,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import compact, cost, navigate, rrt, shortcut
+from jaxplan import compact, cost, fastrng, navigate, rrt, shortcut
 from jaxplan import path as P
 from jaxplan.planners.base import Planner, PlannerStats
 from jaxplan.validity import Counters
@@ -45,8 +45,11 @@ class MultiStageConfig:
     # 6.54 +- 2.71 s, 3,841 checks; keep-first-if-free 25.18 +- 53.99 s, 344,222 checks.
     arc_fail: str = "discard"
     # Under vmap, the RRT stage and the local search run only on the trials that need them,
-    # in compacted groups of this many lanes (jaxplan.compact; results do not depend on it).
+    # in compacted groups of this many lanes (jaxplan.compact; results do not depend on it):
+    # ``group`` for the RRT stage (its iterations scan 1,024-node trees), ``search_group``
+    # for the local search (cheap rounds, whose count is what a group pays for).
     group: int = 8
+    search_group: int = 8
     # Where postProcess runs (the RRT stage's new path, every tick's end): "greedy" is the
     # paper's Algorithm 5; "converge" is jaxplan.shortcut.converge (an option, not the
     # paper's; its checks are charged as any others, and can overrun the tick's budget).
@@ -169,15 +172,18 @@ def compacted_stages(cfg: MultiStageConfig):
         return state, used, first
 
     on_rrt = compact.on_active(rrt_fn, cfg.group)
-    on_search = compact.on_active(search_fn, cfg.group)
+    on_search = compact.on_active(search_fn, cfg.search_group)
 
     def rrt_stage(state, view, key, budget, used, first):
         return on_rrt(~state.has_path, (state, used, first), (view, key, budget))
 
     def local_search(params, state, view, key, budget, used, first):
         active = _searching(state, used, first, budget)
-        state, used, _ = on_search(active, (state, used, first), (params, view, key, budget))
-        return state, used
+        # The search reads and writes only the path and the counters: its compacted groups
+        # gather and write back the state without the trees (24 KB per trial).
+        slim = state._replace(tree=None)
+        slim, used, _ = on_search(active, (slim, used, first), (params, view, key, budget))
+        return state._replace(path=slim.path, counters=slim.counters), used
 
     return rrt_stage, local_search
 
@@ -293,7 +299,7 @@ def _local_search(cfg, params, state, view, key, budget, used, first):
 
     def body(carry):
         path, hits, used, key, first, checks, evals = carry
-        key, k_arc, k_mut = jax.random.split(key, 3)
+        key, k_arc, k_mut = fastrng.split(key, 3)
         path, ok_arc, c_arc = P.arc(path, first, view, k_arc, params.vicinity, cfg.arc_fail)
         path, ok_mut, c_mut = P.mutate(path, first, view, k_mut, params.vicinity)
         if tracked:
