@@ -55,13 +55,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--trials", type=int, default=100, help="number of trials (default 100)")
     run.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     run.add_argument("--batch", type=int, default=None,
-                     help="trials per vmapped program (default 1: one trial per program; "
-                          "for many multistage trials --batch 128 --workers 2 is ~2x "
-                          "faster per episode, docs/benchmarks.md); results do not depend "
-                          "on it")
+                     help="trials per vmapped program (default 1: one trial per program, "
+                          "as fast as any batch on a CPU, docs/benchmarks.md); results do "
+                          "not depend on it")
     run.add_argument("--workers", type=int, default=None,
                      help="threads running trials (default: one per core with --batch 1, "
                           "else 1); with --batch N each runs an N-slot program over its share")
+    run.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                     help="a planner parameter (repeatable), e.g. --set vicinity=30: any "
+                          "parameter jaxplan sweep --param takes (a wrong NAME lists them)")
     run.add_argument("--checks-per-second", type=float, default=None,
                      help="planner compute budget in time units (segment checks) per simulated "
                           "second (default 4500; jaxplan.cost)")
@@ -246,8 +248,15 @@ def _run(args) -> int:
     if args.calibration is not None:
         scenario = _calibrated(args, scenario)
     get_planner(args.planner)  # validate the name before compiling anything
+    args.params = _set_params(args) if args.set else None
     with outputs.lock_file(out) if out else contextlib.nullcontext():
         return _run_locked(args, scenario)
+
+
+def _set_params(args):
+    from jaxplan.sweep.core import set_params
+
+    return set_params(args.planner, args.set)
 
 
 def _calibrated(args, scenario):
@@ -275,10 +284,12 @@ def _run_locked(args, scenario) -> int:
     _enable_compilation_cache()
     t0 = time.perf_counter()
     meta = dict(scenario=scenario.name, planner=args.planner, seed=args.seed)
+    if args.set:
+        meta["params"] = list(args.set)
     try:
         with report.progress_bar(args.trials, f"{args.planner} on {scenario.name}") as advance:
             records = run_trials(scenario, args.planner, args.trials, seed=args.seed,
-                                 batch=args.batch, workers=args.workers,
+                                 batch=args.batch, workers=args.workers, params=args.params,
                                  checks_per_second=args.checks_per_second,
                                  nn_weight=args.nn_weight, progress=advance)
     except Interrupted as e:  # keep what finished

@@ -3,20 +3,22 @@
 Trial ``i`` draws every random number from ``jax.random.fold_in(jax.random.key(seed), i)``, so
 its record does not depend on the batch size, the chunking or which trials run beside it.
 
-A vmapped while loop runs until its slowest member ends, and a failed trial runs to the
-cutoff (6,000 ticks). Trials therefore run in chunks of ``chunk_ticks`` ticks in a fixed number
-of slots; after each chunk the finished trials are retired and their slots refilled with
-pending trials (same compiled program). When nothing is pending and at most half the slots
-are live, the survivors may be compacted into a batch of the next power of two (off by
+A batch runs in lockstep (:func:`jaxplan.episode.run_lockstep`: one loop over ticks for the
+whole batch), in a fixed number of slots. A failed trial runs to the cutoff (6,000 ticks),
+so the loop leaves its program every ``chunk_ticks`` ticks and as soon as 1/8 of the slots
+are free while trials are pending; the finished trials are retired and their slots refilled
+with pending trials (same compiled program). When nothing is pending and at most half the
+slots are live, the survivors may be compacted into a batch of the next power of two (off by
 default: each new size costs a compilation of ~15 s).
 
-The default is one trial per program with one worker thread per core (XLA releases the GIL
-while a program runs): no compilation per batch size, and a ``cond`` skips what a trial does
-not need. For many trials of the multi-stage planner, vmapped batches on every core are faster
-(its RRT stage and local search run only on the trials that need them, ``jaxplan.compact``):
-on this project's 2-core CPU 2 threads x 128 refilled slots took 0.020 s per office-dynamic
-episode against 0.040 s for the default in docs/benchmarks.md's run, 0.013 against 0.034 s in
-another (``scripts/bench.py episodes``).
+The default (:func:`schedule`) is one trial per program with one worker thread per core (XLA
+releases the GIL while a program runs): no compilation per batch size, and a ``cond`` skips
+what a trial does not need. It is as fast as any batched configuration on this project's
+2-core CPU, for every planner (``scripts/bench.py episodes``, docs/benchmarks.md: multi-stage,
+256 trials of office-dynamic, 12.5 ms per episode by default against 12.1 ms for 2 threads x
+32 refilled slots and 11.8 ms for 2 x 64, one at a time 19.7 ms; the other planners run
+slower per trial in a batch, whose loops run to their slowest lane and whose conds run both
+branches), so nobody needs ``batch`` or ``workers`` to be fast.
 """
 
 from __future__ import annotations

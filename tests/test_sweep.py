@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxplan import cli, experiment, stats, sweep
 from jaxplan.errors import ConfigError
+from jaxplan.planners import get_planner
 from jaxplan.sweep import report as sweep_report
 
 VALUES = (8.0, 50.0)
@@ -246,3 +248,16 @@ def test_cli_sweep_bad_calibration_is_one_line(tmp_path, capsys, name, frag):
     err = capsys.readouterr().err
     assert rc == 2 and frag in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "x.json").exists()
+
+
+def test_set_params_sets_traced_parameters_at_the_boundary():
+    """``jaxplan run --set NAME=VALUE`` (CLI parity with a one-value sweep): the value lands in
+    the planner's params with the parameter's dtype; the other fields keep their defaults."""
+    from jaxplan.sweep.core import set_params
+
+    p = set_params("multistage", ["vicinity=30", "restart_after=2.5"])
+    assert float(p.vicinity) == 30.0 and float(p.restart_after) == 2.5
+    assert p.vicinity.dtype == get_planner("multistage").default_params().vicinity.dtype
+    q = set_params("rrt-epn", ["offspring=4"])
+    assert int(q.offspring) == 4 and q.offspring.dtype == jnp.int32
+    assert float(q.vicinity) == float(get_planner("rrt-epn").default_params().vicinity)

@@ -21,7 +21,7 @@ import dataclasses
 import math
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 
 import jax.numpy as jnp
@@ -153,6 +153,31 @@ def check_values(param: str, values, field: str = "--values") -> None:
 def param_names(planner_name: str) -> tuple[str, ...]:
     """Names of the sweepable parameters of a planner (traced ones first)."""
     return tuple(get_planner(planner_name).default_params()._fields)
+
+
+def set_params(planner_name: str, settings: Sequence[str], field: str = "--set"):
+    """The planner's default params with ``NAME=VALUE`` settings applied (the traced
+    parameters a sweep varies, e.g. ``vicinity=30``), each checked against its domain;
+    ``ConfigError`` naming ``field`` for a bad one."""
+    params = get_planner(planner_name).default_params()
+    for item in settings:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or name not in params._fields:
+            raise ConfigError("command line", field,
+                              f"expected NAME=VALUE with NAME one of "
+                              f"{', '.join(param_names(planner_name))}, got {item!r}")
+        try:
+            value = float(text)
+        except ValueError:
+            raise ConfigError("command line", field,
+                              f"{name}: expected a number, got {text!r}") from None
+        check_values(name, [value], field)
+        dtype = jnp.asarray(getattr(params, name)).dtype
+        if jnp.issubdtype(dtype, jnp.integer) and value != int(value):
+            raise ConfigError("command line", field, f"{name} must be an integer, got {text}")
+        params = params._replace(**{name: jnp.asarray(value, dtype)})
+    return params
 
 
 def _base_params(planner_name: str, cost: dict | None):
