@@ -127,9 +127,6 @@ def reproduce(exp: Experiment, out: Path, resume: bool = False, shard: tuple[int
         f"{len(cells) - len(todo)} already done")
     runner = CellRunner(exp, make_runner)
     t0 = time.perf_counter()
-    if todo:
-        log(f"compiling the programs of {len(todo)} cells ...")
-        log(f"compiled in {runner.warm(todo):.1f} s")
     per_cell = {}
     with _progress(len(todo), exp.trials, progress) as update:
         for c in todo:

@@ -22,10 +22,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
-import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from jaxplan import experiment, world
@@ -202,27 +199,6 @@ class CellRunner:
             planner = get_planner(cell.planner)
             self._runners[key] = self._make(planner, experiment.episode_config(sc))
         return self._runners[key]
-
-    def warm(self, cells: Sequence[Cell], workers: int | None = None) -> float:
-        """Compile every program these cells run, ``workers`` at once (default one per
-        core: XLA compiles with the GIL released); adds the wall seconds to
-        ``compile_s`` and returns them."""
-        jobs = {}
-        for c in cells:
-            sc = scenario_of(c, self.exp.calibration)
-            runner = self.runner(c, sc)
-            wp = world.make_params(sc, self.caps[sc.map.name])
-            batch, groups, _ = experiment.schedule(self.exp.trials)
-            for size in experiment.batch_sizes(batch, groups):
-                jobs.setdefault((id(runner), size), (runner, wp, size))
-        t = time.perf_counter()
-        with ThreadPoolExecutor(max(1, workers or os.cpu_count() or 1)) as ex:
-            for f in [ex.submit(r.warm, wp, r.planner.default_params(), size)
-                      for r, wp, size in jobs.values()]:
-                f.result()
-        wall = time.perf_counter() - t
-        self.compile_s += wall
-        return wall
 
     def run(self, cell: Cell, progress=None) -> list[dict]:
         cal = self.exp.calibration
