@@ -98,7 +98,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run only cells i with i %% N == I (several hosts sharing --out)")
     rp.add_argument("--distributed", action="store_true",
                     help="jax.distributed.initialize() and take the shard from the process "
-                         "index and count")
+                         "index and count (then each process runs its cells on its own); in "
+                         "a cluster JAX detects (SLURM, Open MPI, Cloud TPU) nothing else is "
+                         "needed, elsewhere give the next three options")
+    rp.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                    help="with --distributed: process 0's address and a free port, the same "
+                         "for every process (default $JAX_COORDINATOR_ADDRESS)")
+    rp.add_argument("--num-processes", type=int, default=None, metavar="N",
+                    help="with --distributed: how many processes share the cells")
+    rp.add_argument("--process-id", type=int, default=None, metavar="I",
+                    help="with --distributed: this process, 0 <= I < N (0 hosts the "
+                         "coordinator)")
     rp.add_argument("--docs", type=Path, default=None,
                     help="also write reproduction.md and its figures into this folder")
 
@@ -344,11 +354,18 @@ def _save(fig, out: Path) -> None:
 
 
 def _shard(args) -> tuple[int, int]:
+    """``(I, N)``: this host's shard of the cells, from ``--shard`` or ``--distributed``."""
+    explicit = {"--coordinator": getattr(args, "coordinator", None),
+                "--num-processes": getattr(args, "num_processes", None),
+                "--process-id": getattr(args, "process_id", None)}
     if args.distributed:
-        import jax
-
-        jax.distributed.initialize()
-        return jax.process_index(), jax.process_count()
+        if args.shard is not None:
+            raise ConfigError("command line", "--shard", "give --shard or --distributed, "
+                              "not both")
+        return _distributed_shard(*explicit.values())
+    given = [k for k, v in explicit.items() if v is not None]
+    if given:
+        raise ConfigError("command line", given[0], "only goes with --distributed")
     if args.shard is None:
         return (0, 1)
     try:
@@ -360,6 +377,38 @@ def _shard(args) -> tuple[int, int]:
     if not 0 <= i < n:
         raise ConfigError("--shard", "", f"need 0 <= I < N, got {args.shard!r}")
     return i, n
+
+
+def _distributed_shard(coordinator: str | None, num_processes: int | None,
+                       process_id: int | None) -> tuple[int, int]:
+    """Join the ``jax.distributed`` cluster, read this process's index and the count, and
+    leave it again (``jax.distributed.shutdown``, a barrier every process reaches at once).
+
+    The processes only agree on who runs which cells; each then runs its own alone, on its
+    local devices, with no collectives. (Staying in the cluster would end every process
+    together: the shutdown barrier at exit waits at most 300 s for the slowest shard, then
+    aborts them all.) Nothing else may have used JAX in this process yet.
+    """
+    if num_processes is not None:
+        limits.integer("--num-processes", num_processes, 1, limits.MAX_SHARDS)
+    if process_id is not None:
+        limits.integer("--process-id", process_id, 0, (num_processes or limits.MAX_SHARDS) - 1)
+    import jax
+
+    try:
+        jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
+                                   process_id=process_id)
+    except (ValueError, TypeError) as e:  # parameters neither given nor detected
+        raise ConfigError("command line", "--distributed", f"{e} (outside a cluster JAX "
+                          "detects, give --coordinator, --num-processes and --process-id)"
+                          ) from None
+    except RuntimeError as e:  # jaxlib's errors (a coordinator that never answered, ...)
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ConfigError("command line", "--distributed",
+                          f"jax.distributed.initialize failed: {first}") from None
+    shard = jax.process_index(), jax.process_count()
+    jax.distributed.shutdown()
+    return shard
 
 
 def _reproduce(args) -> int:
@@ -385,6 +434,7 @@ def _reproduce_locked(args, exp, out: Path, docs: Path | None, shard) -> int:
               "continue with --resume", file=sys.stderr)
         return 130
     if shard[1] > 1:
+        reproduce.write_timing(out, timing, shard)
         print(f"shard {shard[0]}/{shard[1]} done: {timing['cells_run']} cells in "
               f"{timing['wall_s']:.1f} s; once every shard is done, `jaxplan reproduce "
               f"--resume --out {out}` writes the tables")

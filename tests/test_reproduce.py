@@ -1,8 +1,9 @@
 """``jaxplan reproduce``: experiment files, resumable cells (byte-identical after an
-interruption), tables and claims, host shards, and device sharding (1 vs 2 devices).
+interruption), tables and claims, host shards, two ``--distributed`` processes, and device
+sharding (1 vs 2 devices).
 
 The cells run the small scenarios of ``conftest.py`` through the session's multistage Runner,
-so nothing here compiles except the two-device subprocess.
+so nothing here compiles except the subprocesses (two devices; two distributed processes).
 """
 
 from __future__ import annotations
@@ -225,6 +226,67 @@ def test_records_are_the_same_on_one_and_two_devices(small, runner):
     want = small.records(runner, "dynamic", 4, batch=8)
     assert got["threads"] == want
     assert got["batch"] == want
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_split_the_cells_and_merge_into_the_one_process_tables(
+        exp_file, make_runner, tmp_path, capsys, monkeypatch):
+    """``--distributed`` for real: two ``jaxplan reproduce`` processes and the coordinator
+    (hosted by process 0) on 127.0.0.1, one output folder. Each runs its own cells, none runs
+    twice, and the tables merged by ``--resume`` are byte-identical to a one-process run."""
+    exp = load_experiment(str(exp_file))
+    shared = tmp_path / "two"
+    address = f"127.0.0.1:{_free_port()}"
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAXPLAN_CACHE_DIR=str(tmp_path / "xla"),
+               JAX_COORDINATOR_BIND_ADDRESS=address)  # not every interface
+    env.pop("XLA_FLAGS", None)
+    procs = [subprocess.Popen(
+        [sys.executable, "-m", "jaxplan", "reproduce", "--experiment", str(exp_file),
+         "--out", str(shared), "--distributed", "--coordinator", address,
+         "--num-processes", "2", "--process-id", str(i)],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for i in range(2)]
+    # Meanwhile, here: the same experiment in one process (the session's Runner).
+    whole = tmp_path / "one"
+    reproduce.reproduce(exp, whole, progress=False, make_runner=make_runner, log=lambda s: None)
+    reproduce.write_outputs(exp, whole)
+    outs = []
+    for p in procs:
+        try:
+            out, err = p.communicate(timeout=600)
+        except subprocess.TimeoutExpired:
+            for q in procs:
+                q.kill()
+            raise
+        assert p.returncode == 0, err[-3000:]
+        outs.append(out)
+    keys = [c.key for c in exp.cells()]
+    ran = []
+    for i, out in enumerate(outs):
+        timing = json.loads(reproduce.timing_path(shared, (i, 2)).read_text())
+        ran.append(list(timing["cells"]))
+        assert f"shard {i}/2 done: {len(ran[i])} cells" in out
+        assert ran[i] == [c.key for c in cells.shard_of(exp.cells(), i, 2)]
+    assert ran[0] and ran[1] and sorted(ran[0] + ran[1]) == sorted(keys)  # split, none twice
+    assert not (shared / "reproduction.md").exists()  # a shard writes no tables
+    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    rc = cli.main(["reproduce", "--experiment", str(exp_file), "--out", str(shared),
+                   "--resume"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "0 cells run" in out
+    a, b = _files(whole), _files(shared)
+    assert {"tables/t-static.csv", "tables/t-dynamic.md", "reproduction-cells.csv",
+            "reproduction.md", "cells/sw-1/multistage.jsonl"} <= set(a)
+    assert a.keys() == b.keys()
+    assert [k for k in a if a[k] != b[k]] == []
 
 
 def _claims(exp, cell, records):

@@ -349,7 +349,14 @@ def machine() -> dict:
                 commit=commit)
 
 
-def write_timing(out: Path, timing: dict) -> None:
+def timing_path(out: Path, shard: tuple[int, int] = (0, 1)) -> Path:
+    """``timing.json``, or for shard ``I/N`` ``timing-shard-I-of-N.json`` (what it ran)."""
+    name = "timing.json" if shard[1] == 1 else f"timing-shard-{shard[0]}-of-{shard[1]}.json"
+    return Path(out) / name
+
+
+def write_timing(out: Path, timing: dict, shard: tuple[int, int] = (0, 1)) -> None:
+    """The run's timings (per cell run: ``cells``) and the machine, beside the cells."""
     from jaxplan.report import write_json
 
-    write_json(Path(out) / "timing.json", timing | machine())
+    write_json(timing_path(out, shard), timing | machine())
