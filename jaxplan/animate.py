@@ -14,7 +14,7 @@ from jaxplan.scenario import Scenario
 TREE_COLOR = (0.6, 0.75, 0.6)  # the planner's trees
 FOREST_COLOR = (0.95, 0.6, 0.2)  # MP-RRT's forest (subtrees cut off from the trees)
 POPULATION_COLOR = (0.45, 0.35, 0.8)  # RRT-EP/N's population (drawn faintly; the plan boldly)
-_NO_POPULATION = (jnp.zeros((0, 2, 2)), jnp.zeros((0,), jnp.int32))
+_NO_POPULATION = (np.zeros((0, 2, 2), np.float32), np.zeros((0,), np.int32))
 
 
 def _frame(planner, s: episode.EpisodeState) -> dict:
@@ -66,8 +66,8 @@ def record(scenario: Scenario, planner_name: str, seed: int, trial: int,
     """Per-tick frames (NumPy, leading axis = tick) of one trial until it ends, with the
     planner's default parameters (and the cost model's, unless given): the start, then one
     frame per tick up to the one that ends the trial. Two programs (:func:`recorder`) for
-    any trial length: the last chunk runs past the end (ticks after it change nothing) and is
-    cut."""
+    any trial length: the last chunk may run past the trial's end, and its frames after the
+    end are cut."""
     planner = get_planner(planner_name)
     start, advance = recorder(planner, episode_config(scenario), world.make_params(scenario),
                               chunk)
@@ -186,8 +186,9 @@ def draw_frames(scenario: Scenario, frames: dict, idx, title: str = ""):
 
 
 def _palette(pictures: list, samples: int = 8):
-    """A 256-colour palette image for all ``pictures`` (RGB Pillow images): the octree
-    quantization of a few spread over them (what Pillow picks per frame by default, once)."""
+    """A 256-colour palette image for all ``pictures`` (RGB Pillow images): the fast octree
+    quantization of a few spread over them (Pillow's method for RGBA frames, here once for
+    all frames)."""
     from PIL import Image
 
     pick = np.linspace(0, len(pictures) - 1, min(samples, len(pictures))).round().astype(int)
