@@ -185,16 +185,21 @@ def draw_frames(scenario: Scenario, frames: dict, idx, title: str = ""):
         plt.close(fig)
 
 
-def _palette(pictures: list, samples: int = 8):
-    """A 256-colour palette image for all ``pictures`` (RGB Pillow images): the fast octree
-    quantization of a few spread over them (Pillow's method for RGBA frames, here once for
-    all frames)."""
+def _palette(pictures: list, samples: int = 8, exact: int = 96):
+    """A 256-colour palette image for all ``pictures`` (RGB Pillow images), from a few spread
+    over them: their ``exact`` most frequent colours as they are (the background, the map,
+    the robot, the lines: flat colours stay exact), the rest by fast octree quantization."""
     from PIL import Image
 
     pick = np.linspace(0, len(pictures) - 1, min(samples, len(pictures))).round().astype(int)
-    mosaic = np.concatenate([np.asarray(pictures[i]) for i in pick], axis=0)
-    return Image.fromarray(mosaic).quantize(256, method=Image.Quantize.FASTOCTREE,
-                                             dither=Image.Dither.NONE)
+    mosaic = Image.fromarray(np.concatenate([np.asarray(pictures[i]) for i in pick], axis=0))
+    counts = sorted(mosaic.getcolors(mosaic.width * mosaic.height), reverse=True)
+    flat = [c for _, rgb in counts[:exact] for c in rgb]
+    rest = mosaic.quantize(256 - len(flat) // 3, method=Image.Quantize.FASTOCTREE,
+                           dither=Image.Dither.NONE).getpalette()
+    palette = Image.new("P", (1, 1))
+    palette.putpalette(flat + rest[: 3 * 256 - len(flat)])
+    return palette
 
 
 def write_gif(scenario: Scenario, frames: dict, out, fps: int = 20, max_frames: int = 300,
