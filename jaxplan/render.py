@@ -61,10 +61,11 @@ Z_TRACES, Z_PATH, Z_GOAL = 2.1, 2.11, 2.12
 class SceneArtists:
     """A scene's artists on ``ax``, made once; :meth:`update` moves only what changes.
 
-    The axes (background, limits, spines), the goal cross and the box groups are drawn by the
-    constructor; ``update`` sets the robot ``(2,)``, movers ``(M, 2)``, sensed flags ``(B + H,)``
-    (static boxes, then hidden), the path ``(P, 2)`` (``None``: none), mover traces
-    ``(T, M, 2)`` and the title. Box groups are rebuilt only when the sensed flags change.
+    The constructor sets up the axes (background, limits, spines) and the goal cross;
+    ``update`` sets the robot ``(2,)``, movers ``(M, 2)``, sensed flags ``(B + H,)`` (static
+    boxes, then hidden), the path ``(P, 2)`` (``None``: none), mover traces ``(T, M, 2)`` and
+    the title. The box groups are built by the first update and rebuilt only when the sensed
+    flags change (``boxes_drawn`` counts the builds).
     """
 
     def __init__(self, ax, scenario: Scenario):
@@ -114,7 +115,7 @@ class SceneArtists:
         if unknown:
             groups.append((boxes[~static_seen], UNKNOWN, Z_UNKNOWN,
                            dict(linewidth=0.3, alpha=0.5)))
-        if len(sc.hidden):  # seen: solid; unseen: translucent with a solid edge
+        if len(sc.hidden):  # seen: solid; unseen: translucent
             groups.append((sc.hidden[hidden_seen], HIDDEN, Z_HIDDEN_SEEN, dict(linewidth=0.5)))
             groups.append((sc.hidden[~hidden_seen], HIDDEN, Z_HIDDEN_UNSEEN,
                            dict(linewidth=1.0, alpha=0.45, joinstyle="miter")))
