@@ -247,6 +247,8 @@ def test_two_processes_split_the_cells_and_merge_into_the_one_process_tables(
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAXPLAN_CACHE_DIR=str(tmp_path / "xla"),
                JAX_COORDINATOR_BIND_ADDRESS=address)  # not every interface
     env.pop("XLA_FLAGS", None)
+    for k in [k for k in env if k.lower().endswith("_proxy")]:  # gRPC to 127.0.0.1 direct
+        del env[k]
     procs = [subprocess.Popen(
         [sys.executable, "-m", "jaxplan", "reproduce", "--experiment", str(exp_file),
          "--out", str(shared), "--distributed", "--coordinator", address,
