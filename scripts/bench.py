@@ -34,7 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs" / "benchmarks.md"
 TARGETS = {
-    "collision_rate": 2e9,  # tests/s at 100k x 64
+    "collision_rate": 4e9,  # tests/s at 100k x 64 (issue 17: not slower than 4 G)
     "collision_vs_shapely": 40.0,
     "batched_vs_single": 50.0,
     "memory_bytes": 2 * 1024 ** 3,
@@ -46,23 +46,29 @@ TARGETS = {
 # Shared helpers
 
 
-def best_time(fn, repeats: int, min_time: float = 0.2, clock=time.perf_counter) -> float:
-    """Best time of one call of ``fn`` over ``repeats`` rounds of enough calls to fill
+def round_times(fn, repeats: int, min_time: float = 0.2, clock=time.perf_counter
+                ) -> list[float]:
+    """Seconds per call of ``fn`` in each of ``repeats`` rounds of enough calls to fill
     ``min_time`` seconds (after one warm-up call). ``clock``: wall (default) or
     ``time.process_time`` (CPU seconds of this process, all threads: less sensitive to other
-    jobs on a shared machine)."""
+    jobs on a shared machine). Report their median and spread (:func:`median_spread`)."""
     fn()
     t = clock()
     fn()
     once = max(clock() - t, 1e-6)
     n = max(1, int(min_time / once))
-    best = float("inf")
+    out = []
     for _ in range(repeats):
         t = clock()
         for _ in range(n):
             fn()
-        best = min(best, (clock() - t) / n)
-    return best
+        out.append((clock() - t) / n)
+    return out
+
+
+def median_time(fn, repeats: int, min_time: float = 0.2, clock=time.perf_counter) -> float:
+    """The median of :func:`round_times`."""
+    return median_spread(round_times(fn, repeats, min_time, clock))[0]
 
 
 def machine() -> dict:
@@ -168,14 +174,16 @@ def bench_collision(repeats: int = 3, big: bool = False) -> dict:
         p0, p1, boxes = make_problem(n_seg, n_box)
         jp0, jp1, jb = jnp.asarray(p0), jnp.asarray(p1), jnp.asarray(boxes)
         mask = jnp.ones(n_box, bool)
-        t_jax = best_time(lambda: f(jp0, jp1, jb, mask).block_until_ready(), repeats)  # noqa: B023
-        t_plain = best_time(lambda: plain(jp0, jp1, jb, mask).block_until_ready(),  # noqa: B023
+        r_jax = round_times(lambda: f(jp0, jp1, jb, mask).block_until_ready(),  # noqa: B023
                             repeats)
-        t_np = best_time(lambda: numpy_slab(p0, p1, boxes), max(1, repeats // 2))  # noqa: B023
+        t_jax, lo_jax, hi_jax = median_spread(r_jax)
+        t_plain = median_time(lambda: plain(jp0, jp1, jb, mask).block_until_ready(),  # noqa: B023
+                            repeats)
+        t_np = median_time(lambda: numpy_slab(p0, p1, boxes), max(1, repeats // 2))  # noqa: B023
         k = max(1, min(n_seg, 1_000_000 // n_box))  # shapely subsample: ~1 M tests
         lines = shapely.linestrings(np.stack([p0[:k], p1[:k]], 1))
         polys = shapely.box(boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3])
-        t_sh = best_time(lambda: shapely.intersects(lines[:, None], polys[None, :]).any(1),  # noqa: B023
+        t_sh = median_time(lambda: shapely.intersects(lines[:, None], polys[None, :]).any(1),  # noqa: B023
                          1, min_time=0.0)
         got = np.asarray(f(jp0, jp1, jb, mask))
         same = bool(np.array_equal(got, np.asarray(plain(jp0, jp1, jb, mask))))
@@ -184,24 +192,28 @@ def bench_collision(repeats: int = 3, big: bool = False) -> dict:
         missed = int(np.sum(sh & ~got[:k]))  # shapely hits jaxplan calls free: must be 0
         tests = n_seg * n_box
         d = dict(size=f"{n_seg} x {n_box}", jax=tests / t_jax, jax_default=tests / t_plain,
+                 jax_spread=(tests / hi_jax, tests / lo_jax),
                  numpy=tests / t_np, shapely=k * n_box / t_sh, agree=agree, missed=missed,
                  same_flags=same)
         data.append(d)
-        rows.append([d["size"], f"{d['jax'] / 1e9:.2f} G",
+        rows.append([d["size"], f"{d['jax'] / 1e9:.2f} G ({tests / hi_jax / 1e9:.2f}-"
+                     f"{tests / lo_jax / 1e9:.2f})",
                      f"{d['jax_default'] / 1e9:.2f} G ({'same' if same else 'DIFFERENT'} "
                      "flags)", f"{d['numpy'] / 1e6:.0f} M",
                      f"{d['shapely'] / 1e6:.1f} M", f"{d['jax'] / d['numpy']:.1f}x",
                      f"{d['jax'] / d['shapely']:.0f}x", f"{agree:.5f}", missed])
-    table = md_table(["segments x boxes", "jaxplan (tests/s)", "default compile", "NumPy slab",
+    table = md_table(["segments x boxes", "jaxplan (tests/s): median (min-max)",
+                      "default compile", "NumPy slab",
                       "shapely",
                       "jaxplan / NumPy", "jaxplan / shapely", "agreement with NumPy",
                       "shapely hits jaxplan missed"], rows)
     main = next(d for d in data if d["size"] == "100000 x 64")
     ok_rate = main["jax"] >= TARGETS["collision_rate"]
     ok_sh = main["jax"] / main["shapely"] >= TARGETS["collision_vs_shapely"]
-    notes = (f"One test = one segment against one box (`collision.segments_hit_any`, jitted "
+    notes = (f"Medians over {repeats} rounds (the jaxplan column with its spread). "
+             f"One test = one segment against one box (`collision.segments_hit_any`, jitted "
              f"with `compile_options.cpu()`, float32; *default compile*: plain `jax.jit`, its "
-             f"flags compared with the first). Targets at 100k x 64: >= 2 G tests/s "
+             f"flags compared with the first). Targets at 100k x 64: >= 4 G tests/s "
              f"({_met(ok_rate)}: "
              f"{main['jax'] / 1e9:.2f} G) and >= 40x shapely ({_met(ok_sh)}: "
              f"{main['jax'] / main['shapely']:.0f}x). shapely (`shapely.intersects` on geometry "
@@ -594,7 +606,7 @@ def profile(scenario_name: str = "office-dynamic", planners=("multistage", "mprr
                 def call(fn=fn, inputs=inputs):
                     for s, k in inputs:
                         jax.block_until_ready(fn(s, k))
-                row[mode] = best_time(call, repeats, min_time=0.1,
+                row[mode] = median_time(call, repeats, min_time=0.1,
                                       clock=time.process_time) / (len(inputs) * lanes)
             res[stage] = row
         if episodes:
@@ -847,10 +859,10 @@ def main(argv=None) -> None:
                      lambda: bench_episodes("office-dynamic"),
                      lambda: bench_memory(1000, 20, ("multistage", "mprrt-adv")),
                      lambda: profile_section(
-                         profile("office-dynamic", ("multistage", "mprrt-adv"), 16, 2,
+                         profile("office-dynamic", ("multistage", "mprrt-adv"), 16, 3,
                                  modes=("vmap(1)", "vmap(B)"), stages=ALL_STAGES),
                          None, "python scripts/bench.py profile --planners multistage "
-                         "mprrt-adv --repeats 2 --modes 'vmap(1)' 'vmap(B)' --stages "
+                         "mprrt-adv --repeats 3 --modes 'vmap(1)' 'vmap(B)' --stages "
                          "'planner.step (whole)' 'whole tick'")):
             s = make()
             print_section(s)
