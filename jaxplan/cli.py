@@ -55,9 +55,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--trials", type=int, default=100, help="number of trials (default 100)")
     run.add_argument("--seed", type=int, default=0, help=SEED_HELP)
     run.add_argument("--batch", type=int, default=None,
-                     help="trials per vmapped program (default 1: one trial per program, "
-                          "as fast as any batch on a CPU, docs/benchmarks.md); results do "
-                          "not depend on it")
+                     help="trials per vmapped program (default: the fastest measured for "
+                          "the planner and trial count, docs/benchmarks.md; one trial per "
+                          "program unless thousands of multistage trials); results do not "
+                          "depend on it")
     run.add_argument("--workers", type=int, default=None,
                      help="threads running trials (default: one per core with --batch 1, "
                           "else 1); with --batch N each runs an N-slot program over its share")

@@ -13,12 +13,11 @@ default: each new size costs a compilation of ~15 s).
 
 The default (:func:`schedule`) is one trial per program with one worker thread per core (XLA
 releases the GIL while a program runs): no compilation per batch size, and a ``cond`` skips
-what a trial does not need. It is as fast as any batched configuration on this project's
-2-core CPU, for every planner (``scripts/bench.py episodes``, docs/benchmarks.md: multi-stage,
-256 trials of office-dynamic, 12.5 ms per episode by default against 12.1 ms for 2 threads x
-32 refilled slots and 11.8 ms for 2 x 64, one at a time 19.7 ms; the other planners run
-slower per trial in a batch, whose loops run to their slowest lane and whose conds run both
-branches), so nobody needs ``batch`` or ``workers`` to be fast.
+what a trial does not need. Only the multi-stage planner runs faster per episode in vmapped
+batches (:data:`BATCHED`, from docs/benchmarks.md), and only enough so for thousands of
+trials to pay for the batch's longer compile; the other planners run slower per trial in a
+batch, whose loops run to their slowest lane and whose conds run both branches. So nobody
+needs ``batch`` or ``workers`` to be fast.
 """
 
 from __future__ import annotations
@@ -43,6 +42,13 @@ from jaxplan.scenario import Scenario
 # Trials run at once per program: one, with one worker thread per core (see the module
 # docstring for when vmapped batches are faster).
 DEFAULT_BATCH = 1
+# Planners whose vmapped batches beat one-trial programs on every core, per episode, on a CPU:
+# ``(slots per thread, from how many trials)``. docs/benchmarks.md (2 cores, office-dynamic,
+# 64 trials): multistage 4.5 ms per episode as 2 threads x 32 refilled slots against 6.7 ms
+# by one-trial programs (one at a time 13.7), but its 32-slot program compiles in 12.0 s
+# against 5.9 s, so a batch pays off from ~6.1 s / 2.2 ms = 2,800 trials (with an empty
+# compilation cache). The other planners run 0.4-0.8x as fast per episode in batches.
+BATCHED = {"multistage": (32, 3000)}
 # A batch leaves its program to refill slots once 1/REFILL_FRACTION of them are free (while
 # trials are pending); NO_STOP: run until every slot is done or the chunk ends.
 REFILL_FRACTION = 8
@@ -282,7 +288,7 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
     if devices is None:
         local = jax.local_devices()
         devices = local if len(local) > 1 else None
-    batch, groups, workers = schedule(trials, batch, workers, devices)
+    batch, groups, workers = schedule(trials, batch, workers, devices, planner.name)
     records: dict[int, dict] = {}
     lock = threading.Lock()
 
@@ -316,15 +322,20 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
 
 
 def schedule(trials: int, batch: int | None = None, workers: int | None = None,
-             devices: Sequence[jax.Device] | None = None
+             devices: Sequence[jax.Device] | None = None, planner: str | None = None
              ) -> tuple[int, list[np.ndarray], int]:
     """How :func:`run_trials` runs ``trials`` trials: ``(batch, groups, threads)``.
 
     ``groups`` are positions ``0..trials-1``, each group one :meth:`Runner.run` call:
     with ``batch == 1`` one trial each, run by ``threads`` threads in turn (default one per
     core); else one streaming batch of ``batch`` slots per thread over a contiguous share
-    (default one thread; one group for all when sharded over several devices).
+    (default one thread; one group for all when sharded over several devices). With no
+    ``batch``, a planner in :data:`BATCHED` runs that many trials in vmapped batches on
+    every core (the fastest mode measured for it), the others one trial per program.
     """
+    if batch is None and planner in BATCHED and trials >= BATCHED[planner][1]:
+        batch = BATCHED[planner][0]
+        workers = workers or os.cpu_count() or 1
     batch = batch or DEFAULT_BATCH
     workers = max(1, workers or ((os.cpu_count() or 1) if batch == 1 else 1))
     every = np.arange(trials)

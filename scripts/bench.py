@@ -272,7 +272,7 @@ def bench_episodes(scenario_name: str = "office-dynamic", planners=None, trials=
         runner = Runner(planner, episode_config(scenario))
         params = planner.default_params()
         per = max(1, min(batch, n // cores))
-        auto, groups, threads = schedule(n)
+        auto, groups, threads = schedule(n, planner=name)
         modes = [("one at a time (baseline)", 1, 1),
                  (f"default (batch {auto} x {threads} threads)", None, None),
                  (f"{cores} threads x batch {per}, refilled", per, cores)]
@@ -772,7 +772,20 @@ def write_docs(sections: list[dict], mach: dict, command: str, wall: float,
         parts += ["", f"## {s['title']}", "", f"`{s['command']}`", "", s["table"]]
         if s["notes"]:
             parts += ["", s["notes"]]
+    parts += ["", "## Where an accelerator would change the picture", "", ACCELERATOR]
     path.write_text("\n".join(parts) + "\n")
+
+
+ACCELERATOR = (
+    "Not measured: no accelerator is lent to this project. On this CPU a batched tick is "
+    "dominated by the number of small XLA kernels it launches (the local search's rounds, "
+    "each a few dozen kernels on a handful of lanes), not by geometry, which is why a "
+    "vmapped batch is no faster per trial than one-trial programs on every core (Episodes "
+    "above). A GPU launches kernels at a higher fixed cost and runs the lanes of one kernel in "
+    "parallel, so there the batched program is the only sensible mode, and a batch pays for "
+    "its slowest lane's rounds in every kernel: compaction (`jaxplan.compact`) and refilling "
+    "freed slots matter more than here. The collision kernel is a dense segment x box test "
+    "and would scale with the device's arithmetic throughput.")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -322,3 +322,18 @@ def test_the_cost_model_is_traced_a_new_budget_compiles_nothing(small, runner):
     assert [r["time_s"] for r in starved] != [r["time_s"] for r in base]
     assert all(s["cost_units"] > s["collision_checks"] for s in starved)  # scans are priced
     assert all(b["cost_units"] == b["collision_checks"] for b in base)  # free by default
+
+
+def test_schedule_picks_batches_only_where_they_were_measured_faster(monkeypatch):
+    """No flags for speed: one-trial programs on every core by default; multi-stage runs in
+    vmapped batches on every core from BATCHED's trial count; explicit settings win."""
+    monkeypatch.setattr(experiment.os, "cpu_count", lambda: 2)
+    slots, many = experiment.BATCHED["multistage"]
+    batch, groups, threads = experiment.schedule(100, planner="multistage")
+    assert (batch, threads, len(groups)) == (1, 2, 100)
+    batch, groups, threads = experiment.schedule(many, planner="multistage")
+    assert (batch, threads) == (slots, 2)
+    assert sorted(np.concatenate(groups).tolist()) == list(range(many))
+    assert experiment.schedule(many, planner="drrt-adv")[0] == 1
+    assert experiment.schedule(many, batch=1, planner="multistage")[0] == 1
+    assert experiment.schedule(many, workers=1, planner="multistage")[2] == 1
