@@ -639,7 +639,7 @@ def profile_section(prof: dict, base: dict | None = None, command: str = "") -> 
                                              for m in modes], rows)
     b = prof["batch"]
     notes = (f"{prof['scenario']}: CPU microseconds (`time.process_time`) per trial and tick, "
-             f"best of rounds, on episode states captured every 30 ticks of trials "
+             f"median of the rounds, on episode states captured every 30 ticks of trials "
              f"0..{b - 1} (seed 0, {prof['snapshots']} snapshots; one-trial modes use "
              f"{prof['single']} trials of each). `+ stage` rows are cumulative (everything up "
              f"to that stage of `planner.step`). *one trial*: an unbatched program; "
