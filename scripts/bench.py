@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -72,26 +71,9 @@ def median_time(fn, repeats: int, min_time: float = 0.2, clock=time.perf_counter
 
 
 def machine() -> dict:
-    """CPU model, core count, load, library versions and commit of this run."""
-    import jax
-    import jaxlib
-    import numpy as np
+    from jaxplan.reproduce import machine as run_machine
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            names = [ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")]
-        cpu = names[0] if names else cpu
-    except OSError:
-        pass
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
-                                capture_output=True, timeout=10).stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        commit = "unknown"
-    return dict(cpu=cpu, cores=os.cpu_count(), load=os.getloadavg()[0], jax=jax.__version__,
-                jaxlib=jaxlib.__version__, numpy=np.__version__, backend=jax.default_backend(),
-                python=platform.python_version(), commit=commit)
+    return run_machine()
 
 
 def machine_line(m: dict) -> str:

@@ -10,6 +10,7 @@ table x planner x metric).
 from __future__ import annotations
 
 import contextlib
+import os
 import platform
 import subprocess
 import time
@@ -332,6 +333,8 @@ def _report(exp, md_tables, summaries, claims, figdir, cost_md="") -> str:
 
 
 def machine() -> dict:
+    """CPU model, cores, load, devices, library versions and commit of this run (the one home
+    of this record: timing.json and scripts/bench.py's pages)."""
     import jax
 
     cpu = platform.processor() or platform.machine()
@@ -345,8 +348,13 @@ def machine() -> dict:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, timeout=10, cwd=Path(__file__).parent
                                 ).stdout.strip() or "unknown"
-    return dict(cpu=cpu, devices=[str(d) for d in jax.devices()], jax=jax.__version__,
-                commit=commit)
+    import jaxlib
+    import numpy as np
+
+    return dict(cpu=cpu, cores=os.cpu_count(), load=os.getloadavg()[0],
+                devices=[str(d) for d in jax.devices()], backend=jax.default_backend(),
+                jax=jax.__version__, jaxlib=jaxlib.__version__, numpy=np.__version__,
+                python=platform.python_version(), commit=commit)
 
 
 def timing_path(out: Path, shard: tuple[int, int] = (0, 1)) -> Path:
