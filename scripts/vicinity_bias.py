@@ -25,8 +25,9 @@ import numpy as np
 
 from jaxplan.reproduce.config import load_calibration
 from jaxplan.scenario import load_scenario
-from jaxplan.tuning.harvest import HarvestConfig, harvest
-from jaxplan.tuning.pipeline import NOISE_STREAM, TuneConfig, cost_model, tune_scenario
+from jaxplan.tuning.config import HarvestConfig, TuneConfig
+from jaxplan.tuning.harvest import harvest
+from jaxplan.tuning.pipeline import NOISE_STREAM, cost_model, tune_scenario
 from jaxplan.tuning.relax import draw_noise, problem_costs
 
 

@@ -33,8 +33,9 @@ from jaxplan import report, sweep
 from jaxplan.reproduce.config import load_calibration
 from jaxplan.scenario import load_scenario
 from jaxplan.sweep import report as sweep_report
-from jaxplan.tuning.harvest import HarvestConfig, harvest
-from jaxplan.tuning.pipeline import NOISE_STREAM, TuneConfig, cost_model, tune_scenario
+from jaxplan.tuning.config import HarvestConfig, TuneConfig
+from jaxplan.tuning.harvest import harvest
+from jaxplan.tuning.pipeline import NOISE_STREAM, cost_model, tune_scenario
 from jaxplan.tuning.relax import draw_noise
 from jaxplan.tuning.tune import objective_at
 

@@ -7,6 +7,8 @@ episodes compiles the whole planner and is exercised by the command, not here.
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -17,7 +19,8 @@ from jaxplan import path as P
 from jaxplan import validity
 from jaxplan.errors import ConfigError
 from jaxplan.tuning import command, harvest, relax, tune
-from jaxplan.tuning.pipeline import TuneConfig, check_config
+from jaxplan.tuning.config import HarvestConfig, TuneConfig
+from jaxplan.tuning.pipeline import check_config
 from jaxplan.tuning.types import CostModel, RepairSet
 
 CAP, BOXES, K, R = 6, 4, 8, 20
@@ -223,8 +226,7 @@ def test_command_defaults_and_printing(capsys):
     a = _args()
     assert a.scenario == "office-dynamic" and a.out is None and a.grid == () and a.init is None
     c = command.config_from_args(a)
-    assert c == TuneConfig(harvest=c.harvest) and c.harvest == harvest.HarvestConfig()
-    assert command._TUNE_DEFAULTS.starts == TuneConfig().starts
+    assert c == TuneConfig(harvest=c.harvest) and c.harvest == HarvestConfig()
     rows = [dict(step=i, vicinity=50.0 - i, objective=0.5, grad=1e-3) for i in range(3)]
     result = dict(scenario="office-dynamic", seed=0, final=48.0, trajectory=rows,
                   es=dict(grad=1e-3, stderr=1e-4, pairs=8, sigma=0.1),
@@ -340,3 +342,13 @@ def test_command_calibration():
     assert command.config_from_args(_args()).harvest.checks_per_second is None
     with pytest.raises(ConfigError, match="horizon"):
         command.config_from_args(_args("--horizon", "-1"))
+
+
+def test_the_parser_reads_the_configs_without_jax():
+    """``jaxplan.tuning.config`` is the one home of the tuner's defaults: the CLI's parser
+    reads them from there without importing jax (no copied table)."""
+    code = ("import sys, jaxplan.tuning.command as c, argparse; p = argparse.ArgumentParser(); "
+            "c.add_arguments(p); assert 'jax' not in sys.modules, 'jax imported'")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr

@@ -20,7 +20,7 @@ _WHERE = {
     "es_gradient": "tune", "objective_at": "tune", "tune_vicinity": "tune",
     "value_and_grad": "tune",
     "CostModel": "types", "Noise": "types", "RepairSet": "types", "TuneTrace": "types",
-    "tune_scenario": "pipeline", "TuneConfig": "pipeline",
+    "tune_scenario": "pipeline", "TuneConfig": "config", "HarvestConfig": "config",
 }
 __all__ = sorted(_WHERE)
 

@@ -11,21 +11,9 @@ import math
 from pathlib import Path
 
 from jaxplan.errors import ConfigError
+from jaxplan.tuning.config import HarvestConfig, TuneConfig
 
 DEFAULT_SCENARIO = "office-dynamic"
-
-
-class _Defaults:
-    def __init__(self, **kw):
-        self.__dict__.update(kw)
-
-
-# The defaults of TuneConfig and HarvestConfig, repeated so that building the parser does not
-# import jax (tests/test_tuning.py checks that they agree).
-_TUNE_DEFAULTS = _Defaults(steps=40, lr=0.1, lo=2.0, hi=120.0, temperature=0.2, es_pairs=8,
-                           starts=(5.0, 10.0, 20.0, 35.0, 50.0, 80.0))
-_HARVEST_DEFAULTS = _Defaults(trials=16, ticks=200, max_problems=96, attempts=None,
-                             horizon=1.0)
 
 
 def _grid(text: str) -> tuple[float, ...]:
@@ -38,7 +26,7 @@ def _grid(text: str) -> tuple[float, ...]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``tune-vicinity`` (added to ``parser``, e.g. a subparser)."""
-    c, h = _TUNE_DEFAULTS, _HARVEST_DEFAULTS
+    c, h = TuneConfig(), HarvestConfig()
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO,
                         help="built-in scenario name or scenario TOML "
                              f"(default {DEFAULT_SCENARIO})")
@@ -88,11 +76,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace, calibration=None):
-    """A :class:`~jaxplan.tuning.pipeline.TuneConfig` or :class:`ConfigError` (one line);
+    """A :class:`~jaxplan.tuning.config.TuneConfig` or :class:`ConfigError` (one line);
     ``calibration`` (a :class:`~jaxplan.reproduce.config.Calibration`) sets the harvest's
     cost model."""
-    from jaxplan.tuning.harvest import HarvestConfig
-    from jaxplan.tuning.pipeline import TuneConfig, check_config
+    from jaxplan.tuning.pipeline import check_config
 
     for name in ("lr", "init", "lo", "hi", "temperature", "horizon"):
         v = getattr(args, name)

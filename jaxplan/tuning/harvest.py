@@ -10,7 +10,6 @@ its path, first collision and known obstacles are recorded.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -21,6 +20,7 @@ from jaxplan import episode, experiment, world
 from jaxplan import path as P
 from jaxplan.planners import MultiStageConfig, make_multistage
 from jaxplan.scenario import Scenario
+from jaxplan.tuning.config import HarvestConfig
 from jaxplan.tuning.types import RepairSet
 from jaxplan.validity import make_view
 
@@ -42,34 +42,6 @@ class HarvestInfo(NamedTuple):
     dt: float  # seconds per tick
     speed: float  # robot speed, units / s
     restart_ticks: int  # restart_after / dt
-
-
-@dataclasses.dataclass(frozen=True)
-class HarvestConfig:
-    trials: int = 16  # episodes (trial ids 0 .. trials-1)
-    ticks: int = 200  # ticks recorded per episode (10 s at dt 0.05)
-    max_problems: int = 96  # N: problems kept (evenly spaced over all blocked ticks)
-    # K: cap on the rounds per tick the model counts; None: as many as the tick's budget
-    # allows the most generous harvested problem (rounded up to a multiple of 8; ~40 on
-    # office at the default budget, ~90 at the paper's calibrated one)
-    attempts: int | None = None
-    box_capacity: int = 32  # B: nearest known boxes kept per problem
-    reach: float = 160.0  # boxes within this of the blocked segment's neighbourhood are kept
-    # The movers' future (docs/vicinity.md, "Movers move on"): a repair is re-checked every
-    # tick until the robot has passed it; the movers' boxes swept over windows of ``stride``
-    # ticks up to ``horizon`` seconds after the blocked tick, the ``mover_capacity`` movers
-    # nearest the blocked segment. horizon 0: movers frozen (a repair is final).
-    horizon: float = 1.0  # s (the planner's restart_after)
-    stride: int = 2  # ticks per window
-    mover_capacity: int = 8
-    # The cost model of the harvested episodes (None: jaxplan.cost's defaults); a
-    # calibration sets them (jaxplan tune-vicinity --calibration).
-    checks_per_second: float | None = None
-    nn_weight: float | None = None
-
-    def windows(self, dt: float) -> int:
-        """``W``: windows of ``stride`` ticks covering ``horizon`` seconds (0: none)."""
-        return int(np.ceil(self.horizon / (self.stride * dt) - 1e-9)) if self.horizon > 0 else 0
 
 
 def _recorder(scenario: Scenario, ticks: int):

@@ -10,7 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplan.scenario import Scenario
-from jaxplan.tuning.harvest import HarvestConfig, HarvestInfo, harvest
+from jaxplan.tuning.config import TuneConfig
+from jaxplan.tuning.harvest import HarvestInfo, harvest
 from jaxplan.tuning.relax import draw_noise
 from jaxplan.tuning.tune import es_gradient, objective_at, tune_vicinity
 from jaxplan.tuning.types import CostModel, RepairSet
@@ -18,21 +19,6 @@ from jaxplan.tuning.types import CostModel, RepairSet
 NOISE_STREAM = 0x71C1  # fold_in tag of the local-search draws (distinct from the episodes')
 ES_STREAM = 0xE5  # fold_in tag of the ES perturbations
 MAX_HORIZON = 10.0  # s of the movers' future recorded per problem (200 windows at dt 0.05)
-
-
-@dataclasses.dataclass(frozen=True)
-class TuneConfig:
-    steps: int = 40  # Adam steps
-    lr: float = 0.1  # Adam learning rate on log(v), cosine-decayed to 5 % over the steps
-    init: float | None = None  # initial vicinity; None: the best of ``starts`` (relaxed J)
-    starts: tuple[float, ...] = (5.0, 10.0, 20.0, 35.0, 50.0, 80.0)  # coarse grid for init
-    lo: float = 2.0  # clip range of v
-    hi: float = 120.0
-    temperature: float = 0.2  # world units, soft free = sigmoid(clearance / temperature)
-    es_pairs: int = 8  # antithetic pairs of the ES estimate at the final value (0: none)
-    es_sigma: float = 0.1  # ES perturbation in log(v)
-    grid: tuple[float, ...] = ()  # also evaluate J (relaxed and unrelaxed) at these vicinities
-    harvest: HarvestConfig = HarvestConfig()
 
 
 def cost_model(info: HarvestInfo, temperature: float, dtype=jnp.float32) -> CostModel:
