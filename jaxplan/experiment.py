@@ -23,7 +23,6 @@ needs ``batch`` or ``workers`` to be fast.
 from __future__ import annotations
 
 import dataclasses
-import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -38,6 +37,7 @@ from jaxplan import episode, world
 from jaxplan.planners import get_planner
 from jaxplan.planners.base import Planner
 from jaxplan.scenario import Scenario
+from jaxplan.threads import default_workers
 
 # Trials run at once per program: one, with one worker thread per core (see the module
 # docstring for when vmapped batches are faster).
@@ -335,9 +335,9 @@ def schedule(trials: int, batch: int | None = None, workers: int | None = None,
     """
     if batch is None and planner in BATCHED and trials >= BATCHED[planner][1]:
         batch = BATCHED[planner][0]
-        workers = workers or os.cpu_count() or 1
+        workers = workers or default_workers()
     batch = batch or DEFAULT_BATCH
-    workers = max(1, workers or ((os.cpu_count() or 1) if batch == 1 else 1))
+    workers = max(1, workers or (default_workers() if batch == 1 else 1))
     every = np.arange(trials)
     if workers == 1 or (batch > 1 and devices and len(devices) > 1):
         return batch, [every], 1  # one streaming batch of `batch` slots (maybe sharded)

@@ -20,7 +20,6 @@ compiled with :func:`jaxplan.compile_options.cpu` (same results, 1.16-1.24x plan
 from __future__ import annotations
 
 import functools
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import chex
@@ -29,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplan import compile_options, query
+from jaxplan.threads import default_workers
 from jaxplan.validity import View
 
 # Lanes per chunk program (RRT-Connect). Batch 1024, two threads, compile_options.cpu(),
@@ -40,14 +40,6 @@ from jaxplan.validity import View
 # 32, 232 / 209 / 211 at 256 (:data:`LANES_PAPER`).
 LANES = 48
 LANES_PAPER = 32
-
-
-def default_workers() -> int:
-    """One worker per core this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
 
 
 class QueryRunner:

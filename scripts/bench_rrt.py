@@ -717,7 +717,7 @@ def main() -> None:
                          "queries per map (jaxplan raw / greedy / converge, OMPL raw / "
                          "simplifySolution)")
     args = ap.parse_args()
-    from jaxplan.query_runner import default_workers
+    from jaxplan.threads import default_workers
 
     for flag in ("workers", "ompl_procs"):
         v = getattr(args, flag)

@@ -19,10 +19,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 
 import jax.numpy as jnp
 import numpy as np
@@ -33,6 +31,7 @@ from jaxplan.limits import MAX_CHECKS_PER_SECOND, MAX_GRID_VALUES, MAX_NN_WEIGHT
 from jaxplan.planners import get_planner
 from jaxplan.scenario import Scenario
 from jaxplan.stats import count_ci, mean_ci, wilson
+from jaxplan.threads import map_threads
 
 """Sweepable parameters that are not traced (one compiled program per value)."""
 
@@ -275,27 +274,10 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
             params = params_of(items[rows[j]][0])
             runner.run(wp, params, keys[j:j + 1], rows[j:j + 1], report, batch=1, out=done)
 
-        _threads(one, len(rows), workers)
+        map_threads(one, len(rows), workers)
     for i in rows:  # raw results -> trial records
         if int(i) in done and "trial" not in done[int(i)]:
             done[int(i)] = experiment.trial_record(items[i][1], spec.seed, done[int(i)])
-
-
-def _threads(fn, n: int, workers: int | None) -> None:
-    workers = max(1, workers or os.cpu_count() or 1)
-    if workers == 1:
-        for j in range(n):
-            fn(j)
-        return
-    with ThreadPoolExecutor(workers) as ex:  # XLA releases the GIL while a program runs
-        futures = [ex.submit(fn, j) for j in range(n)]
-        try:
-            for f in futures:
-                f.result()
-        except BaseException:  # interrupted: do not start the pending items
-            for f in futures:
-                f.cancel()
-            raise
 
 
 def records_by_value(spec: SweepSpec, done: dict[int, dict]) -> list[list[dict]]:
