@@ -26,7 +26,6 @@ import dataclasses
 import threading
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import jax
@@ -37,7 +36,7 @@ from jaxplan import episode, world
 from jaxplan.planners import get_planner
 from jaxplan.planners.base import Planner
 from jaxplan.scenario import Scenario
-from jaxplan.threads import default_workers
+from jaxplan.threads import default_workers, map_threads
 
 # Trials run at once per program: one, with one worker thread per core (see the module
 # docstring for when vmapped batches are faster).
@@ -303,18 +302,14 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
 
     for size in batch_sizes(batch, groups):
         runner.warm(wp, params, size)  # compile once per size, before any thread starts
+    def group(j):
+        # One group (a streaming batch, maybe sharded) on every device; one-trial programs
+        # on threads go to the devices in turn (trial i to device i mod D).
+        one_group(groups[j], devices if workers == 1 or not devices
+                  else [devices[j % len(devices)]])
+
     try:
-        if workers == 1:
-            for g in groups:
-                one_group(g)
-        else:
-            with ThreadPoolExecutor(workers) as ex:  # XLA releases the GIL while it runs
-                # One-trial programs go to the devices in turn (trial i to device i mod D).
-                where = [None if not devices else [devices[i % len(devices)]]
-                         for i in range(len(groups))]
-                for f in [ex.submit(one_group, g, d) for g, d in zip(groups, where,
-                                                                       strict=True)]:
-                    f.result()
+        map_threads(group, len(groups), workers)
     except KeyboardInterrupt:
         raise Interrupted([trial_record(i, seed, records[int(i)]) for i in ids
                            if int(i) in records]) from None

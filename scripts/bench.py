@@ -761,9 +761,10 @@ def write_docs(sections: list[dict], mach: dict, command: str, wall: float,
 ACCELERATOR = (
     "Not measured: no accelerator is lent to this project. On this CPU a batched tick is "
     "dominated by the number of small XLA kernels it launches (the local search's rounds, "
-    "each a few dozen kernels on a handful of lanes), not by geometry, which is why a "
-    "vmapped batch is no faster per trial than one-trial programs on every core (Episodes "
-    "above). A GPU launches kernels at a higher fixed cost and runs the lanes of one kernel in "
+    "each a few dozen kernels on a handful of lanes), not by geometry (counted with "
+    "`jax.profiler`), which is why a vmapped batch gains little over one-trial programs on "
+    "every core (multi-stage 1.5x) or loses (the other planners; Episodes above). A GPU "
+    "launches kernels at a higher fixed cost and runs the lanes of one kernel in "
     "parallel, so there the batched program is the only sensible mode, and a batch pays for "
     "its slowest lane's rounds in every kernel: compaction (`jaxplan.compact`) and refilling "
     "freed slots matter more than here. The collision kernel is a dense segment x box test "
