@@ -7,8 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplan import episode, world
-from jaxplan.experiment import episode_config, trial_keys, with_cost
+from jaxplan.experiment import episode_config, with_cost
 from jaxplan.planners import get_planner
+from jaxplan.runtime import trial_keys
 from jaxplan.scenario import Scenario
 
 TREE_COLOR = (0.6, 0.75, 0.6)  # the planner's trees

@@ -290,7 +290,8 @@ def _run_locked(args, scenario) -> int:
     import time
 
     from jaxplan import report
-    from jaxplan.experiment import Interrupted, run_trials
+    from jaxplan.experiment import run_trials
+    from jaxplan.runtime import Interrupted
 
     _enable_compilation_cache()
     t0 = time.perf_counter()
@@ -436,12 +437,12 @@ def _reproduce(args) -> int:
 
 
 def _reproduce_locked(args, exp, out: Path, docs: Path | None, shard) -> int:
-    from jaxplan import experiment, reproduce
+    from jaxplan import reproduce, runtime
 
     _enable_compilation_cache()
     try:
         timing = reproduce.reproduce(exp, out, resume=args.resume, shard=shard)
-    except experiment.Interrupted:
+    except runtime.Interrupted:
         print(f"jaxplan: interrupted; finished cells are in {out}, "
               "continue with --resume", file=sys.stderr)
         return 130

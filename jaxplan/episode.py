@@ -187,25 +187,3 @@ def run_lockstep(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: 
         return step(params, s, keys), i + 1
 
     return jax.lax.while_loop(cond, body, (states, jnp.zeros((), jnp.int32)))[0]
-
-
-def vmap_trials(fn, in_axes):
-    """``jax.vmap(fn, in_axes)``, except that a batch of one trial runs ``fn`` unbatched.
-
-    A vmapped ``lax.cond`` runs both branches and selects, even for one lane; unbatched, it
-    runs only the branch taken (the replanning RRTs skip their prune that way). The batch
-    size is read from the shapes at trace time (axis 0 of the first batched argument), so
-    each batch size still compiles once; results are identical either way.
-    """
-    batched = jax.vmap(fn, in_axes=in_axes)
-
-    def call(*args):
-        sizes = [jax.tree.leaves(a)[0].shape[0] for a, ax in zip(args, in_axes, strict=True)
-                 if ax is not None and jax.tree.leaves(a)]
-        if not sizes or sizes[0] != 1:
-            return batched(*args)
-        one = [a if ax is None else jax.tree.map(lambda x: x[0], a)
-               for a, ax in zip(args, in_axes, strict=True)]
-        return jax.tree.map(lambda x: x[None], fn(*one))
-
-    return call

@@ -2,7 +2,7 @@
 
 JAX lowers its threefry hash to a *rolled* 5-trip loop on CPU (to keep compile times down),
 so every ``fold_in``, ``split`` and ``uniform`` inside a loop body is a nested loop of its own,
-whose per-trip overhead dwarfs the hash (measured in :mod:`jaxplan.connect`: RRT-Connect
+whose per-trip overhead dwarfs the hash (measured in :mod:`jaxplan.trees.connect`: RRT-Connect
 iterations spend a third of their time in three such loops). The functions here compute the
 same values with the 20 rounds unrolled into elementwise ``uint32`` arithmetic, which XLA
 fuses with its neighbours:
@@ -12,7 +12,7 @@ fuses with its neighbours:
 * :func:`uniform` equals ``jax.random.uniform(key, shape, float32, minval, maxval)``.
 
 Where it is used, and why only there (same-run A/B, office-dynamic or the query benchmark,
-records and results equal in every case): RRT-Connect's iteration (:mod:`jaxplan.connect`,
+records and results equal in every case): RRT-Connect's iteration (:mod:`jaxplan.trees.connect`,
 1.07-1.15x plans/s at 64 lanes) and the replanning baselines' growth loop
 (:mod:`jaxplan.planners.replan`: DRRT-noadv 1.13x, MP-RRT-adv 1.04-1.10x per episode, one at
 a time). Not in the multistage planner, its RRT or the world step: there, one trial at a time,

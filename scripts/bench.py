@@ -239,8 +239,9 @@ def bench_episodes(scenario_name: str = "office-dynamic", planners=None, trials=
     import numpy as np
 
     from jaxplan import world
-    from jaxplan.experiment import Runner, episode_config, run_trials, schedule
+    from jaxplan.experiment import episode_config, run_trials
     from jaxplan.planners import PLANNERS, get_planner
+    from jaxplan.runtime import Runner, schedule
     from jaxplan.scenario import load_scenario
 
     scenario = load_scenario(scenario_name)
@@ -310,8 +311,9 @@ def _memory_child(scenario_name: str, planner_name: str, trials: int, ticks: int
     import jax
 
     from jaxplan import world
-    from jaxplan.experiment import NO_STOP, Runner, episode_config, trial_keys
+    from jaxplan.experiment import episode_config
     from jaxplan.planners import get_planner
+    from jaxplan.runtime import NO_STOP, Runner, trial_keys
     from jaxplan.scenario import load_scenario
 
     # No persistent compilation cache: the peak always includes compiling the programs (with
@@ -325,9 +327,9 @@ def _memory_child(scenario_name: str, planner_name: str, trials: int, ticks: int
     keys = trial_keys(0, range(trials))
     runner.warm(wp, params, trials)  # compile first: its peak is not the batch's
     before = _rss()
-    state = runner._init(wp, params, keys)
+    state = runner.start(wp, params, keys)
     t = time.perf_counter()
-    state = jax.block_until_ready(runner._run(wp, params, state, keys,
+    state = jax.block_until_ready(runner.advance(wp, params, state, keys,
                                               jax.numpy.int32(NO_STOP)))
     wall = time.perf_counter() - t
     peak = _rss("VmHWM") or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
@@ -465,7 +467,7 @@ def _stages(planner_name: str, scenario, planner, ecfg, wp, params):
     else:
         from jaxplan.planners import drrt, mprrt
         from jaxplan.planners import replan as R
-        from jaxplan.planners import treeops as T
+        from jaxplan.trees import treeops as T
 
         adv = planner_name.endswith("-adv")
         cfg = (drrt.drrt_config(adv) if planner_name.startswith("drrt")
@@ -504,7 +506,7 @@ def _snapshots(planner, ecfg, wp, params, trials: int, chunk: int, n_chunks: int
     import numpy as np
 
     from jaxplan import episode
-    from jaxplan.experiment import trial_keys
+    from jaxplan.runtime import trial_keys
 
     keys = trial_keys(seed, np.arange(trials))
     init = jax.jit(jax.vmap(lambda k: episode.init(planner, wp, params, k)))
@@ -528,7 +530,7 @@ def _episodes_cpu(planner, ecfg, wp, params, trials: int, batch: int) -> dict:
     program, and of trials 0..batch-1 as one vmapped batch (compilation excluded)."""
     import numpy as np
 
-    from jaxplan.experiment import Runner, trial_keys
+    from jaxplan.runtime import Runner, trial_keys
 
     runner = Runner(planner, ecfg)
     out = {}
@@ -626,7 +628,7 @@ def profile_section(prof: dict, base: dict | None = None, command: str = "") -> 
              f"{prof['single']} trials of each). `+ stage` rows are cumulative (everything up "
              f"to that stage of `planner.step`). *one trial*: an unbatched program; "
              f"*vmap(1)*: the same under a 1-lane `vmap` (a vmapped `cond` runs both branches; "
-             f"`Runner` now runs a batch of 1 unbatched, `episode.vmap_trials`); *vmap({b})*: "
+             f"`Runner` now runs a batch of 1 unbatched, `runtime.vmap_trials`); *vmap({b})*: "
              f"the batched program's time "
              f"divided by {b}. `episodes` rows: CPU microseconds per whole episode (closed "
              f"loop to the goal or the cutoff), one at a time and as one batch of {b}.")
@@ -720,7 +722,7 @@ def _rrt_maps_section(path: str, got: dict) -> dict:
              "fraction of returned paths that meet an obstacle under an exact float64 recheck "
              "(closed boxes, no tolerance); solved/s = plans/s x success, against OMPL's. "
              "jaxplan's rows with threads split the batch into one contiguous chunk per thread "
-             "(`jaxplan.query_runner`, the same per-query results); *OMPL on every core* is "
+             "(`jaxplan.query.runner`, the same per-query results); *OMPL on every core* is "
              "the exact-validator run in that many processes at once (the sum of their "
              "plans/s). The target is against OMPL in one process, as the issue states it; "
              "the every-core column is the like-for-like use of the machine. "

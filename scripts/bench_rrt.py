@@ -10,10 +10,10 @@ its movers), and the map's static boxes plus the four border boxes of
 ``jaxplan.world.border_boxes``, all inflated by the robot's half-size (the planner's view),
 rounded once to float32 (jaxplan's dtype) so both tools see bit-identical geometry.
 
-jaxplan, two rows per batch size: ``algorithm="connect"`` (``jaxplan.connect``: RRT-Connect
+jaxplan, two rows per batch size: ``algorithm="connect"`` (``jaxplan.trees.connect``: RRT-Connect
 like OMPL's, range 0.2 x the map's diagonal unless ``--connect-range``, no goal bias,
 ``--connect-capacity`` nodes per tree, both trees restarted when one fills up) and
-``algorithm="paper"`` (``jaxplan.rrt.grow``: the paper's bidirectional RRT, 1,024 nodes per
+``algorithm="paper"`` (``jaxplan.trees.rrt.grow``: the paper's bidirectional RRT, 1,024 nodes per
 tree), each within a budget of collision checks and then shortcutting (``--shorten``:
 ``QueryConfig.shorten``, default ``converge``, ``jaxplan.shortcut``; ``greedy``: Algorithm 5;
 both give rows in one run) (``jaxplan.query``), compiled per batch size; the compile is timed
@@ -21,7 +21,7 @@ on its own (``lower().compile()``, persistent cache off), then (after one untime
 below 1024) batch ``B`` is called
 ``max(1, ceil(solves / B))`` times (call ``r`` with key ``fold_in(key(seed), r)``) and
 plans/s is queries / wall time (plan and shortcut both included). Every batch runs through
-``jaxplan.query_runner.QueryRunner``: one contiguous chunk per thread (``--workers``, default
+``jaxplan.query.runner.QueryRunner``: one contiguous chunk per thread (``--workers``, default
 one per core), each chunk a compiled program that is a vmapped batch loop when the chunk
 has at most the lane count (``--lanes``, ``--connect-lanes``) queries
 (``query.solve_batch``: it pays for its slowest query), else that many lanes refilled with
@@ -155,7 +155,8 @@ def bench_jaxplan(pb: dict, batches: list[int], solves: int, seed: int, cfg, lan
     import jax
     import jax.numpy as jnp
 
-    from jaxplan import query_runner, validity
+    from jaxplan import validity
+    from jaxplan.query import runner as query_runner
 
     boxes = jnp.asarray(pb["boxes"], jnp.float32)
     view = validity.make_view(boxes, jnp.ones(len(boxes), bool),
@@ -697,15 +698,15 @@ def main() -> None:
     ap.add_argument("--max-checks", type=int, default=None, help="jaxplan check budget")
     ap.add_argument("--lanes", type=int, default=32,
                     help="paper: batches larger than this per thread run as refilled lanes "
-                         "(query.solve_stream; jaxplan.query_runner.LANES_PAPER)")
+                         "(query.solve_stream; jaxplan.query.runner.LANES_PAPER)")
     ap.add_argument("--connect-lanes", type=int, default=48,
-                    help="connect: the same (per thread; jaxplan.query_runner.LANES)")
+                    help="connect: the same (per thread; jaxplan.query.runner.LANES)")
     ap.add_argument("--connect-range", type=float, default=None,
                     help="connect: EXTEND step as a fraction of the map's diagonal "
                          "(default 0.2, OMPL's)")
     ap.add_argument("--workers", type=int, default=None,
                     help="jaxplan: threads, each running a contiguous chunk of the batch "
-                         "(jaxplan.query_runner; default: one per core)")
+                         "(jaxplan.query.runner; default: one per core)")
     ap.add_argument("--ompl-procs", type=int, default=None,
                     help="OMPL: also run the exact-validator solves in this many processes at "
                          "once (default: one per core; 1: skip)")
@@ -717,7 +718,7 @@ def main() -> None:
                          "queries per map (jaxplan raw / greedy / converge, OMPL raw / "
                          "simplifySolution)")
     args = ap.parse_args()
-    from jaxplan.threads import default_workers
+    from jaxplan.runtime.threads import default_workers
 
     for flag in ("workers", "ompl_procs"):
         v = getattr(args, flag)
@@ -742,7 +743,8 @@ def main() -> None:
         if args.lengths < 1:
             ap.error(f"--lengths must be >= 1, got {args.lengths}")
         return run_lengths(args)
-    from jaxplan import connect, query, rrt
+    from jaxplan import query
+    from jaxplan.trees import connect, rrt
 
     d = query.QueryConfig()
     cfgs = {alg + ("" if sh == d.shorten else f"+{sh}"): (query.QueryConfig(

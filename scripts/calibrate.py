@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxplan import experiment
+from jaxplan import experiment, runtime
 from jaxplan.planners import get_planner
 from jaxplan.reproduce.config import load_experiment
 from jaxplan.scenario import load_scenario
@@ -59,7 +59,7 @@ class Fit:
         self.published = dict(self.table.published)
         self.scenario = load_scenario(self.table.scenario)
         self.trials, self.seed = trials, seed
-        self.runners = {p: experiment.Runner(get_planner(p),
+        self.runners = {p: runtime.Runner(get_planner(p),
                                              experiment.episode_config(self.scenario))
                         for p in self.exp.planners}
         self.log: list[str] = []

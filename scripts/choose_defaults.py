@@ -20,7 +20,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplan import experiment, stats
+from jaxplan import experiment, runtime, stats
 from jaxplan.planners.multistage import MultiStageConfig, make_multistage
 from jaxplan.reproduce.cells import scenario_of
 from jaxplan.reproduce.config import load_experiment
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|---|")
     for mode in a.arc_fail.split(","):
         planner = make_multistage(dataclasses.replace(MultiStageConfig(), arc_fail=mode))
-        runner = experiment.Runner(planner, experiment.episode_config(sc))
+        runner = runtime.Runner(planner, experiment.episode_config(sc))
         for v in (float(x) for x in a.vicinities.split(",")):
             params = planner.default_params()._replace(vicinity=jnp.float32(v))
             recs = experiment.run_trials(sc, "multistage", a.trials, seed=a.seed, params=params,
@@ -83,7 +83,7 @@ def _epn(a, sc, cost) -> int:
     from jaxplan.planners import get_planner
 
     planner = get_planner("rrt-epn")
-    runner = experiment.Runner(planner, experiment.episode_config(sc))
+    runner = runtime.Runner(planner, experiment.episode_config(sc))
     print("| offspring | S.R. % | time s ± std (95 % CI) | C.C. | N.N. |")
     print("|---|---|---|---|---|")
     for v in (int(x) for x in a.offspring.split(",")):

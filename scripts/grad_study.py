@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.stats as st
 
-from jaxplan import collision, compile_options, experiment, stats
+from jaxplan import collision, compile_options, experiment, runtime, stats
 from jaxplan.planners import get_planner
 from jaxplan.planners.multistage import MultiStageConfig, make_multistage
 from jaxplan.reproduce.analysis import matched
@@ -99,7 +99,7 @@ def _setup(scenario: str):
 
 
 def _run(sc, cost, planner, trials, seed):
-    runner = experiment.Runner(planner, experiment.episode_config(sc))
+    runner = runtime.Runner(planner, experiment.episode_config(sc))
     t = time.perf_counter()
     recs = experiment.run_trials(sc, planner.name, trials, seed=seed, runner=runner, **cost)
     return recs, time.perf_counter() - t

@@ -197,11 +197,11 @@ def small(tmp_path_factory) -> Small:
 @pytest.fixture(scope="session")
 def runner(small):
     """The multistage Runner every closed-loop test shares (chunk 200, as run_trials uses)."""
-    from jaxplan import experiment
+    from jaxplan import experiment, runtime
     from jaxplan.planners import get_planner
 
     sc = small.scenario("dynamic")
-    return experiment.Runner(get_planner("multistage"),
+    return runtime.Runner(get_planner("multistage"),
                              experiment.episode_config(sc), chunk_ticks=200)
 
 
@@ -321,9 +321,10 @@ class Recorder:
     def _tick_aux(self, wp, params, state, key, instrument):
         from unittest import mock
 
-        from jaxplan import episode, rrt, validity, world
+        from jaxplan import episode, validity, world
         from jaxplan import path as P
         from jaxplan.planners import multistage as M
+        from jaxplan.trees import rrt
 
         self.traces += 1
         aux = {}
@@ -382,13 +383,13 @@ class Recorder:
         ``run_trials``-style record, built here from the final state), ``finished`` (done
         within ``max_ticks``), ``initial`` (checks, nn and restarts before the first tick)
         and ``counts`` (instrumented only)."""
-        from jaxplan import experiment
+        from jaxplan import runtime
 
         params = self.planner.default_params() if params is None else params
         key = (id(wp), trial, seed, tuple(float(v) for v in params), instrument, max_ticks)
         if key in self._cache:
             return self._cache[key][1]
-        k = experiment.trial_keys(seed, [trial])[0]
+        k = runtime.trial_keys(seed, [trial])[0]
         state = self._init(wp, params, k)
         ticks, counts = [], []
         flag = jnp.asarray(instrument)

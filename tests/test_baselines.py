@@ -17,10 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import cost, episode, experiment, world
+from jaxplan import cost, episode, experiment, runtime, world
 from jaxplan import path as P
 from jaxplan.planners import PLANNERS, drrt, get_planner, mprrt
-from jaxplan.planners import treeops as T
+from jaxplan.trees import treeops as T
 from tests.conftest import segments_hit
 
 BASELINES = [p for p in PLANNERS if p.startswith(("drrt", "mprrt"))]
@@ -31,7 +31,7 @@ TRIALS = 8
 def runners(small):
     sc = small.scenario("dynamic")
     cfg = experiment.episode_config(sc)
-    return {name: experiment.Runner(get_planner(name), cfg, chunk_ticks=200)
+    return {name: runtime.Runner(get_planner(name), cfg, chunk_ticks=200)
             for name in BASELINES}
 
 
@@ -52,7 +52,7 @@ def test_records_do_not_depend_on_batch_size(small, runners):
     name = "mprrt-adv"
     full = _records(small, runners, name, "dynamic")
     sc = small.scenario("dynamic")
-    other = experiment.Runner(runners[name].planner, runners[name].cfg, chunk_ticks=200)
+    other = runtime.Runner(runners[name].planner, runners[name].cfg, chunk_ticks=200)
     assert _records(small, {name: other}, name, "dynamic", batch=3) == full
     # A later slice of trials on its own gives the same records as in the full run.
     part = experiment.run_trials(sc, name, 3, first_trial=4, batch=3, capacity=small.capacity,
@@ -101,7 +101,7 @@ class Recorder:
 
     def trial(self, wp, trial, max_ticks=None):
         params = self.planner.default_params()
-        key = experiment.trial_keys(0, [trial])[0]
+        key = runtime.trial_keys(0, [trial])[0]
         state = self._init(wp, params, key)
         boxes, mask = world.known_obstacles(wp, state.world)
         out = [dict(state=jax.device_get(state), boxes=np.asarray(boxes), mask=np.asarray(mask))]
@@ -273,7 +273,7 @@ def test_cli_run_and_animate_take_every_baseline_name(small, runners, monkeypatc
 
     from jaxplan import cli
 
-    real = experiment.Runner
+    real = runtime.Runner
     monkeypatch.setattr(experiment, "Runner", lambda planner, cfg, chunk_ticks=200: (
         runners[planner.name] if runners[planner.name].cfg == cfg else real(planner, cfg,
                                                                              chunk_ticks)))
@@ -318,7 +318,8 @@ def test_animation_draws_the_forest(small, tmp_path):
 
 
 def test_invalidate_all_charges_every_edge_whenever_anything_changed():
-    from jaxplan import collision, rrt
+    from jaxplan import collision
+    from jaxplan.trees import rrt
 
     nodes = jnp.asarray([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [50.0, 50.0]])
     tree = rrt.Tree(nodes, jnp.asarray([-1, 0, 1, 0], jnp.int32), jnp.asarray(4, jnp.int32))

@@ -110,7 +110,7 @@ def test_docs_writer_renders_sections_and_rrt_json(tmp_path):
 
 
 def test_vmap_trials_runs_one_trial_unbatched_with_the_same_results():
-    from jaxplan.episode import vmap_trials
+    from jaxplan.runtime import vmap_trials
 
     def f(c, x):  # a cond and a while loop, as the planners use them
         y = jax.lax.cond(x[0] > 0, lambda v: v * c, lambda v: v - c, x)

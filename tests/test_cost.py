@@ -10,10 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import cost, episode, rrt, validity, world
+from jaxplan import cost, episode, validity, world
 from jaxplan.planners import get_planner, replan
-from jaxplan.planners import treeops as T
 from jaxplan.scenario import load_scenario
+from jaxplan.trees import rrt
+from jaxplan.trees import treeops as T
 from jaxplan.validity import Counters
 from tests import reference as ref
 from tests.test_treeops import random_boxes, random_tree, walk

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import collision, cost, episode, experiment, validity, world
+from jaxplan import collision, cost, episode, experiment, runtime, validity, world
 from jaxplan import path as P
 from jaxplan.planners import epn_ops as E
 from jaxplan.planners import get_planner
@@ -128,7 +128,7 @@ def test_operator_probabilities_have_a_floor_and_follow_success():
 @pytest.fixture(scope="module")
 def epn_runner(small):
     sc = small.scenario("dynamic")
-    return experiment.Runner(get_planner("rrt-epn"), experiment.episode_config(sc),
+    return runtime.Runner(get_planner("rrt-epn"), experiment.episode_config(sc),
                              chunk_ticks=200)
 
 
@@ -188,7 +188,7 @@ def test_a_trial_evolves_bit_for_bit_the_same_alone_and_in_a_batch():
     planner = get_planner("rrt-epn")
     cfg, wp = experiment.episode_config(sc), world.make_params(sc)
     params = planner.default_params()
-    keys = experiment.trial_keys(0, np.arange(16))
+    keys = runtime.trial_keys(0, np.arange(16))
 
     init = jax.jit(lambda k: episode.init(planner, wp, params, k))
     tick = jax.jit(lambda s, k: episode.tick(planner, cfg, wp, params, s, k))

@@ -19,9 +19,10 @@ import pytest
 from PIL import Image
 from scipy import stats as st
 
-from jaxplan import cli, experiment
-from jaxplan.experiment import EXTRA_FIELDS, RECORD_FIELDS, run_trials, trial_keys
+from jaxplan import cli, experiment, runtime
+from jaxplan.experiment import run_trials
 from jaxplan.planners.multistage import default_params
+from jaxplan.runtime import EXTRA_FIELDS, RECORD_FIELDS, trial_keys
 from jaxplan.stats import count_ci, mean_ci, summarize, wilson
 
 TRIALS = 8
@@ -35,7 +36,7 @@ def _run(small, runner, batch, compact=False, trials=TRIALS, **kw):
 def _spy(runner, monkeypatch) -> list[tuple[int, bool]]:
     """Per chunk call of ``runner``: (slots, whether a fresh trial runs beside a live one)."""
     calls = []
-    real = runner._run
+    real = runner.advance
 
     def spy(wp, params, state, keys, stop):
         tick, done = np.asarray(state.tick), np.asarray(state.done)
@@ -49,7 +50,7 @@ def _spy(runner, monkeypatch) -> list[tuple[int, bool]]:
 @pytest.fixture(scope="module")
 def short(runner):
     """A Runner of 25-tick chunks (trials span several chunks; slots free up one by one)."""
-    return experiment.Runner(runner.planner, runner.cfg, chunk_ticks=25)
+    return runtime.Runner(runner.planner, runner.cfg, chunk_ticks=25)
 
 
 def test_records_do_not_depend_on_batch_size_chunking_or_compaction(small, runner, short,
@@ -91,7 +92,7 @@ def test_records_do_not_depend_on_the_compaction_group(small, runner):
     from jaxplan.planners import MultiStageConfig, make_multistage
 
     planner = make_multistage(MultiStageConfig(group=3))
-    threes = experiment.Runner(planner, runner.cfg, chunk_ticks=200)
+    threes = runtime.Runner(planner, runner.cfg, chunk_ticks=200)
     base = small.records(runner, "dynamic", TRIALS, batch=8)
     assert _run(small, threes, 8) == base == _run(small, runner, 1)
     assert runner.planner is not planner and MultiStageConfig().group != 3
@@ -102,7 +103,7 @@ def test_refilling_slots_compiles_nothing_new(small, short, monkeypatch):
     free up in other numbers at a time than in an earlier run compiles no program (gathers
     sized by the number of rows used to compile once per size)."""
     freed, compiles = [], []
-    real = short._run
+    real = short.advance
 
     def spy(wp, params, state, keys, stop):
         out = real(wp, params, state, keys, stop)
@@ -130,7 +131,7 @@ def test_refilling_slots_compiles_nothing_new(small, short, monkeypatch):
 
 def test_batches_on_threads_give_the_same_records(small, runner, monkeypatch):
     """Two threads, each a program of 8 slots over its half of 16 trials."""
-    real, threads = runner._run, []
+    real, threads = runner.advance, []
 
     def spy(wp, params, state, keys, stop):
         threads.append((threading.get_ident(), len(np.asarray(state.tick))))
@@ -223,7 +224,7 @@ def shared_runner(runner, monkeypatch):
     """Make the CLI's run_trials use the session's Runner (same planner and episode
     configuration, so the same results) instead of compiling its own, and keep the CLI
     from switching on JAX's persistent compilation cache for the rest of the session."""
-    real = experiment.Runner
+    real = runtime.Runner
     calls = {"runner": 0, "cache": 0}
 
     def make(planner, cfg, chunk_ticks=200):
@@ -328,12 +329,12 @@ def test_schedule_picks_batches_only_where_they_were_measured_faster(monkeypatch
     """No flags for speed: one-trial programs on every core by default; multi-stage runs in
     vmapped batches on every core from BATCHED's trial count; explicit settings win."""
     monkeypatch.setattr(experiment, "default_workers", lambda: 2)
-    slots, many = experiment.BATCHED["multistage"]
-    batch, groups, threads = experiment.schedule(100, planner="multistage")
+    slots, many = runtime.BATCHED["multistage"]
+    batch, groups, threads = runtime.schedule(100, planner="multistage")
     assert (batch, threads, len(groups)) == (1, 2, 100)
-    batch, groups, threads = experiment.schedule(many, planner="multistage")
+    batch, groups, threads = runtime.schedule(many, planner="multistage")
     assert (batch, threads) == (slots, 2)
     assert sorted(np.concatenate(groups).tolist()) == list(range(many))
-    assert experiment.schedule(many, planner="drrt-adv")[0] == 1
-    assert experiment.schedule(many, batch=1, planner="multistage")[0] == 1
-    assert experiment.schedule(many, workers=1, planner="multistage")[2] == 1
+    assert runtime.schedule(many, planner="drrt-adv")[0] == 1
+    assert runtime.schedule(many, batch=1, planner="multistage")[0] == 1
+    assert runtime.schedule(many, workers=1, planner="multistage")[2] == 1

@@ -254,7 +254,7 @@ def test_blocked_for_good_restarts_unless_restart_after_is_huge(small, runner, r
         assert rec["restarts"][-1] >= 1 and not rec["has_path"][-1]
         assert _increments(rec, "nn")[-1] > 0
     small.records(runner, "dynamic", TRIALS)  # compiled for batch 8
-    sizes = (runner._init._cache_size(), runner._run._cache_size())
+    sizes = (runner.start._cache_size(), runner.advance._cache_size())
     traces = recorder.traces
     never = default_params()._replace(vicinity=jnp.asarray(50.0),
                                       restart_after=jnp.asarray(1e6))
@@ -266,19 +266,19 @@ def test_blocked_for_good_restarts_unless_restart_after_is_huge(small, runner, r
     assert _increments(rec, "nn")[first + 1:].sum() == 0
     assert rec["restarts"][-1] == 0
     # restart_after is traced: neither program was compiled again.
-    assert (runner._init._cache_size(), runner._run._cache_size()) == sizes
+    assert (runner.start._cache_size(), runner.advance._cache_size()) == sizes
     assert recorder.traces == traces
 
 
 def test_vicinity_is_traced_and_used(small, runner, recorder):
     default = small.records(runner, "dynamic", TRIALS)
-    sizes = (runner._init._cache_size(), runner._run._cache_size())
+    sizes = (runner.start._cache_size(), runner.advance._cache_size())
     traces = recorder.traces
     narrow = default_params()._replace(vicinity=jnp.asarray(5.0),
                                        restart_after=jnp.asarray(1.0))
     other = small.records(runner, "dynamic", TRIALS, params=narrow)
     recorder.trial(small.params("dynamic"), 1, params=narrow)
-    assert (runner._init._cache_size(), runner._run._cache_size()) == sizes
+    assert (runner.start._cache_size(), runner.advance._cache_size()) == sizes
     assert recorder.traces == traces
     # The local search (which the movers trigger) draws its offsets within the vicinity,
     # so another vicinity gives other runs.

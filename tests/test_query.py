@@ -13,7 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import connect, query, rrt, validity
+from jaxplan import query, validity
+from jaxplan.trees import connect, rrt
 
 _SPEC = importlib.util.spec_from_file_location(
     "bench_rrt", pathlib.Path(__file__).parents[1] / "scripts" / "bench_rrt.py")

@@ -1,4 +1,4 @@
-"""jaxplan.query_runner: a batch split over worker threads gives every query the result it has
+"""jaxplan.query.runner: a batch split over worker threads gives every query the result it has
 in one program (any worker count, padded last chunk, with or without the CPU compiler
 options), in query order; bad arguments are refused."""
 
@@ -11,7 +11,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import compile_options, connect, query, query_runner, rrt, validity
+from jaxplan import compile_options, query, validity
+from jaxplan.query import runner as query_runner
+from jaxplan.trees import connect, rrt
 
 # Greedy shortcutting: the runner does not depend on it, and it compiles faster (the default,
 # shortcut.converge, is tested through the query drivers in tests/test_query.py).

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxplan import cli, experiment, reproduce
+from jaxplan import cli, reproduce, runtime
 from jaxplan.errors import ConfigError
 from jaxplan.reproduce import analysis, cells
 from jaxplan.reproduce.config import load_experiment
@@ -96,10 +96,10 @@ def test_resume_after_an_interruption_is_byte_identical(exp_file, make_runner, t
     def dying(path, *a):  # the run is interrupted right after the first cell was written
         real(path, *a)
         calls.append(path)
-        raise experiment.Interrupted([])
+        raise runtime.Interrupted([])
 
     monkeypatch.setattr(reproduce, "write_cell", dying)
-    with pytest.raises(experiment.Interrupted):
+    with pytest.raises(runtime.Interrupted):
         reproduce.reproduce(exp, broken, progress=False, make_runner=make_runner,
                             log=lambda s: None)
     assert len(calls) == 1

@@ -1,4 +1,4 @@
-"""The bidirectional RRT (jaxplan.rrt): EXTEND on hand cases, tree and path validity,
+"""The bidirectional RRT (jaxplan.trees.rrt): EXTEND on hand cases, tree and path validity,
 collision-check accounting, budgets and batch invariance."""
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from jaxplan import collision as C
-from jaxplan import rrt, validity
+from jaxplan import validity
+from jaxplan.trees import rrt
 from tests import reference as ref
 
 BOUNDS = np.array([100.0, 100.0], np.float32)

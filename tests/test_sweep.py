@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import cli, experiment, stats, sweep
+from jaxplan import cli, experiment, runtime, stats, sweep
 from jaxplan.errors import ConfigError
 from jaxplan.planners import get_planner
 from jaxplan.sweep import report as sweep_report
@@ -71,7 +71,7 @@ def test_the_vmapped_grid_equals_the_threaded_one_and_resumes(small, threaded):
     """One vmapped program over (value, trial) slots, refilled as slots finish, gives the
     same records; a resumed sweep runs only the missing items."""
     spec, sc = _spec(small), small.scenario("dynamic")
-    runner = experiment.Runner(experiment.get_planner("multistage"),
+    runner = runtime.Runner(experiment.get_planner("multistage"),
                                experiment.episode_config(sc), per_slot_params=True)
     done = sweep.run_sweep(spec, sc, batch=4, capacity=small.capacity, runner=runner)
     assert sweep.records_by_value(spec, done) == threaded
@@ -115,7 +115,7 @@ def test_sweep_count_intervals_stay_in_range():
 def test_cli_sweep_table_file_plot_resume_and_refusal(small, runner, threaded, tmp_path,
                                                       capsys, monkeypatch):
     pytest.importorskip("matplotlib")
-    real = experiment.Runner
+    real = runtime.Runner
     monkeypatch.setattr(experiment, "Runner", lambda p, c, **kw: runner if not kw else
                         real(p, c, **kw))
     monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
@@ -145,7 +145,7 @@ def test_cli_sweep_table_file_plot_resume_and_refusal(small, runner, threaded, t
 
 
 def _fake(spec):
-    return {i: experiment.trial_record(t, spec.seed, dict(
+    return {i: runtime.trial_record(t, spec.seed, dict(
         success=True, time_s=1.0 + i, collision_checks=1, nn_lookups=1, contacts=0,
         path_length=1.0, restarts=0, waited_ticks=0, motion_checks=0, nn_scanned=3,
         validation_checks=0, cost_units=1.0, busy_ticks=0))

@@ -1,4 +1,4 @@
-"""Tree surgery of the replanning RRTs (``jaxplan.planners.treeops``, ``forest`` and
+"""Tree surgery of the replanning RRTs (``jaxplan.trees.treeops``, ``forest`` and
 ``replan._prune``) against plain-Python references on random trees.
 
 Random trees have random parents with their node indices permuted (root kept at 0), so
@@ -21,12 +21,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import rrt, validity
+from jaxplan import validity
 from jaxplan.collision.segment import prepare_boxes
 from jaxplan.planners import drrt, mprrt, replan
-from jaxplan.planners import forest as F
-from jaxplan.planners import treeops as T
-from jaxplan.rrt import Tree
+from jaxplan.trees import forest as F
+from jaxplan.trees import rrt
+from jaxplan.trees import treeops as T
+from jaxplan.trees.rrt import Tree
 from tests import reference as ref
 
 N = 64  # tree capacity

@@ -23,9 +23,10 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import compact, cost, fastrng, navigate, rrt, shortcut
+from jaxplan import compact, cost, fastrng, navigate, shortcut
 from jaxplan import path as P
 from jaxplan.planners.base import Planner, PlannerStats
+from jaxplan.trees import rrt
 from jaxplan.validity import Counters
 
 NAVIGATORS = ("none", "grad")  # MultiStageConfig.navigator: the local search's third operator

@@ -41,11 +41,12 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, cost, fastrng, rrt, validity
+from jaxplan import collision, cost, fastrng, validity
 from jaxplan.path import Path
-from jaxplan.planners import forest as F
-from jaxplan.planners import treeops as T
 from jaxplan.planners.base import Planner, PlannerStats
+from jaxplan.trees import forest as F
+from jaxplan.trees import rrt
+from jaxplan.trees import treeops as T
 from jaxplan.validity import Counters
 
 

@@ -33,10 +33,11 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import compact, cost, rrt, shortcut
+from jaxplan import compact, cost, shortcut
 from jaxplan import path as P
 from jaxplan.planners import epn_ops as E
 from jaxplan.planners.base import Planner, PlannerStats
+from jaxplan.trees import rrt
 from jaxplan.validity import Counters
 
 N_OPS = len(E.OPERATORS)

@@ -25,7 +25,7 @@ import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from jaxplan import experiment, world
+from jaxplan import experiment, runtime, world
 from jaxplan.errors import ConfigError
 from jaxplan.planners import get_planner
 from jaxplan.report import write_json, write_text
@@ -125,7 +125,7 @@ def read_cell(path: Path, exp: Experiment, cell: Cell) -> list[dict]:
     if claims[2] != exp.trials or len(records) != exp.trials:
         raise BadCell(f"{len(records)} records, expected {exp.trials}")
     for i, r in enumerate(records):
-        if not isinstance(r, dict) or not set(experiment.RECORD_FIELDS) <= set(r):
+        if not isinstance(r, dict) or not set(runtime.RECORD_FIELDS) <= set(r):
             raise BadCell(f"line {i + 1} is not a trial record")
         if r["trial"] != i or r["seed"] != exp.seed:
             raise BadCell(f"line {i + 1} is trial {r['trial']} of seed {r['seed']}, expected "
@@ -189,7 +189,7 @@ class CellRunner:
     def __init__(self, exp: Experiment, make_runner: Callable | None = None):
         self.exp = exp
         self.caps = capacities(exp.cells())
-        self._make = make_runner or (lambda planner, cfg: experiment.Runner(planner, cfg))
+        self._make = make_runner or (lambda planner, cfg: runtime.Runner(planner, cfg))
         self._runners: dict = {}
         self.compile_s = 0.0
 

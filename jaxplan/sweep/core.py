@@ -4,7 +4,7 @@ Every traced planner parameter (a field of the planner's params pytree: ``vicini
 ``restart_after`` for the multi-stage planner; ``goal_bias``, ``waypoint_bias``,
 ``waypoint_radius``, ``forest_bias`` for the baselines) is swept inside one compiled
 program: the (value, trial) pairs are the slots of one vmapped episode program whose params
-carry a leading axis (:class:`jaxplan.experiment.Runner` with ``per_slot_params``), or, with
+carry a leading axis (:class:`jaxplan.runtime.Runner` with ``per_slot_params``), or, with
 ``batch=1``, one-trial programs on worker threads that take the value as a traced argument.
 Either way nothing recompiles between values. The cost model's ``checks_per_second`` (the
 budget) and ``nn_weight`` are traced fields of every planner's params too
@@ -25,13 +25,13 @@ from collections.abc import Callable, Sequence
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplan import experiment, world
+from jaxplan import experiment, runtime, world
 from jaxplan.errors import ConfigError
 from jaxplan.limits import MAX_CHECKS_PER_SECOND, MAX_GRID_VALUES, MAX_NN_WEIGHT
 from jaxplan.planners import get_planner
+from jaxplan.runtime.threads import map_threads
 from jaxplan.scenario import Scenario
 from jaxplan.stats import count_ci, mean_ci, wilson
-from jaxplan.threads import map_threads
 
 """Sweepable parameters that are not traced (one compiled program per value)."""
 
@@ -215,7 +215,7 @@ def run_sweep(spec: SweepSpec, scenario: Scenario, batch: int = 1, workers: int 
               done: dict[int, dict] | None = None,
               progress: Callable[[int], None] | None = None,
               capacity: world.Capacity | None = None,
-              runner: experiment.Runner | None = None) -> dict[int, dict]:
+              runner: runtime.Runner | None = None) -> dict[int, dict]:
     """Records of every (value, trial) item, keyed by item index ``v * trials + t``.
 
     ``done`` holds items already finished (resume): they are not run again, and new records
@@ -223,7 +223,7 @@ def run_sweep(spec: SweepSpec, scenario: Scenario, batch: int = 1, workers: int 
     ``batch > 1``: one vmapped program of ``batch`` slots over all pending items;
     ``batch == 1``: one-trial programs on ``workers`` threads (default: one per core).
     ``capacity`` pads the world (shared programs across scenarios); ``runner`` reuses a
-    compiled :class:`~jaxplan.experiment.Runner` of the same planner and episode configuration
+    compiled :class:`~jaxplan.runtime.Runner` of the same planner and episode configuration
     (its ``per_slot_params`` must be ``batch > 1``).
     """
     done = {} if done is None else done
@@ -255,15 +255,15 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
                ) -> None:
     """Run items ``rows`` (indices into ``spec.items()``) into ``done``."""
     items = spec.items()
-    keys = experiment.trial_keys(spec.seed, [items[i][1] for i in rows])
+    keys = runtime.trial_keys(spec.seed, [items[i][1] for i in rows])
     if batch > 1:
-        runner = runner or experiment.Runner(planner, cfg, per_slot_params=True)
+        runner = runner or runtime.Runner(planner, cfg, per_slot_params=True)
         every = stacked_params(spec.planner, spec.param, spec.values, spec.trials, spec.cost())
-        params = experiment.take_rows(every, rows)
+        params = runtime.take_rows(every, rows)
         runner.run(wp, params, keys, rows, report, batch=min(batch, len(rows)), compact=False,
                    out=done)
     else:
-        runner = runner or experiment.Runner(planner, cfg)
+        runner = runner or runtime.Runner(planner, cfg)
 
         def params_of(v):  # every value with the same dtypes: one compiled program
             return one_value_params(spec.planner, spec.param, spec.values[v], spec.cost())
@@ -277,7 +277,7 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
         map_threads(one, len(rows), workers)
     for i in rows:  # raw results -> trial records
         if int(i) in done and "trial" not in done[int(i)]:
-            done[int(i)] = experiment.trial_record(items[i][1], spec.seed, done[int(i)])
+            done[int(i)] = runtime.trial_record(items[i][1], spec.seed, done[int(i)])
 
 
 def records_by_value(spec: SweepSpec, done: dict[int, dict]) -> list[list[dict]]:
@@ -285,7 +285,7 @@ def records_by_value(spec: SweepSpec, done: dict[int, dict]) -> list[list[dict]]
     items = spec.items()
     def rec(i):
         r = done[i]
-        return r if "trial" in r else experiment.trial_record(items[i][1], spec.seed, r)
+        return r if "trial" in r else runtime.trial_record(items[i][1], spec.seed, r)
     return [[rec(v * spec.trials + t) for t in range(spec.trials)]
             for v in range(len(spec.values))]
 

@@ -123,9 +123,9 @@ def _record_sha(rec: dict) -> str:
 
 
 def _canonical(rec: dict) -> dict:
-    """A record's fields in :data:`~jaxplan.experiment.RECORD_FIELDS` order, however it was
+    """A record's fields in :data:`~jaxplan.runtime.RECORD_FIELDS` order, however it was
     built or read back (so a resumed sweep's file is byte-identical)."""
-    from jaxplan.experiment import RECORD_FIELDS
+    from jaxplan.runtime import RECORD_FIELDS
 
     if isinstance(rec, dict) and set(RECORD_FIELDS) <= set(rec):
         return {k: rec[k] for k in (*RECORD_FIELDS, *sorted(set(rec) - set(RECORD_FIELDS)))}
@@ -165,7 +165,7 @@ def _keep(out: dict, bad: list, i, rec, why: str | None, sha) -> None:
 
 def _item_problem(spec: SweepSpec, i: int, rec) -> str | None:
     """Why ``rec`` is not a valid record of item ``i`` of ``spec`` (None: it is)."""
-    from jaxplan.experiment import RECORD_FIELDS
+    from jaxplan.runtime import RECORD_FIELDS
 
     if not 0 <= i < len(spec.values) * spec.trials:
         return f"item {i} is not an item of this sweep"
@@ -220,7 +220,7 @@ class Journal(dict):
         os.fsync(self._f.fileno())
 
     def __setitem__(self, i, raw) -> None:
-        from jaxplan.experiment import trial_record
+        from jaxplan.runtime import trial_record
 
         i = int(i)
         rec = raw if "trial" in raw else trial_record(self._items[i][1], self.spec.seed, raw)

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplan import episode, experiment, world
+from jaxplan import episode, experiment, runtime, world
 from jaxplan import path as P
 from jaxplan.planners import MultiStageConfig, make_multistage
 from jaxplan.scenario import Scenario
@@ -91,7 +91,7 @@ def harvest(scenario: Scenario, seed: int = 0, hc: HarvestConfig = HarvestConfig
     wp = world.make_params(scenario)
     params = experiment.with_cost(planner.default_params(), hc.checks_per_second,
                                   hc.nn_weight)
-    keys = experiment.trial_keys(seed, np.arange(hc.trials))
+    keys = runtime.trial_keys(seed, np.arange(hc.trials))
     rec = jax.device_get(rec_fn(wp, params, keys))  # arrays (T, ticks + extra, ...)
     restart_cost = _restart_cost(rec["waiting"][:, :hc.ticks], rec["restarts"][:, :hc.ticks],
                                  dt)

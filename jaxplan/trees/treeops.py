@@ -1,6 +1,6 @@
 """Fixed-capacity tree surgery for the replanning RRTs (DRRT and MP-RRT).
 
-Everything works on one :class:`jaxplan.rrt.Tree` (nodes, parent, count) of one trial, with
+Everything works on one :class:`jaxplan.trees.rrt.Tree` (nodes, parent, count) of one trial, with
 gathers, masked writes and pointer doubling instead of per-node Python loops; nothing is
 jitted. Node order carries no meaning here (re-rooting reverses edges), so nothing relies on
 parents having lower indices.
@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from jaxplan import collision, validity
 from jaxplan.collision.segment import _EMPTY
-from jaxplan.rrt import Tree
+from jaxplan.trees.rrt import Tree
 
 
 def _in_use(tree: Tree) -> chex.Array:

@@ -50,9 +50,10 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, fastrng, rrt
+from jaxplan import collision, fastrng
 from jaxplan.collision import segment as seg
 from jaxplan.path import Path
+from jaxplan.trees import rrt
 from jaxplan.validity import View
 
 # Rows per block of the nearest-node reduction (:func:`nearest_in`).
@@ -283,7 +284,7 @@ def iteration(st: State, view: View, cfg: ConnectConfig, max_checks: int,
 
 
 def as_birrt(st: State) -> rrt.BiRRT:
-    """The trees as :class:`jaxplan.rrt.BiRRT` (for ``rrt.extract_path``)."""
+    """The trees as :class:`jaxplan.trees.rrt.BiRRT` (for ``rrt.extract_path``)."""
     def tree(t):
         return rrt.Tree(jnp.stack([st.x[t], st.y[t]], -1), st.parent[t], st.count[t])
 

@@ -3,7 +3,7 @@
 XLA releases the GIL while a compiled program runs, so programs on several threads use
 several cores. :func:`default_workers` is the rule for how many (one per core this process
 may run on) for trials (:mod:`jaxplan.experiment`), sweep items (:mod:`jaxplan.sweep`) and
-query chunks (:mod:`jaxplan.query_runner`); :func:`map_threads` runs ``fn(0..n-1)`` on them.
+query chunks (:mod:`jaxplan.query.runner`); :func:`map_threads` runs ``fn(0..n-1)`` on them.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """One-shot path queries on a static map: a bidirectional RRT, then shortcutting.
 
 Two RRTs (``QueryConfig.algorithm``): ``"connect"`` (default), RRT-Connect like OMPL's
-RRTConnect (:mod:`jaxplan.connect`); ``"paper"``, the multistage planner's bidirectional RRT
-(:func:`jaxplan.rrt.grow`, unchanged).
+RRTConnect (:mod:`jaxplan.trees.connect`); ``"paper"``, the multistage planner's bidirectional RRT
+(:func:`jaxplan.trees.rrt.grow`, unchanged).
 
 :func:`solve` answers one query (start, goal) on one :class:`jaxplan.validity.View`; it is
 pure and written for one query: ``jax.vmap`` it at the edge and
@@ -21,10 +21,10 @@ differ by an ulp between :func:`solve` and the batch programs, XLA rounding diff
   own finishes, so a large batch pays for the mean query rather than the slowest.
 
 Both take a traced ``first`` (query ``i`` of the batch uses ``fold_in(key, first + i)``), so a
-batch can be cut into chunks: :class:`jaxplan.query_runner.QueryRunner` runs one chunk per
+batch can be cut into chunks: :class:`jaxplan.query.runner.QueryRunner` runs one chunk per
 core on threads (1.7-1.9x plans/s over one program on this project's 2-core CPU).
 
-The paper's RRT is :mod:`jaxplan.rrt` (``birrt_init``, ``grow`` within a budget of collision
+The paper's RRT is :mod:`jaxplan.trees.rrt` (``birrt_init``, ``grow`` within a budget of collision
 checks, ``extract_path``; the drivers run ``grow``'s loop body themselves, as they run
 ``connect.iteration`` for RRT-Connect) and the shortcutting (``QueryConfig.shorten``) is
 :func:`jaxplan.shortcut.converge` (default: random shortcuts until no gain, OMPL-style) or
@@ -45,8 +45,9 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import connect, fastrng, rrt, shortcut
+from jaxplan import fastrng, shortcut
 from jaxplan.path import Path
+from jaxplan.trees import connect, rrt
 from jaxplan.validity import Counters, View
 
 
@@ -54,7 +55,7 @@ from jaxplan.validity import Counters, View
 class QueryConfig:
     """Static configuration of a one-shot query (hashable: pass it as a static argument)."""
 
-    algorithm: str = "connect"  # "connect": RRT-Connect (jaxplan.connect); "paper": rrt.grow
+    algorithm: str = "connect"  # "connect": RRT-Connect (jaxplan.trees.connect); "paper": rrt.grow
     rrt: rrt.RRTConfig = rrt.PLANNER_RRT  # "paper", as multistage
     connect: connect.ConnectConfig = connect.ConnectConfig()  # "connect"
     max_checks: int = 4096  # collision-check budget of the RRT (post-processing not included)
@@ -230,7 +231,7 @@ def _keys(key: chex.Array, q: int, first: int | chex.Array = 0) -> chex.Array:
 def solve_batch(starts: chex.Array, goals: chex.Array, view: View, key: chex.Array,
                 cfg: QueryConfig, first: int | chex.Array = 0) -> QueryResult:
     """:func:`solve` over ``starts, goals (Q, 2)``; query ``i`` uses ``fold_in(key, first + i)``
-    (``first``, traced: the batch's offset in a larger one, see :mod:`jaxplan.query_runner`).
+    (``first``, traced: the batch's offset in a larger one, see :mod:`jaxplan.query.runner`).
 
     Every field of the result gains a leading axis of size ``Q``; query ``i``'s result equals
     ``solve(starts[i], goals[i], view, fold_in(key, first + i), cfg)`` and does not depend

@@ -27,8 +27,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplan import compile_options, query
-from jaxplan.threads import default_workers
+from jaxplan import compile_options
+from jaxplan.query import solve as query
+from jaxplan.runtime.threads import default_workers
 from jaxplan.validity import View
 
 # Lanes per chunk program (RRT-Connect). Batch 1024, two threads, compile_options.cpu(),
