@@ -11,7 +11,14 @@ speed along the executable prefix of the planner's path: it checks each segment 
 obstacles known at that tick before entering it and never enters one that collides (these
 motion checks are the same for every planner and are reported separately, not charged).
 
-Everything here is written for one trial; :mod:`jaxplan.experiment` vmaps it.
+A tick is three phases, each a public function: :func:`observe` (the world steps, the planner
+sees the known obstacles), the planner's step under the time model (:func:`plan_step`, its
+named stages) and :func:`move` (the motion rule). ``tick(..., hook=...)`` runs every phase and
+every planner stage through ``hook(name, fn) -> fn`` (:data:`jaxplan.planners.base.Hook`, at
+trace time): tools record or instrument a tick with it (the tests' recorder, the tuning
+harvest) instead of re-deriving it.
+
+Everything here is written for one trial; :mod:`jaxplan.runtime` batches it.
 """
 
 from __future__ import annotations
@@ -25,8 +32,8 @@ import jax.numpy as jnp
 
 from jaxplan import collision, cost, world
 from jaxplan import path as P
-from jaxplan.planners.base import Planner
-from jaxplan.validity import make_view
+from jaxplan.planners.base import Hook, Planner, run_stages
+from jaxplan.validity import View, make_view
 from jaxplan.world import WorldParams, WorldState
 
 GOAL_TOLERANCE = 1e-3  # the robot has arrived when within this (max-norm) of the goal
@@ -60,16 +67,59 @@ class EpisodeState(NamedTuple):
     debt: chex.Array  # () float32 units spent beyond past budgets, not yet paid back
 
 
-def _view(wp: WorldParams, ws: WorldState):
+class Observation(NamedTuple):
+    """What :func:`observe` gives a tick: the stepped world and what the planner sees."""
+
+    world: WorldState  # after this tick's world step
+    boxes: chex.Array  # (K, 4) known obstacles (inflated by the robot), ``mask`` (K,) valid
+    mask: chex.Array
+    view: View  # the planner's view of them (jaxplan.validity)
+    key: chex.Array  # the planner's key for this tick
+
+
+class Motion(NamedTuple):
+    """What :func:`move` did: the plan handed to the motion rule and the result."""
+
+    plan: P.Path  # the planner's path, starting at the robot
+    distance: chex.Array  # () the distance allowed this tick (0 without a plan)
+    path: P.Path  # what is left of the plan after the move; points[0] is the robot
+    moved: chex.Array  # () distance travelled
+    checks: chex.Array  # () int32 motion-rule checks (not charged to the planner)
+
+
+def view_of(wp: WorldParams, ws: WorldState) -> View:
+    """The planner's view of the obstacles known in ``ws``."""
     boxes, mask = world.known_obstacles(wp, ws)
     return make_view(boxes, mask, wp.bounds)
+
+
+def observe(wp: WorldParams, state: EpisodeState, key: chex.Array) -> Observation:
+    """A tick's first phase: step the world (its key ``fold_in(key, tick)``), then the view."""
+    k_world, k_plan = jax.random.split(jax.random.fold_in(key, state.tick))
+    ws = world.step(wp, state.world, k_world)
+    boxes, mask = world.known_obstacles(wp, ws)
+    return Observation(ws, boxes, mask, make_view(boxes, mask, wp.bounds), k_plan)
+
+
+def move(cfg: EpisodeConfig, wp: WorldParams, robot: chex.Array, path: P.Path,
+         has_plan: chex.Array, view: View) -> Motion:
+    """A tick's last phase: the robot at ``robot (2,)`` follows ``path`` (when ``has_plan``)
+    at its speed, entering only segments free in ``view`` (:func:`jaxplan.path.advance`)."""
+    plan = P.Path(path.points.at[0].set(robot), path.length)  # plans start at the robot
+    distance = jnp.where(has_plan, wp.robot_speed * wp.dt, 0.0)
+    moved_path, moved, checks = P.advance(plan, view, distance, cfg.motion_segments)
+    return Motion(plan, distance, moved_path, moved, checks)
+
+
+def _hooked(hook: Hook | None, name: str, fn):
+    return fn if hook is None else hook(name, fn)
 
 
 def init(planner: Planner, wp: WorldParams, params: Any, key: chex.Array) -> EpisodeState:
     """Episode start for one trial. ``key`` is the trial's key (``fold_in(seed, trial)``)."""
     k_world, k_plan = jax.random.split(jax.random.fold_in(key, 0x5EED))
     ws = world.reset(k_world, wp)
-    ps = planner.init(params, k_plan, ws.robot, wp.goal, _view(wp, ws))
+    ps = planner.init(params, k_plan, ws.robot, wp.goal, view_of(wp, ws))
     z = jnp.zeros((), jnp.int32)
     f = jnp.zeros((), jnp.float32)
     metrics = Metrics(jnp.zeros((), bool), jnp.zeros((), wp.dt.dtype), jnp.zeros((), wp.dt.dtype),
@@ -83,11 +133,12 @@ def budget(wp: WorldParams, params: Any) -> cost.Budget:
 
 
 def plan_step(planner: Planner, params: Any, ps: Any, view, key: chex.Array,
-              tick_budget: cost.Budget, debt: chex.Array):
+              tick_budget: cost.Budget, debt: chex.Array, hook: Hook | None = None):
     """The planner's step under the time model: ``(state, debt, busy, spent)``.
 
     A planner still in debt by a whole tick's budget skips the tick (busy); otherwise it steps
     with what the debt leaves of the budget, and what it spends beyond that becomes debt.
+    With a ``hook``, the planner's stages run through it (``planner.stages``).
     """
     w = tick_budget.nn_weight
     before = cost.units(planner.stats(ps).counters, w)
@@ -95,7 +146,10 @@ def plan_step(planner: Planner, params: Any, ps: Any, view, key: chex.Array,
     allowed = tick_budget._replace(units=jnp.maximum(tick_budget.units - debt, 0.0))
     # A select, not a cond: under vmap a cond whose branch holds the planners' compacted
     # stages (custom_vmap) fails to batch, and a vmapped cond runs both branches anyway.
-    stepped = planner.step(params, ps, view, key, allowed)
+    if hook is None or not planner.stages:
+        stepped = planner.step(params, ps, view, key, allowed)
+    else:
+        stepped = run_stages(planner.stages, params, ps, view, key, allowed, hook).state
     ps = jax.tree.map(lambda a, b: jnp.where(busy, a, b), ps, stepped)
     spent = cost.units(planner.stats(ps).counters, w) - before
     debt = jnp.where(busy, debt - tick_budget.units,
@@ -104,18 +158,18 @@ def plan_step(planner: Planner, params: Any, ps: Any, view, key: chex.Array,
 
 
 def tick(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
-         state: EpisodeState, key: chex.Array) -> EpisodeState:
-    """One tick of Algorithm 1 for one trial; a finished trial is returned unchanged."""
-    k = jax.random.fold_in(key, state.tick)
-    k_world, k_plan = jax.random.split(k)
-    ws = world.step(wp, state.world, k_world)
-    view = _view(wp, ws)
-    ps, debt, busy, spent = plan_step(planner, params, state.planner, view, k_plan,
-                                      budget(wp, params), state.debt)
+         state: EpisodeState, key: chex.Array, hook: Hook | None = None) -> EpisodeState:
+    """One tick of Algorithm 1 for one trial; a finished trial is returned unchanged.
+
+    ``hook`` (trace time) wraps the phases ``"observe"`` (:func:`observe`) and ``"move"``
+    (:func:`move`) and each of the planner's stages (by their names)."""
+    obs = _hooked(hook, "observe", observe)(wp, state, key)
+    ws, view = obs.world, obs.view
+    ps, debt, busy, spent = plan_step(planner, params, state.planner, view, obs.key,
+                                      budget(wp, params), state.debt, hook)
     path, has_plan = planner.plan(ps)
-    path = P.Path(path.points.at[0].set(ws.robot), path.length)  # plans start at the robot
-    distance = jnp.where(has_plan, wp.robot_speed * wp.dt, 0.0)
-    moved_path, moved, motion_checks = P.advance(path, view, distance, cfg.motion_segments)
+    motion = _hooked(hook, "move", move)(cfg, wp, ws.robot, path, has_plan, view)
+    moved_path, moved, motion_checks = motion.path, motion.moved, motion.checks
     robot = moved_path.points[0]
     ws = world.move_robot(wp, ws, robot)
     ps = jax.tree.map(lambda a, b: jnp.where(has_plan, a, b),

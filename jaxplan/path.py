@@ -8,7 +8,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import fastrng, validity
+from jaxplan import audit, fastrng, validity
 from jaxplan.collision.distance import safe_norm
 
 
@@ -87,6 +87,7 @@ def path_cost(path: Path) -> chex.Array:
     return jnp.sum(jnp.where(valid, safe_norm(b - a), 0.0))
 
 
+@audit.silent
 def segment_hits(path: Path, view: validity.View) -> chex.Array:
     """``(P-1,)`` bool: segment ``i`` is valid (``i < length - 1``) and not free.
 
@@ -97,6 +98,7 @@ def segment_hits(path: Path, view: validity.View) -> chex.Array:
     return ~validity.segments_free(view, a, b) & valid
 
 
+@audit.reported("first_hit")
 def first_hit(hits: chex.Array, length) -> tuple[chex.Array, chex.Array]:
     """``(index, checks)`` of the first True in ``hits (P-1,)``, as :func:`first_collision`
     reports them: ``index`` -1 and ``checks = length - 1`` if there is none, else
@@ -107,6 +109,7 @@ def first_hit(hits: chex.Array, length) -> tuple[chex.Array, chex.Array]:
     return jnp.where(any_hit, first, -1), _i32(jnp.where(any_hit, first + 1, length - 1))
 
 
+@audit.reported("first_collision")
 def first_collision(path: Path, view: validity.View
                     ) -> tuple[chex.Array, chex.Array, chex.Array]:
     """The first colliding segment counted from the robot.
@@ -185,6 +188,7 @@ def delete_point(path: Path, index) -> Path:
     return Path(jnp.take(path.points, jnp.clip(src, 0, p - 1), axis=0), length)
 
 
+@audit.reported("arc")
 def arc(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity,
         fail_mode: str = "discard"
         ) -> tuple[Path, chex.Array, chex.Array]:
@@ -243,6 +247,7 @@ def arc(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity,
     return out, full, _i32(checks)
 
 
+@audit.reported("mutate")
 def mutate(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity
            ) -> tuple[Path, chex.Array, chex.Array]:
     """The mutation operator (the paper's Algorithm 4) around the colliding segment.
@@ -310,6 +315,7 @@ def post_process(path: Path, view: validity.View, differentiable: bool = False
     return out, checks
 
 
+@audit.reported("advance")
 def advance(path: Path, view: validity.View, distance, max_segments: int = 4
             ) -> tuple[Path, chex.Array, chex.Array]:
     """Move the robot (``path[0]``) up to ``distance`` along the path.

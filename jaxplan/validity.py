@@ -22,7 +22,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision
+from jaxplan import audit, collision
 
 
 class View(NamedTuple):
@@ -62,11 +62,13 @@ def make_view(boxes: chex.Array, mask: chex.Array, bounds: chex.Array) -> View:
 
 def segment_free(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
     """One collision check: is the segment ``a -> b`` (each ``(2,)``) free? Scalar bool."""
+    audit.note("segment_free", 1)
     return ~collision.segment_hits_any_set(a, b, view.boxes)
 
 
 def segments_free(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
     """``(S,)`` free flags of segments ``a[i] -> b[i]`` (``(S, 2)`` each): S checks."""
+    audit.note("segments_free", a.shape[0])
     return ~jax.vmap(collision.segment_hits_any_set, in_axes=(0, 0, None))(a, b, view.boxes)
 
 
@@ -77,6 +79,7 @@ def segment_contact(view: View, a: chex.Array, b: chex.Array
     ``t`` in ``[0, 1]`` is the fraction of ``a -> b`` before the first contact (1 when free,
     rounded down so points before it are free); the index is -1 when free.
     """
+    audit.note("segment_contact", lambda: jnp.any(a != b))  # a point is no check
     return collision.segment_first_contact_set(a, b, view.boxes)
 
 

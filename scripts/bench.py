@@ -402,98 +402,43 @@ def _child_env(src: str | None) -> dict:
 # Profile: where a tick's time goes
 
 
-def _stages(planner_name: str, scenario, planner, ecfg, wp, params):
+def _stages(planner, ecfg, wp, params):
     """``{stage: f(state, key) -> outputs}`` for one trial's tick, each stage fed with the
-    inputs the earlier (untimed) stages produce. ``state`` is an EpisodeState."""
-    import jax
-    import jax.numpy as jnp
-
-    from jaxplan import episode, world
-    from jaxplan import path as P
+    inputs the earlier (untimed) stages produce. ``state`` is an EpisodeState. The planner's
+    rows run prefixes of its public stages (``planner.stages``, composed by
+    ``jaxplan.planners.base.run_stages``): each row adds one stage to the one above."""
+    from jaxplan import episode
+    from jaxplan.planners.base import run_stages
 
     budget = episode.budget(wp, params)
 
-    def pre(s, key):
-        k = jax.random.fold_in(key, s.tick)
-        k_world, k_plan = jax.random.split(k)
-        ws = world.step(wp, s.world, k_world)
-        return ws, episode._view(wp, ws), k_plan
-
     def world_stage(s, key):
-        return pre(s, key)[:2]
+        obs = episode.observe(wp, s, key)
+        return obs.world, obs.view
 
     def step_stage(s, key):
-        ws, view, k_plan = pre(s, key)
-        return planner.step(params, s.planner, view, k_plan, budget)
+        obs = episode.observe(wp, s, key)
+        return planner.step(params, s.planner, obs.view, obs.key, budget)
 
     def motion_stage(s, key):
-        ws, view, k_plan = pre(s, key)
+        obs = episode.observe(wp, s, key)
         path, has_plan = planner.plan(s.planner)
-        path = P.Path(path.points.at[0].set(ws.robot), path.length)
-        dist = jnp.where(has_plan, wp.robot_speed * wp.dt, 0.0)
-        moved_path, moved, checks = P.advance(path, view, dist, ecfg.motion_segments)
-        ps = planner.moved(params, s.planner, moved_path)
-        return ps, moved, checks
+        m = episode.move(ecfg, wp, obs.world.robot, path, has_plan, obs.view)
+        return planner.moved(params, s.planner, m.path), m.moved, m.checks
 
     def tick_stage(s, key):
         return episode.tick(planner, ecfg, wp, params, s, key)
 
+    def prefix(k):
+        def f(s, key):
+            obs = episode.observe(wp, s, key)
+            return run_stages(planner.stages[:k], params, s.planner, obs.view, obs.key,
+                              budget)
+        return f
+
     stages = {"world step + view": world_stage}
-    if planner_name == "multistage":
-        from jaxplan.planners import multistage as M
-
-        cfg = M.MultiStageConfig()
-        rrt_stage, local_search = M.compacted_stages(cfg)  # as planner.step runs them
-
-        def ms(upto):
-            def f(s, key):
-                ws, view, k_plan = pre(s, key)
-                k_rrt, k_ls = jax.random.split(k_plan)
-                st, used, first = M._check_and_maybe_restart(cfg, params, s.planner, view,
-                                                             budget.dt)
-                if upto == 0:
-                    return st, used, first
-                st, used, first = rrt_stage(st, view, k_rrt, budget, used, first)
-                if upto == 1:
-                    return st, used, first
-                st, used = local_search(params, st, view, k_ls, budget, used, first)
-                if upto == 2:
-                    return st, used
-                return M._post_process(st, view)
-            return f
-
-        stages.update({"planner: blocked check": ms(0), "planner: + RRT stage": ms(1),
-                       "planner: + local search": ms(2), "planner: + postProcess": ms(3)})
-    else:
-        from jaxplan.planners import drrt, mprrt
-        from jaxplan.planners import replan as R
-        from jaxplan.trees import treeops as T
-
-        adv = planner_name.endswith("-adv")
-        cfg = (drrt.drrt_config(adv) if planner_name.startswith("drrt")
-               else mprrt.mprrt_config(adv))
-
-        def rp(upto):
-            def f(s, key):
-                ws, view, k_plan = pre(s, key)
-                st = s.planner
-                changed = T.changed_rows(st.prev, view.boxes)
-                cut_s, c_s = T.invalidate(st.start, view.boxes, changed, cfg.changed_chunk)
-                cut_g, c_g = T.invalidate(st.goal_tree, view.boxes, changed, cfg.changed_chunk)
-                if upto == 0:
-                    return cut_s, cut_g, c_s + c_g
-                st = R._prune(cfg, st, cut_s, cut_g)
-                if upto == 1:
-                    return st
-                allowance = jnp.maximum(budget.units - c_s - c_g, 0.0)
-                st, grown = R._grow(cfg, params, st, view, k_plan, allowance, budget.nn_weight)
-                if upto == 2:
-                    return st, grown
-                return R._plan(cfg, st)
-            return f
-
-        stages.update({"planner: invalidate": rp(0), "planner: + prune": rp(1),
-                       "planner: + regrow": rp(2), "planner: + plan": rp(3)})
+    for k, stage in enumerate(planner.stages, 1):
+        stages[f"planner: {'+ ' if k > 1 else ''}{stage.name}"] = prefix(k)
     stages.update({"planner.step (whole)": step_stage, "plan + motion + moved": motion_stage,
                    "whole tick": tick_stage})
     return stages
@@ -571,7 +516,7 @@ def profile(scenario_name: str = "office-dynamic", planners=("multistage", "mprr
         planner = get_planner(name)
         params = planner.default_params()
         snaps = _snapshots(planner, ecfg, wp, params, max(batch, single), chunk, n_chunks)
-        stages = _stages(name, scenario, planner, ecfg, wp, params)
+        stages = _stages(planner, ecfg, wp, params)
         if not detail:
             stages = {k: v for k, v in stages.items() if k in stages_wanted}
         ones = [(jax.tree.map(lambda a, i=i: a[i], s), k[i])

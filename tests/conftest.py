@@ -229,13 +229,14 @@ def recorded(small, recorder):
 # ---------------------------------------------------------------------------------------------
 # The recorder: one trial at a time, tick by tick, through one jitted (unbatched) tick that
 # also returns what the tick used (the planner's view, the path the robot followed) and, when
-# switched on, counts the planner's geometry calls with host callbacks (unbatched, so loops
-# run exactly their trip counts and every callback is a real call).
+# switched on, counts the planner's geometry calls (jaxplan.audit's notes, tagged with the
+# planner stage they were traced in by jaxplan.episode.tick's hook) with host callbacks
+# (unbatched, so loops run exactly their trip counts and every callback is a real call).
 
 
 class _Instr:
     flag = None  # the traced on/off switch of the tick being traced
-    stage: str | None = "outside"  # trace-time context; None mutes (inside a counted operator)
+    stage: str = "outside"  # trace-time context: the planner stage (or episode phase) traced
     counts: collections.Counter = collections.Counter()
 
 
@@ -244,8 +245,7 @@ def _report(tag, value):
 
 
 def _emit(tag: str, value) -> None:
-    if _Instr.stage is None:
-        return
+    """jaxplan.audit's observer: count ``value`` as ``<stage>.<tag>`` when switched on."""
     name = f"{_Instr.stage}.{tag}"
     jax.lax.cond(_Instr.flag, lambda v: jax.debug.callback(functools.partial(_report, name), v),
                  lambda v: None, jnp.asarray(value, jnp.int32))
@@ -267,32 +267,6 @@ def _staged(real, name):
     return f
 
 
-def _reported(real, tag):
-    """A vectorised path operator: count the checks it reports, mute its inner calls."""
-    def f(*a, **k):
-        with _stage(None):
-            out = real(*a, **k)
-        _emit(tag, out[-1])
-        return out
-    return f
-
-
-def _muted(real):
-    """Geometry that re-derives a result already counted: the local search's segment hits at
-    entry repeat the vectorised test of the blocked check (or of the RRT stage's path)."""
-    def f(*a, **k):
-        with _stage(None):
-            return real(*a, **k)
-    return f
-
-
-def _counted(real, tag, amount):
-    def f(*a, **k):
-        _emit(tag, amount(*a, **k))
-        return real(*a, **k)
-    return f
-
-
 class Recorder:
     """Runs single trials tick by tick; see :meth:`trial`.
 
@@ -303,7 +277,8 @@ class Recorder:
     (inflated, the planner's view), the path handed to the motion rule ``plan`` /
     ``plan_len`` with the ``distance`` allowed and the ``moved`` distance and ``after_len``.
     ``counts`` (when instrumented) holds one Counter per tick of ``stage.call`` tags: stages
-    ``start``, ``rrt``, ``ls``, ``pp`` (multistage's four stages), calls ``nn`` (rrt.nearest),
+    ``check``, ``rrt``, ``search``, ``shorten`` (multistage's four ``planner.stages``), calls
+    ``nn`` (rrt.nearest),
     ``segment_contact`` (non-degenerate), ``segment_free``, ``segments_free`` (rows) and the
     checks reported by ``first_collision``, ``first_hit`` (the local search's re-check),
     ``arc`` and ``mutate`` (whose own calls are muted).
@@ -319,53 +294,33 @@ class Recorder:
         self._cache: dict = {}
 
     def _tick_aux(self, wp, params, state, key, instrument):
-        from unittest import mock
-
-        from jaxplan import episode, validity, world
-        from jaxplan import path as P
-        from jaxplan.planners import multistage as M
-        from jaxplan.trees import rrt
+        from jaxplan import audit, episode
 
         self.traces += 1
         aux = {}
-        real_view, real_advance = episode._view, P.advance
 
-        def view(wp_, ws):
-            aux["boxes"], aux["mask"] = world.known_obstacles(wp_, ws)
-            return real_view(wp_, ws)
+        def hook(name, fn):
+            """The tick's phases and the planner's stages (jaxplan.episode.tick's hook)."""
+            if name == "observe":
+                def observe(*a):
+                    obs = fn(*a)
+                    aux["boxes"], aux["mask"] = obs.boxes, obs.mask
+                    return obs
+                return observe
+            if name == "move":
+                def move(*a):
+                    with audit.muted():  # the motion rule's checks are not the planner's
+                        m = fn(*a)
+                    aux["plan"], aux["plan_len"], aux["distance"] = (m.plan.points,
+                                                                     m.plan.length, m.distance)
+                    aux["moved"], aux["after_len"] = m.moved, m.path.length
+                    return m
+                return move
+            return _staged(fn, name)
 
-        def advance(path, view_, distance, max_segments=4):
-            aux["plan"], aux["plan_len"], aux["distance"] = path.points, path.length, distance
-            with _stage(None):
-                out = real_advance(path, view_, distance, max_segments)
-            aux["moved"], aux["after_len"] = out[1], out[0].length
-            return out
-
-        nondegenerate = lambda view_, a, b: jnp.any(a != b)  # noqa: E731
-        patches = [
-            (episode, "_view", view), (P, "advance", advance),
-            (M, "_check_and_maybe_restart", _staged(M._check_and_maybe_restart, "start")),
-            (M, "_rrt_stage", _staged(M._rrt_stage, "rrt")),
-            (M, "_local_search", _staged(M._local_search, "ls")),
-            (M, "_post_process", _staged(M._post_process, "pp")),
-            (P, "first_collision", _reported(P.first_collision, "first_collision")),
-            (P, "first_hit", _reported(P.first_hit, "first_hit")),
-            (P, "segment_hits", _muted(P.segment_hits)),
-            (P, "arc", _reported(P.arc, "arc")),
-            (P, "mutate", _reported(P.mutate, "mutate")),
-            (rrt, "nearest", _counted(rrt.nearest, "nn", lambda *a: 1)),
-            (validity, "segment_contact",
-             _counted(validity.segment_contact, "segment_contact", nondegenerate)),
-            (validity, "segment_free", _counted(validity.segment_free, "segment_free",
-                                                lambda *a: 1)),
-            (validity, "segments_free", _counted(validity.segments_free, "segments_free",
-                                                 lambda view_, a, b: a.shape[0])),
-        ]
         _Instr.flag = instrument
-        with contextlib.ExitStack() as stack:
-            for mod, name, new in patches:
-                stack.enter_context(mock.patch.object(mod, name, new))
-            new = episode.tick(self.planner, self.cfg, wp, params, state, key)
+        with audit.observing(_emit):
+            new = episode.tick(self.planner, self.cfg, wp, params, state, key, hook)
         _Instr.flag = None
         ps, m, w = new.planner, new.metrics, new.world
         out = dict(robot_prev=state.world.robot, robot=w.robot, movers=w.mover_pos,

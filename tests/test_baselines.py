@@ -10,7 +10,6 @@ batch 3 (invariance), and an unbatched tick recorder for drrt-noadv and mprrt-ad
 from __future__ import annotations
 
 import dataclasses
-from unittest import mock
 
 import jax
 import jax.numpy as jnp
@@ -18,7 +17,6 @@ import numpy as np
 import pytest
 
 from jaxplan import cost, episode, experiment, runtime, world
-from jaxplan import path as P
 from jaxplan.planners import PLANNERS, drrt, get_planner, mprrt
 from jaxplan.trees import treeops as T
 from tests.conftest import segments_hit
@@ -85,18 +83,18 @@ class Recorder:
 
     def _tick_aux(self, wp, params, state, key):
         aux = {}
-        real_view, real_advance = episode._view, P.advance
 
-        def view(wp_, ws):
-            aux["boxes"], aux["mask"] = world.known_obstacles(wp_, ws)
-            return real_view(wp_, ws)
+        def hook(name, fn):  # jaxplan.episode.tick's phases: what the planner saw and got
+            def wrapped(*a):
+                out = fn(*a)
+                if name == "observe":
+                    aux["boxes"], aux["mask"] = out.boxes, out.mask
+                elif name == "move":
+                    aux["plan"], aux["plan_len"] = out.plan.points, out.plan.length
+                return out
+            return wrapped
 
-        def advance(path, view_, distance, max_segments=4):
-            aux["plan"], aux["plan_len"] = path.points, path.length
-            return real_advance(path, view_, distance, max_segments)
-
-        with mock.patch.object(episode, "_view", view), mock.patch.object(P, "advance", advance):
-            new = episode.tick(self.planner, self.cfg, wp, params, state, key)
+        new = episode.tick(self.planner, self.cfg, wp, params, state, key, hook)
         return new, aux
 
     def trial(self, wp, trial, max_ticks=None):

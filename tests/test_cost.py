@@ -165,7 +165,7 @@ def test_connect_extends_toward_the_forest_root_until_it_stops_advancing():
     q = jnp.asarray([90.0, 50.0])
     tree1, st, i, c = rrt.extend(tree, view, q, cfg.rrt, up == 0)
     assert int(st) == rrt.ADVANCED
-    connect = jax.jit(lambda t, s, i, c, do: replan._connect(t, view, q, cfg, up, s, i, c, do,
+    connect = jax.jit(lambda t, s, i, c, do: replan.connect_steps(t, view, q, cfg, up, s, i, c, do,
                                                               jnp.float32(1e6),
                                                               jnp.float32(0.0)))
     t2, st2, _, c2 = connect(tree1, st, i, c, jnp.bool_(True))
@@ -196,7 +196,7 @@ def test_validation_charges_follow_the_mode(mode):
     near_g = jnp.zeros(8, bool).at[1].set(True)
     for changed, want in ((True, {"near": 3, "all": 5, "path": 5, "tree": 7}),
                           (False, {"near": 3, "all": 0, "path": 5, "tree": 7})):
-        got = replan._validation_checks(cfg, state, jnp.asarray([changed]), near_s, near_g)
+        got = replan.validation_checks(cfg, state, jnp.asarray([changed]), near_s, near_g)
         # "path": the route's edges 1, 2 plus the near edges 3, 4 of the robot tree, 1 of goal.
         assert int(got) == want[mode], (changed, int(got))
 

@@ -169,7 +169,7 @@ def test_after_a_move_every_individual_starts_at_the_robot_without_passed_waypoi
     pop = R.Population(pop.points, pop.length, jnp.zeros(3), jnp.ones(3, bool),
                        jnp.zeros((3, C - 1), jnp.int32), jnp.zeros((3, C), bool))
     left = _path([[70, 150], [100, 150], [180, 180]])  # the robot passed (50, 150)
-    out = R._follow(pop, jnp.int32(0), left)
+    out = R.follow(pop, jnp.int32(0), left)
     np.testing.assert_array_equal(np.asarray(out.length), [3, 3, 3])
     pts = np.asarray(out.points)
     np.testing.assert_array_equal(pts[:, 0], [[70, 150]] * 3)

@@ -116,7 +116,7 @@ def test_local_search_charges_the_navigator_within_the_budget():
 
     def one(key):
         first, _, c0 = P.first_collision(state.path, view)
-        out, used = multistage._local_search(cfg, params, state, view, key, budget,
+        out, used = multistage.local_search(cfg, params, state, view, key, budget,
                                              c0.astype(jnp.float32), first)
         post, c_post = P.post_process(out.path, view)
         return out.counters, used, c0, c_post, P.first_collision(out.path, view)[0]

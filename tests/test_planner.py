@@ -141,7 +141,7 @@ def test_counters_match_an_instrumented_count(instrumented):
             # Every geometry call of a tick is made by one of the planner's four stages
             # (the motion rule's are muted), and vectorised calls only inside the counted
             # operators.
-            assert {k.split(".")[0] for k in c} <= {"start", "rrt", "ls", "pp"}, c
+            assert {k.split(".")[0] for k in c} <= {"check", "rrt", "search", "shorten"}, c
             assert not any(k.endswith(".segments_free") for k in c), c
         checks = np.array([sum(v for k, v in c.items() if k.split(".")[1] in CHECK_CALLS)
                            for c in counts])
@@ -153,8 +153,8 @@ def test_counters_match_an_instrumented_count(instrumented):
     # The trials exercise every kind of call: RRT EXTENDs (one lookup each, two per
     # iteration), arcs and mutations, postProcess and the first-collision scans.
     for tag in ("rrt.nn", "rrt.segment_contact", "rrt.segment_free", "rrt.first_collision",
-                "start.first_collision", "ls.arc", "ls.mutate", "ls.first_hit",
-                "pp.segment_free"):
+                "check.first_collision", "search.arc", "search.mutate", "search.first_hit",
+                "shorten.segment_free"):
         assert total[tag] > 0, (tag, total)
     assert total["rrt.nn"] % 2 == 0
     assert total["rrt.nn"] // 2 <= total["rrt.segment_contact"] <= total["rrt.nn"]

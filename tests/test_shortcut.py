@@ -30,7 +30,7 @@ MCFG = M.MultiStageConfig(shorten="converge", shortcut=SC)
 
 @functools.cache
 def _programs():
-    conv = jax.jit(jax.vmap(lambda p, v, k: M._shorten(MCFG, p, v, k), in_axes=(0, None, 0)))
+    conv = jax.jit(jax.vmap(lambda p, v, k: M.shorten(MCFG, p, v, k), in_axes=(0, None, 0)))
     greedy = jax.jit(jax.vmap(P.post_process, in_axes=(0, None)))
     seg_free = jax.jit(validity.segments_free)
 

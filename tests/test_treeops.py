@@ -1,5 +1,5 @@
 """Tree surgery of the replanning RRTs (``jaxplan.trees.treeops``, ``forest`` and
-``replan._prune``) against plain-Python references on random trees.
+``replan.prune``) against plain-Python references on random trees.
 
 Random trees have random parents with their node indices permuted (root kept at 0), so
 parents are often not lower than their children. Wherever collisions are checked, coordinates
@@ -330,7 +330,7 @@ def _prune_fn(cfg):
         changed = T.changed_rows(state.prev, view.boxes)
         cut_s, _ = T.invalidate(state.start, view.boxes, changed, cfg.changed_chunk)
         cut_g, _ = T.invalidate(state.goal_tree, view.boxes, changed, cfg.changed_chunk)
-        return replan._prune(cfg, state, cut_s, cut_g)
+        return replan.prune(cfg, state, cut_s, cut_g)
     return jax.jit(f)
 
 

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from jaxplan import compact, cost, fastrng, navigate, shortcut
 from jaxplan import path as P
-from jaxplan.planners.base import Planner, PlannerStats
+from jaxplan.planners.base import Carry, Planner, PlannerStats, Stage, step_of
 from jaxplan.trees import rrt
 from jaxplan.validity import Counters
 
@@ -124,14 +124,8 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig(),
             validation=jnp.zeros((), jnp.int32),
         )
 
-    rrt_stage, local_search = compacted_stages(cfg)
-
-    def step(params, state, view, key, budget):
-        k_rrt, k_ls = jax.random.split(key)
-        state, used, first = _check_and_maybe_restart(cfg, params, state, view, budget.dt)
-        state, used, first = rrt_stage(state, view, k_rrt, budget, used, first)
-        state, used = local_search(params, state, view, k_ls, budget, used, first)
-        return _post_process(state, view, cfg, key)
+    named = stages(cfg)
+    step = step_of(named)
 
     def plan(state):
         return state.path, state.has_path
@@ -147,12 +141,49 @@ def make_multistage(cfg: MultiStageConfig = MultiStageConfig(),
     def visual(state):
         return {"trees": rrt.drawable(state.tree)}
 
-    return Planner(name, init, step, plan, moved, stats, default_params, visual)
+    return Planner(name, init, step, plan, moved, stats, default_params, visual, named)
+
+
+@functools.cache
+def stages(cfg: MultiStageConfig) -> tuple[Stage, ...]:
+    """One tick (the paper's ``process(time)``) as four named stages; ``Carry.aux`` is the
+    index of the path's first blocked segment to repair (``()`` int32, -1: none).
+
+    * ``check``: :func:`check_blocked` (is the path blocked, for how long; restart if stuck);
+    * ``rrt``: :func:`rrt_stage` on the trials without a path (compacted under ``vmap``);
+    * ``search``: :func:`local_search` on the blocked trials (compacted under ``vmap``);
+    * ``shorten``: :func:`post_process` (the paper's postProcess or ``cfg.shorten``).
+
+    The RRT stage draws from the first half of ``split(key)``, the search from the second,
+    postProcess (``converge`` only) from ``key`` itself.
+    """
+    rrt_c, search_c = compacted_stages(cfg)
+
+    def check(carry, t):
+        state, used, first = check_blocked(cfg, t.params, carry.state, t.view, t.budget.dt)
+        return Carry(state, used, first)
+
+    def grow(carry, t):
+        k_rrt = jax.random.split(t.key)[0]
+        state, used, first = rrt_c(carry.state, t.view, k_rrt, t.budget, carry.used, carry.aux)
+        return Carry(state, used, first)
+
+    def search(carry, t):
+        k_ls = jax.random.split(t.key)[1]
+        state, used = search_c(t.params, carry.state, t.view, k_ls, t.budget, carry.used,
+                               carry.aux)
+        return Carry(state, used, carry.aux)
+
+    def shorten_(carry, t):
+        return Carry(post_process(carry.state, t.view, cfg, t.key), carry.used, carry.aux)
+
+    return (Stage("check", check), Stage("rrt", grow), Stage("search", search),
+            Stage("shorten", shorten_))
 
 
 @functools.cache
 def compacted_stages(cfg: MultiStageConfig):
-    """``(rrt_stage, local_search)``: :func:`_rrt_stage` and :func:`_local_search` for this
+    """``(rrt_stage, local_search)``: :func:`rrt_stage` and :func:`local_search` for this
     ``cfg`` (their other arguments in the same order), run through
     :func:`jaxplan.compact.on_active`: under ``vmap`` only the trials that need a stage run
     it, in groups of ``cfg.group`` lanes.
@@ -164,21 +195,21 @@ def compacted_stages(cfg: MultiStageConfig):
     def rrt_fn(carry, consts):
         state, used, first = carry
         view, key, budget = consts
-        return _rrt_stage(cfg, state, view, key, budget, used, first)
+        return rrt_stage(cfg, state, view, key, budget, used, first)
 
     def search_fn(carry, consts):
         state, used, first = carry
         params, view, key, budget = consts
-        state, used = _local_search(cfg, params, state, view, key, budget, used, first)
+        state, used = local_search(cfg, params, state, view, key, budget, used, first)
         return state, used, first
 
     on_rrt = compact.on_active(rrt_fn, cfg.group)
     on_search = compact.on_active(search_fn, cfg.search_group)
 
-    def rrt_stage(state, view, key, budget, used, first):
+    def rrt_c(state, view, key, budget, used, first):
         return on_rrt(~state.has_path, (state, used, first), (view, key, budget))
 
-    def local_search(params, state, view, key, budget, used, first):
+    def search_c(params, state, view, key, budget, used, first):
         active = _searching(state, used, first, budget)
         # The search reads and writes only the path and the counters: its compacted groups
         # gather and write back the state without the trees (24 KB per trial).
@@ -186,10 +217,10 @@ def compacted_stages(cfg: MultiStageConfig):
         slim, used, _ = on_search(active, (slim, used, first), (params, view, key, budget))
         return state._replace(path=slim.path, counters=slim.counters), used
 
-    return rrt_stage, local_search
+    return rrt_c, search_c
 
 
-def _check_and_maybe_restart(cfg, params, state, view, dt):
+def check_blocked(cfg, params, state, view, dt):
     """Tick start: is the path blocked, by which obstacle, for how long; restart if stuck."""
     idx, obstacle, checks = P.first_collision(state.path, view)
     checks = jnp.where(state.has_path, checks, 0)
@@ -215,7 +246,7 @@ def _check_and_maybe_restart(cfg, params, state, view, dt):
     return state, checks.astype(jnp.float32), jnp.where(blocked & ~restart, idx, -1)
 
 
-def _rrt_stage(cfg, state, view, key, budget, used, first):
+def rrt_stage(cfg, state, view, key, budget, used, first):
     """Grow the RRT (if no path yet) with what is left of the budget; take its path.
 
     A path taken from the tree this tick is shortened by postProcess and checked once (its
@@ -228,7 +259,7 @@ def _rrt_stage(cfg, state, view, key, budget, used, first):
     # Only trials that just connected walk their branches (others ask for none: bridge -1).
     asked = tree._replace(connected=need, bridge=jnp.where(need, tree.bridge, -1))
     raw, ok = rrt.extract_path(asked, cfg.rrt)
-    short, c_post = _shorten(cfg, raw, view, key)
+    short, c_post = shorten(cfg, raw, view, key)
     fits = short.length <= cfg.path_capacity
     got = P.Path(short.points[: cfg.path_capacity], jnp.minimum(short.length,
                                                                 cfg.path_capacity))
@@ -278,7 +309,7 @@ def _grad_round(cfg, params, path, hits, first, view, budget, used, tried):
     return out, hits, checks, evals
 
 
-def _local_search(cfg, params, state, view, key, budget, used, first):
+def local_search(cfg, params, state, view, key, budget, used, first):
     """Algorithm 2's navigation phase: arc then mutate on the first collision, repeatedly
     (then, with ``cfg.navigator == "grad"``, the gradient navigator where both failed).
 
@@ -331,7 +362,7 @@ def _local_search(cfg, params, state, view, key, budget, used, first):
     return state._replace(path=path, counters=counters), used
 
 
-def _shorten(cfg, path, view, key):
+def shorten(cfg, path, view, key):
     """postProcess as ``cfg.shorten`` says (``cfg`` None: greedy); ``(path, checks)``."""
     if cfg is None or cfg.shorten == "greedy":
         return P.post_process(path, view)
@@ -339,8 +370,9 @@ def _shorten(cfg, path, view, key):
                              cfg.shortcut)
 
 
-def _post_process(state, view, cfg=None, key=None):
-    path, checks = _shorten(cfg, state.path, view, key)
+def post_process(state, view, cfg=None, key=None):
+    """The ``shorten`` stage: the current path through :func:`shorten`, charged."""
+    path, checks = shorten(cfg, state.path, view, key)
     checks = jnp.where(state.has_path, checks, 0)
     path = jax.tree.map(lambda a, b: jnp.where(state.has_path, a, b), path, state.path)
     return state._replace(path=path, counters=state.counters.add(checks=checks))

@@ -43,7 +43,7 @@ import jax.numpy as jnp
 
 from jaxplan import collision, cost, fastrng, validity
 from jaxplan.path import Path
-from jaxplan.planners.base import Planner, PlannerStats
+from jaxplan.planners.base import Carry, Planner, PlannerStats, Stage, step_of
 from jaxplan.trees import forest as F
 from jaxplan.trees import rrt
 from jaxplan.trees import treeops as T
@@ -152,23 +152,8 @@ def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
             ups=jnp.zeros((2, cfg.rrt.capacity), jnp.int32),
             validation=jnp.zeros((), jnp.int32))
 
-    def step(params, state, view, key, budget):
-        changed = T.changed_rows(state.prev, view.boxes)
-        cut_s, near_s = T.near_changed(state.start, view.boxes, changed, cfg.changed_chunk)
-        cut_g, near_g = T.near_changed(state.goal_tree, view.boxes, changed, cfg.changed_chunk)
-        used = _validation_checks(cfg, state, changed, near_s, near_g)
-        state = jax.lax.cond(_prune_needed(cfg, state, cut_s, cut_g),
-                             lambda s: _prune(cfg, s, cut_s, cut_g), lambda s: s, state)
-        allowance = jnp.maximum(budget.units - used, 0.0)
-        linked = _linked(state.goal_at, state.ups[0])
-        state, grown = _grow(cfg, params, state, view, key, allowance, budget.nn_weight)
-        smoothed = jnp.zeros((), jnp.int32)
-        if cfg.smooth:
-            state, smoothed = _smooth_new(cfg, state, view, ~linked)
-        state, nn = _plan(cfg, state, state.ups[0])
-        return state._replace(
-            counters=state.counters.plus(grown).plus(nn).add(checks=used + smoothed),
-            validation=state.validation + used, prev=view.boxes, clock=state.clock + 1)
+    named = stages(cfg)
+    step = step_of(named)
 
     def plan(state):
         return Path(state.start.nodes[state.route], jnp.maximum(state.route_len, 1)), \
@@ -195,10 +180,59 @@ def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
             out["forest"].append((t.nodes, jnp.where(main, -1, t.parent), t.count))
         return out
 
-    return Planner(cfg.name, init, step, plan, moved, stats, default_params, visual)
+    return Planner(cfg.name, init, step, plan, moved, stats, default_params, visual, named)
 
 
-def _validation_checks(cfg, state, changed, near_s, near_g) -> chex.Array:
+def stages(cfg: ReplanConfig) -> tuple[Stage, ...]:
+    """One tick of the replanning RRT as four named stages (``Carry.used`` counts checks):
+
+    * ``invalidate``: the known obstacles that changed since the last tick, the tree edges
+      near them that they cut, and the validation the original charges (:func:`validation_checks`);
+    * ``prune``: cut those edges, keep the main trees (and MP-RRT's forest), compact
+      (:func:`prune`; skipped by a ``cond`` when it could change nothing);
+    * ``grow``: regrow while the solution is broken, within what is left of the budget
+      (:func:`grow`), then smooth a new solution (DRRT);
+    * ``plan``: the route the robot follows (:func:`plan_route`); the tick's counters.
+    """
+    def invalidate(carry, t):
+        state = carry.state
+        changed = T.changed_rows(state.prev, t.view.boxes)
+        cut_s, near_s = T.near_changed(state.start, t.view.boxes, changed, cfg.changed_chunk)
+        cut_g, near_g = T.near_changed(state.goal_tree, t.view.boxes, changed,
+                                       cfg.changed_chunk)
+        used = validation_checks(cfg, state, changed, near_s, near_g)
+        return Carry(state, used, (cut_s, cut_g))
+
+    def prune_(carry, t):
+        cut_s, cut_g = carry.aux
+        state = jax.lax.cond(prune_needed(cfg, carry.state, cut_s, cut_g),
+                             lambda s: prune(cfg, s, cut_s, cut_g), lambda s: s, carry.state)
+        return Carry(state, carry.used)
+
+    def grow_(carry, t):
+        state = carry.state
+        allowance = jnp.maximum(t.budget.units - carry.used, 0.0)
+        linked = _linked(state.goal_at, state.ups[0])
+        state, grown = grow(cfg, t.params, state, t.view, t.key, allowance, t.budget.nn_weight)
+        smoothed = jnp.zeros((), jnp.int32)
+        if cfg.smooth:
+            state, smoothed = _smooth_new(cfg, state, t.view, ~linked)
+        return Carry(state, carry.used, (grown, smoothed))
+
+    def plan_(carry, t):
+        grown, smoothed = carry.aux
+        state, used = carry.state, carry.used
+        state, nn = plan_route(cfg, state, state.ups[0])
+        state = state._replace(
+            counters=state.counters.plus(grown).plus(nn).add(checks=used + smoothed),
+            validation=state.validation + used, prev=t.view.boxes, clock=state.clock + 1)
+        return Carry(state, used)
+
+    return (Stage("invalidate", invalidate), Stage("prune", prune_), Stage("grow", grow_),
+            Stage("plan", plan_))
+
+
+def validation_checks(cfg, state, changed, near_s, near_g) -> chex.Array:
     """``() int32``: the checks this tick's validation is charged (``cfg.validation``)."""
     n = cfg.rrt.capacity
     if cfg.validation == "tree":  # every node: its edge, or for a root a point check
@@ -226,8 +260,8 @@ def _smooth_new(cfg, state, view, was_broken):
     return state._replace(start=start), checks
 
 
-def _prune_needed(cfg, state, cut_s, cut_g) -> chex.Array:
-    """``() bool``: whether :func:`_prune` could change anything.
+def prune_needed(cfg, state, cut_s, cut_g) -> chex.Array:
+    """``() bool``: whether :func:`prune` could change anything.
 
     After a prune the trees hold their main component and the forest's subtrees only, and the
     forest table lists the subtrees in select order (newest first, no gaps). Until an edge is
@@ -249,7 +283,7 @@ def _prune_needed(cfg, state, cut_s, cut_g) -> chex.Array:
     return ~same
 
 
-def _prune(cfg, state, cut_s, cut_g):
+def prune(cfg, state, cut_s, cut_g):
     """Cut the invalid edges; keep the main trees (and MP-RRT's forest); compact. Also
     recomputes ``state.ups``."""
     trees = [t._replace(parent=jnp.where(c, -1, t.parent))
@@ -333,7 +367,7 @@ def _merge(tree, up, status, index, count_before, ours, root):
     return tree, up, jnp.where(do, root, index).astype(jnp.int32), do
 
 
-def _connect(tree, view, q, cfg, up, status, index, counters, do, left, w):
+def connect_steps(tree, view, q, cfg, up, status, index, counters, do, left, w):
     """CONNECT (Zucker et al.): after a first EXTEND toward a forest root ``q`` that ADVANCED,
     EXTEND again while it advances (at most ``cfg.connect_steps`` times and within ``left``
     time units). ``do``: this tree owns the sampled subtree. Returns the last EXTEND's
@@ -358,7 +392,7 @@ def _linked(goal_at, up_s):
     return (goal_at >= 0) & (up_s[jnp.clip(goal_at, 0)] == 0)
 
 
-def _grow(cfg, params, state, view, key, allowance, nn_weight):
+def grow(cfg, params, state, view, key, allowance, nn_weight):
     """Regrow both trees while the solution is broken, within ``allowance`` time units (at
     least one iteration)."""
     n = cfg.rrt.capacity
@@ -387,10 +421,10 @@ def _grow(cfg, params, state, view, key, allowance, nn_weight):
             owner = jnp.where(slot >= 0, forest.tree[jnp.clip(slot, 0)], -1)
             if cfg.connect_steps:
                 left = allowance - cost.units(cnt.plus(c1).plus(c2), w)
-                start, st_s, i_s, c1 = _connect(start, view, q, cfg, up_s, st_s, i_s, c1,
+                start, st_s, i_s, c1 = connect_steps(start, view, q, cfg, up_s, st_s, i_s, c1,
                                                 owner == 0, left, w)
                 left = allowance - cost.units(cnt.plus(c1).plus(c2), w)
-                gtree, st_g, i_g, c2 = _connect(gtree, view, q, cfg, up_g, st_g, i_g, c2,
+                gtree, st_g, i_g, c2 = connect_steps(gtree, view, q, cfg, up_g, st_g, i_g, c2,
                                                 owner == 1, left, w)
                 b_s, b_g = i_s, i_g
             root = forest.root[jnp.clip(slot, 0)]
@@ -428,7 +462,7 @@ def _grow(cfg, params, state, view, key, allowance, nn_weight):
     return state._replace(restarts=state.restarts + stuck.astype(jnp.int32)), cnt
 
 
-def _plan(cfg, state, up=None):
+def plan_route(cfg, state, up=None):
     """The route the robot follows: to the goal, or (adv) toward the node nearest the goal.
     ``up (N,)``: the robot tree's component roots (:func:`_main`), computed when None."""
     up = _main(state.start) if up is None else up

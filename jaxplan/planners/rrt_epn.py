@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from jaxplan import compact, cost, shortcut
 from jaxplan import path as P
 from jaxplan.planners import epn_ops as E
-from jaxplan.planners.base import Planner, PlannerStats
+from jaxplan.planners.base import Carry, Planner, PlannerStats, Stage, step_of
 from jaxplan.trees import rrt
 from jaxplan.validity import Counters
 
@@ -184,7 +184,7 @@ def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, Count
     return state._replace(pop=pop, has_pop=jnp.ones((), bool)), charged
 
 
-def _rrt_stage(cfg, params, state, view, key, budget, used):
+def rrt_stage(cfg, params, state, view, key, budget, used):
     """Grow the RRT with what is left of the budget (while ``growing``); seed from its path."""
     k_grow, k_seed = jax.random.split(key)
     k_short = jax.random.fold_in(k_seed, shortcut.KEY_TAG)  # used by "converge" only
@@ -215,12 +215,12 @@ def _rrt_stage(cfg, params, state, view, key, budget, used):
 
 @functools.cache
 def _compacted_rrt_stage(cfg: EPNConfig):
-    """:func:`_rrt_stage` through :func:`jaxplan.compact.on_active`: under ``vmap`` only the
+    """:func:`rrt_stage` through :func:`jaxplan.compact.on_active`: under ``vmap`` only the
     trials growing an RRT run it (it is the identity on the others: their allowance is 0)."""
     def fn(carry, consts):
         state, used = carry
         params, view, key, budget = consts
-        return _rrt_stage(cfg, params, state, view, key, budget, used)
+        return rrt_stage(cfg, params, state, view, key, budget, used)
 
     return compact.on_active(fn, cfg.group)
 
@@ -255,7 +255,7 @@ def _generation(cfg, params, view, pop, success, key):
     return pop, success, _charged(ev).add(checks=c_op)
 
 
-def _epn_stage(cfg, params, state, view, key, budget, used):
+def epn_stage(cfg, params, state, view, key, budget, used):
     """Steady-state EP/N while the budget allows another generation."""
 
     def bound(pop):
@@ -281,7 +281,7 @@ def _epn_stage(cfg, params, state, view, key, budget, used):
                           counters=state.counters.plus(work)), used
 
 
-def _follow(pop: Population, best: chex.Array, path: P.Path) -> Population:
+def follow(pop: Population, best: chex.Array, path: P.Path) -> Population:
     """The robot moved along individual ``best``; ``path`` is what is left of it.
 
     Every individual then starts at the robot: the waypoints the robot passed are dropped
@@ -315,8 +315,6 @@ def make_rrt_epn(cfg: EPNConfig = EPNConfig()) -> Planner:
     if cfg.shorten not in shortcut.MODES:
         raise ValueError(f"EPNConfig: shorten must be one of {shortcut.MODES}")
 
-    rrt_stage = _compacted_rrt_stage(cfg)
-
     def init(params, key, robot, goal, view):
         del params, view
         chex.assert_shape([robot, goal], (2,))
@@ -331,27 +329,8 @@ def make_rrt_epn(cfg: EPNConfig = EPNConfig()) -> Planner:
                         jnp.zeros((), bool), pop, z, success, jnp.zeros((), robot.dtype),
                         Counters.zero(), z, goal, z)
 
-    def step(params, state, view, key, budget):
-        k_rrt, k_epn = jax.random.split(key)
-        pop, c_val = _evaluate_all(state.pop, view, weights(params))
-        c_val = jax.tree.map(lambda x: jnp.where(state.has_pop, x, 0), c_val)
-        state = state._replace(
-            pop=jax.tree.map(lambda a, b: jnp.where(state.has_pop, a, b), pop, state.pop),
-            counters=state.counters.plus(c_val), validation=state.validation + c_val.checks)
-        used = cost.units(c_val, budget.nn_weight)
-        state, used = rrt_stage(state.growing, (state, used), (params, view, k_rrt, budget))
-        state, used = _epn_stage(cfg, params, state, view, k_epn, budget, used)
-        best = jnp.argmin(state.pop.score).astype(jnp.int32)
-        feasible = state.has_pop & state.pop.feasible[best]
-        waited = jnp.where(feasible, 0.0, state.infeasible_for + budget.dt)
-        restart = ~state.growing & state.has_pop & (waited >= params.restart_after - 1e-6)
-        robot = state.pop.points[state.best, 0]
-        fresh = rrt.birrt_init(robot, state.goal, cfg.rrt)
-        return state._replace(
-            tree=jax.tree.map(lambda a, b: jnp.where(restart, a, b), fresh, state.tree),
-            growing=state.growing | restart, best=best,
-            infeasible_for=jnp.where(restart, 0.0, waited).astype(state.infeasible_for.dtype),
-            restarts=state.restarts + restart.astype(jnp.int32))
+    named = stages(cfg)
+    step = step_of(named)
 
     def plan(state):
         path = jax.tree.map(lambda x: x[state.best], _individuals(state.pop))
@@ -359,7 +338,7 @@ def make_rrt_epn(cfg: EPNConfig = EPNConfig()) -> Planner:
 
     def moved(params, state, path):
         del params
-        pop = _follow(state.pop, state.best, path)
+        pop = follow(state.pop, state.best, path)
         return state._replace(pop=pop)
 
     def stats(state):
@@ -369,4 +348,58 @@ def make_rrt_epn(cfg: EPNConfig = EPNConfig()) -> Planner:
         return {"trees": rrt.drawable(state.tree),
                 "population": (state.pop.points, jnp.where(state.has_pop, state.pop.length, 0))}
 
-    return Planner("rrt-epn", init, step, plan, moved, stats, default_params, visual)
+    return Planner("rrt-epn", init, step, plan, moved, stats, default_params, visual, named)
+
+
+@functools.cache
+def stages(cfg: EPNConfig) -> tuple[Stage, ...]:
+    """One tick of RRT-EP/N as four named stages:
+
+    * ``validate``: re-evaluate the population in this tick's view (charged as validation);
+    * ``rrt``: grow the RRT while ``growing`` and seed the population from its path
+      (:func:`rrt_stage`, compacted under ``vmap``; the first half of ``split(key)``);
+    * ``evolve``: generations of the evolutionary planner within what is left
+      (:func:`epn_stage`; the second half);
+    * ``restart``: pick the best individual; restart the RRT when none has been feasible for
+      ``restart_after`` seconds.
+    """
+    rrt_c = _compacted_rrt_stage(cfg)
+
+    def validate(carry, t):
+        state = carry.state
+        pop, c_val = _evaluate_all(state.pop, t.view, weights(t.params))
+        c_val = jax.tree.map(lambda x: jnp.where(state.has_pop, x, 0), c_val)
+        state = state._replace(
+            pop=jax.tree.map(lambda a, b: jnp.where(state.has_pop, a, b), pop, state.pop),
+            counters=state.counters.plus(c_val), validation=state.validation + c_val.checks)
+        return Carry(state, cost.units(c_val, t.budget.nn_weight))
+
+    def grow(carry, t):
+        k_rrt = jax.random.split(t.key)[0]
+        state, used = rrt_c(carry.state.growing, (carry.state, carry.used),
+                            (t.params, t.view, k_rrt, t.budget))
+        return Carry(state, used)
+
+    def evolve(carry, t):
+        k_epn = jax.random.split(t.key)[1]
+        state, used = epn_stage(cfg, t.params, carry.state, t.view, k_epn, t.budget,
+                                carry.used)
+        return Carry(state, used)
+
+    def restart_(carry, t):
+        state, params = carry.state, t.params
+        best = jnp.argmin(state.pop.score).astype(jnp.int32)
+        feasible = state.has_pop & state.pop.feasible[best]
+        waited = jnp.where(feasible, 0.0, state.infeasible_for + t.budget.dt)
+        restart = ~state.growing & state.has_pop & (waited >= params.restart_after - 1e-6)
+        robot = state.pop.points[state.best, 0]
+        fresh = rrt.birrt_init(robot, state.goal, cfg.rrt)
+        state = state._replace(
+            tree=jax.tree.map(lambda a, b: jnp.where(restart, a, b), fresh, state.tree),
+            growing=state.growing | restart, best=best,
+            infeasible_for=jnp.where(restart, 0.0, waited).astype(state.infeasible_for.dtype),
+            restarts=state.restarts + restart.astype(jnp.int32))
+        return Carry(state, carry.used)
+
+    return (Stage("validate", validate), Stage("rrt", grow), Stage("evolve", evolve),
+            Stage("restart", restart_))

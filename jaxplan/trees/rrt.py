@@ -20,7 +20,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import cost, validity
+from jaxplan import audit, cost, validity
 from jaxplan.path import Path
 from jaxplan.validity import Counters, View
 
@@ -92,6 +92,7 @@ def nearest(tree: Tree, q: chex.Array, mask: chex.Array | None = None) -> chex.A
     ``mask (N,)`` (optional) restricts the search to some used nodes (the root must be among
     them). One nearest-neighbour lookup; the caller counts it.
     """
+    audit.note("nn", 1)
     chex.assert_shape(q, (2,))
     _assert_tree(tree)
     n = tree.nodes.shape[0]

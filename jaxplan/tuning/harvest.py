@@ -2,10 +2,11 @@
 
 The episodes are the ones :mod:`jaxplan.experiment` runs (trial ``i`` keyed by
 ``fold_in(key(seed), i)``, :func:`jaxplan.episode.tick` unchanged, default planner parameters).
-Before every tick the world step of that tick is replayed with the tick's own key to get the
-planner's :class:`~jaxplan.validity.View`, and the planner's blocked check is repeated: a tick
-whose path is blocked and whose restart is not due is a tick where the local search runs, and
-its path, first collision and known obstacles are recorded.
+Each tick runs with a hook (:func:`jaxplan.episode.tick`'s ``hook``) that reads the known
+obstacles off its ``observe`` phase and the segment to repair off the planner's ``check``
+stage (:func:`jaxplan.planners.multistage.stages`): a tick whose path is blocked and whose
+restart is not due is a tick where the local search runs, and its path (as the tick found
+it), first collision and known obstacles are recorded.
 """
 
 from __future__ import annotations
@@ -17,12 +18,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplan import episode, experiment, runtime, world
-from jaxplan import path as P
 from jaxplan.planners import MultiStageConfig, make_multistage
 from jaxplan.scenario import Scenario
 from jaxplan.tuning.config import HarvestConfig
 from jaxplan.tuning.types import RepairSet
-from jaxplan.validity import make_view
 
 
 class HarvestInfo(NamedTuple):
@@ -53,18 +52,24 @@ def _recorder(scenario: Scenario, ticks: int):
         state = episode.init(planner, wp, params, key)
 
         def body(st, _):
-            k_world, _ = jax.random.split(jax.random.fold_in(key, st.tick))  # as episode.tick
-            ws = world.step(wp, st.world, k_world)
-            boxes, mask = world.known_obstacles(wp, ws)
-            ps = st.planner
-            idx, obstacle, _ = P.first_collision(ps.path, make_view(boxes, mask, wp.bounds))
-            blocked = ps.has_path & (idx >= 0) & ~st.done
-            same = blocked & (obstacle == ps.blocked_by)
-            due = same & (ps.blocked_for + wp.dt >= params.restart_after - 1e-6)
-            rec = dict(points=ps.path.points, length=ps.path.length, first=idx, boxes=boxes,
-                       mask=mask, search=blocked & ~due, waiting=~ps.has_path & ~st.done,
-                       restarts=ps.restarts)
-            return episode.tick(planner, cfg, wp, params, st, key), rec
+            seen = {}
+
+            def hook(name, fn):
+                def wrapped(*a):
+                    out = fn(*a)
+                    if name == "observe":
+                        seen["boxes"], seen["mask"] = out.boxes, out.mask
+                    elif name == "check":  # Carry.aux: the blocked segment to repair, or -1
+                        seen["first"] = out.aux
+                    return out
+                return wrapped
+
+            new = episode.tick(planner, cfg, wp, params, st, key, hook)
+            ps, first = st.planner, seen["first"]
+            rec = dict(points=ps.path.points, length=ps.path.length, first=first,
+                       boxes=seen["boxes"], mask=seen["mask"], search=(first >= 0) & ~st.done,
+                       waiting=~ps.has_path & ~st.done, restarts=ps.restarts)
+            return new, rec
 
         return jax.lax.scan(body, state, None, length=ticks)[1]
 
@@ -138,7 +143,7 @@ def round_cost(first: np.ndarray) -> np.ndarray:
 
 
 def _rounds(length: np.ndarray, first: np.ndarray, budget: int, cap: int) -> np.ndarray:
-    """Rounds ``multistage._local_search`` runs before its budget test stops it (all failing).
+    """Rounds ``multistage.local_search`` runs before its budget test stops it (all failing).
 
     A round starts while ``used + 5 + 2 (length + 2) <= budget``; ``used`` starts at the
     blocked check (``first + 1``) and grows by :func:`round_cost` per failed round.
