@@ -104,8 +104,12 @@ def _polylines(population) -> list[np.ndarray]:
             if int(n) >= 2]
 
 
-class _Overlay:
-    """The planner's artists above the map: trees, forest, population (line collections)."""
+class Overlay:
+    """The planner's artists above the map: trees, forest, population (line collections).
+
+    ``Overlay(ax)`` adds them (empty) to ``ax``; :meth:`update` sets them from one tick of a
+    recording (:func:`frame_at`). :func:`draw_frames` draws them over the saved map; a full
+    redraw of the figure shows the same pixels."""
 
     def __init__(self, ax):
         from matplotlib.collections import LineCollection
@@ -140,8 +144,9 @@ def frame_indices(n: int, max_frames: int) -> list[int]:
     return idx
 
 
-def _at(frames: dict, i: int) -> dict:
-    """Tick ``i`` of every array in ``frames``."""
+def frame_at(frames: dict, i: int) -> dict:
+    """Tick ``i`` of a recording: every array of ``frames`` (leading axis = tick, as
+    :func:`record` returns them) indexed at ``i``; the dict :meth:`Overlay.update` takes."""
     return jax.tree.map(lambda a: a[i], frames)
 
 
@@ -161,10 +166,10 @@ def draw_frames(scenario: Scenario, frames: dict, idx, title: str = ""):
     canvas = fig.canvas
     try:
         scene = render.SceneArtists(ax, scenario)
-        overlay = _Overlay(ax)
+        overlay = Overlay(ax)
         background, drawn = None, -1
         for i in idx:
-            f = _at(frames, i)
+            f = frame_at(frames, i)
             overlay.update(f)
             k = int(f["path_len"])
             scene.update(robot=f["robot"], movers=f["movers"], sensed=f["sensed"],

@@ -104,7 +104,7 @@ def grad_insert(path: P.Path, first_col, view: validity.View, vicinity, steps: i
     """
     p = path.points.shape[0]
     dtype = path.points.dtype
-    first_col = P._i32(first_col)
+    first_col = P.as_int32(first_col)
     i = jnp.clip(first_col, 0, p - 2)
     a, b = path.points[i], path.points[i + 1]
     possible = (first_col >= 0) & (first_col <= path.length - 2) & (path.length + 1 <= p)
@@ -125,12 +125,12 @@ def grad_insert(path: P.Path, first_col, view: validity.View, vicinity, steps: i
         return m, k + 1, stop
 
     m0 = 0.5 * (a + b)
-    m, k, _ = jax.lax.while_loop(cond, body, (m0, P._i32(0), jnp.zeros((), bool)))
+    m, k, _ = jax.lax.while_loop(cond, body, (m0, P.as_int32(0), jnp.zeros((), bool)))
     free = validity.segments_free(view, jnp.stack([a, m]), jnp.stack([m, b]))
     accepted = possible & free[0] & free[1]
     checks = jnp.where(possible, 1 + free[0].astype(jnp.int32), 0)
     out = P.insert_points(path, i, jnp.stack([m, m]).astype(dtype), jnp.where(accepted, 1, 0))
-    return out, accepted, P._i32(checks), P._i32(2 * k)
+    return out, accepted, P.as_int32(checks), P.as_int32(2 * k)
 
 
 def hits_after_insert(hits: chex.Array, first_col, accepted) -> chex.Array:
@@ -138,7 +138,7 @@ def hits_after_insert(hits: chex.Array, first_col, accepted) -> chex.Array:
     free segments, the later ones shift by one."""
     chex.assert_rank(hits, 1)
     s = jnp.arange(hits.shape[0])
-    i = P._i32(first_col)
+    i = P.as_int32(first_col)
     shifted = jnp.where(s < i, hits, jnp.where(s <= i + 1, False,
                                                jnp.take(hits, jnp.maximum(s - 1, 0))))
     return jnp.where(accepted, shifted, hits)

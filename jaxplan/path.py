@@ -34,7 +34,9 @@ class Path(NamedTuple):
 FAIL_MODES = ("keep-first-if-free", "keep-first", "discard")
 
 
-def _check_path(path: Path) -> int:
+def check_path(path: Path) -> int:
+    """The capacity ``P`` of ``path`` (``points (P, 2)``, ``length ()``), checked at trace
+    time: the shapes (chex errors) and ``P >= 2`` (``ValueError``)."""
     chex.assert_rank(path.points, 2)
     chex.assert_axis_dimension(path.points, 1, 2)
     chex.assert_rank(path.length, 0)
@@ -43,7 +45,9 @@ def _check_path(path: Path) -> int:
     return path.points.shape[0]
 
 
-def _i32(x) -> chex.Array:
+def as_int32(x) -> chex.Array:
+    """``x`` (a Python int or an array of any shape) as an int32 array of its shape: the
+    dtype of every index, length and check count the path functions return."""
     return jnp.asarray(x, jnp.int32)
 
 
@@ -66,7 +70,7 @@ def make_path(points: chex.Array, length, capacity: int) -> Path:
     k = points.shape[0]
     if k < 1 or k > capacity:
         raise ValueError(f"make_path: {k} input rows do not fit capacity {capacity}")
-    length = jnp.clip(_i32(length), 1, k)
+    length = jnp.clip(as_int32(length), 1, k)
     idx = jnp.minimum(jnp.arange(capacity), length - 1)
     return Path(jnp.take(points, idx, axis=0), length)
 
@@ -76,7 +80,7 @@ def segment_ends(path: Path) -> tuple[chex.Array, chex.Array, chex.Array]:
 
     Shapes ``(P-1, 2), (P-1, 2), (P-1,)``.
     """
-    p = _check_path(path)
+    p = check_path(path)
     valid = jnp.arange(p - 1) < path.length - 1
     return path.points[:-1], path.points[1:], valid
 
@@ -104,7 +108,7 @@ def first_hit(hits: chex.Array, length) -> tuple[chex.Array, chex.Array]:
     chex.assert_rank(hits, 1)
     any_hit = jnp.any(hits)
     first = jnp.argmax(hits).astype(jnp.int32)
-    return jnp.where(any_hit, first, -1), _i32(jnp.where(any_hit, first + 1, length - 1))
+    return jnp.where(any_hit, first, -1), as_int32(jnp.where(any_hit, first + 1, length - 1))
 
 
 def first_collision(path: Path, view: validity.View
@@ -138,7 +142,7 @@ def hits_after_arc(hits: chex.Array, first_col, accepted) -> chex.Array:
     replaces segment ``first_col`` by three free segments (the later ones shift by two)."""
     chex.assert_rank(hits, 1)
     s = jnp.arange(hits.shape[0])
-    i = _i32(first_col)
+    i = as_int32(first_col)
     shifted = jnp.where(s < i, hits, jnp.where(s <= i + 2, False,
                                                jnp.take(hits, jnp.maximum(s - 2, 0))))
     return jnp.where(accepted, shifted, hits)
@@ -149,7 +153,7 @@ def hits_after_mutate(hits: chex.Array, first_col, accepted) -> chex.Array:
     segments ``j - 1`` and ``j`` that were tested (``j = first_col``, or 1 when it is 0)."""
     chex.assert_rank(hits, 1)
     s = jnp.arange(hits.shape[0])
-    j = jnp.where(_i32(first_col) == 0, 1, _i32(first_col))
+    j = jnp.where(as_int32(first_col) == 0, 1, as_int32(first_col))
     return hits & ~(accepted & ((s == j - 1) | (s == j)))
 
 
@@ -161,9 +165,9 @@ def insert_points(path: Path, after, new: chex.Array, n) -> Path:
     ``[0, length - 1]`` (inserting after the last point appends past the goal; callers insert
     with ``after <= length - 2``).
     """
-    p = _check_path(path)
+    p = check_path(path)
     chex.assert_shape(new, (2, 2))
-    after, n = _i32(after), jnp.clip(_i32(n), 0, 2)
+    after, n = as_int32(after), jnp.clip(as_int32(n), 0, 2)
     ok = (path.length + n <= p) & (after >= 0) & (after < path.length)
     n = jnp.where(ok, n, 0)
     length = path.length + n
@@ -176,8 +180,8 @@ def insert_points(path: Path, after, new: chex.Array, n) -> Path:
 
 def delete_point(path: Path, index) -> Path:
     """Remove ``points[index]``. No-op unless ``0 <= index < length`` and ``length >= 2``."""
-    p = _check_path(path)
-    index = _i32(index)
+    p = check_path(path)
+    index = as_int32(index)
     ok = (index >= 0) & (index < path.length) & (path.length >= 2)
     length = jnp.where(ok, path.length - 1, path.length)
     j = jnp.minimum(jnp.arange(p), length - 1)
@@ -215,9 +219,9 @@ def arc(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity,
     """
     if fail_mode not in FAIL_MODES:
         raise ValueError(f"arc: fail_mode must be one of {FAIL_MODES}, got {fail_mode!r}")
-    p = _check_path(path)
+    p = check_path(path)
     dtype = path.points.dtype
-    first_col = _i32(first_col)
+    first_col = as_int32(first_col)
     u = fastrng.uniform(key, (2,), dtype, -1.0, 1.0)
     dev = jnp.asarray(vicinity, dtype) * u[0]
     along_x = u[1] < 0
@@ -240,7 +244,7 @@ def arc(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity,
         one = jnp.zeros((), bool)
     n = jnp.where(full, 2, jnp.where(one, 1, 0))
     out = insert_points(path, i, jnp.stack([new1, new2]), n)
-    return out, full, _i32(checks)
+    return out, full, as_int32(checks)
 
 
 def mutate(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity
@@ -256,9 +260,9 @@ def mutate(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicini
     path is unchanged. No check is made when there is nothing to mutate (``first_col`` not a
     segment, the candidate is the goal) or the moved point leaves the map.
     """
-    p = _check_path(path)
+    p = check_path(path)
     dtype = path.points.dtype
-    first_col = _i32(first_col)
+    first_col = as_int32(first_col)
     idx = jnp.where(first_col == 0, 1, first_col)
     possible = (first_col >= 0) & (first_col <= path.length - 2) & (idx <= path.length - 2)
     j = jnp.clip(idx, 1, p - 2)
@@ -270,7 +274,7 @@ def mutate(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicini
     accepted = possible & free[0] & free[1]
     checks = jnp.where(possible, 1 + free[0].astype(jnp.int32), 0)
     rows = (jnp.arange(p) == j)[:, None] & accepted
-    return Path(jnp.where(rows, moved, path.points), path.length), accepted, _i32(checks)
+    return Path(jnp.where(rows, moved, path.points), path.length), accepted, as_int32(checks)
 
 
 def post_process(path: Path, view: validity.View, differentiable: bool = False
@@ -289,9 +293,9 @@ def post_process(path: Path, view: validity.View, differentiable: bool = False
     which reverse-mode differentiation needs. The path never gets longer (triangle inequality)
     and every segment it creates was tested free.
     """
-    p = _check_path(path)
+    p = check_path(path)
     if p < 3:
-        return path, _i32(0)
+        return path, as_int32(0)
 
     def body(state):
         pth, i, checks = state
@@ -302,7 +306,7 @@ def post_process(path: Path, view: validity.View, differentiable: bool = False
         pth = delete_point(pth, jnp.where(shortcut, k + 1, -1))
         return pth, i + (active & ~free), checks + active
 
-    init = (path, _i32(0), _i32(0))
+    init = (path, as_int32(0), as_int32(0))
     if differentiable:
         out, _, checks = jax.lax.fori_loop(0, p - 2, lambda _, st: body(st), init)
     else:
@@ -323,7 +327,7 @@ def advance(path: Path, view: validity.View, distance, max_segments: int = 4
     Returns ``(path, moved, checks)``: the distance actually moved and the checks made (the
     caller reports them separately from the planner's).
     """
-    p = _check_path(path)
+    p = check_path(path)
     dtype = path.points.dtype
 
     def body(_, state):
@@ -344,6 +348,6 @@ def advance(path: Path, view: validity.View, distance, max_segments: int = 4
                 stopped | (active & ~free) | part)
 
     left = jnp.maximum(jnp.asarray(distance, dtype), 0.0)
-    state = (path, left, jnp.zeros((), dtype), _i32(0), jnp.zeros((), bool))
+    state = (path, left, jnp.zeros((), dtype), as_int32(0), jnp.zeros((), bool))
     out, _, moved, checks, _ = jax.lax.fori_loop(0, max_segments, body, state)
     return out, moved, checks

@@ -61,7 +61,7 @@ import jax.numpy as jnp
 from jaxplan import fastrng, validity
 from jaxplan import path as path_ops
 from jaxplan.collision.distance import safe_norm
-from jaxplan.path import Path
+from jaxplan.path import Path, as_int32
 
 MODES = ("greedy", "converge")
 # Callers that draw their RRT's iterations from ``fold_in(key, i)`` give the shortcutter
@@ -106,12 +106,8 @@ class _Loc(NamedTuple):
     point: chex.Array  # (2,)
 
 
-def _i32(x) -> chex.Array:
-    return jnp.asarray(x, jnp.int32)
-
-
 def _vertex(path: Path, v) -> _Loc:
-    v = _i32(v)
+    v = as_int32(v)
     return _Loc(v + 1, v - 1, jnp.zeros((), bool), path.points[v])
 
 
@@ -155,7 +151,7 @@ def splice(path: Path, a, new: chex.Array, k, b) -> Path:
     """
     p = path.points.shape[0]
     chex.assert_shape(new, (2, 2))
-    a, k, b = _i32(a), _i32(k), _i32(b)
+    a, k, b = as_int32(a), as_int32(k), as_int32(b)
     length = a + 1 + k + path.length - b
     j = jnp.minimum(jnp.arange(p), length - 1)
     src = jnp.where(j <= a, j, jnp.where(j <= a + k, p + j - a - 1, j - a - 1 - k + b))
@@ -209,7 +205,7 @@ def _random_locs(path: Path, key: chex.Array, n, cfg: ShortcutConfig
     p2 = jnp.minimum(lo2 + jnp.floor(u[1] * (hi2 - lo2 + 1)).astype(jnp.int32), hi2)
     near = jnp.abs(p1 - p2) < 2
     p2 = jnp.where(near, jnp.where(p1 < top - 1, p1 + 2, jnp.where(p1 > 1, p1 - 2, p1)), p2)
-    odd = (_i32(n) % 2) == 1
+    odd = (as_int32(n) % 2) == 1
     v = jnp.stack([p1, p2])
     vert = _Loc(v + 1, v - 1, jnp.zeros((2,), bool), path.points[v])
     locs = jax.tree.map(lambda x, y: jnp.where(odd, x, y), vert, seg)
@@ -256,7 +252,7 @@ def _phases(path: Path, view: validity.View, key: chex.Array, tol, cfg: Shortcut
     def cond(st: _State):
         return jnp.where(st.final, final_on(st), True)
 
-    z = _i32(0)
+    z = as_int32(0)
     st = jax.lax.while_loop(cond, body, enter_final(_State(path, z, jnp.zeros((), bool), z, z)))
     return st.path, st.checks
 
@@ -269,9 +265,9 @@ def converge(path: Path, view: validity.View, key: chex.Array,
     (same capacity) and every check made (greedy pass included). A path of fewer than 3
     points is returned unchanged with no check.
     """
-    path_ops._check_path(path)
+    path_ops.check_path(path)
     if path.points.shape[0] < 3:
-        return path, _i32(0)
+        return path, as_int32(0)
     greedy, c_greedy = path_ops.post_process(path, view)
     tol = cfg.min_gain * path_ops.path_cost(greedy)  # one absolute tolerance for phases 2-3
     head, rest = _split(greedy, cfg.work_capacity)

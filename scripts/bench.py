@@ -326,18 +326,18 @@ def _memory_child(scenario_name: str, planner_name: str, trials: int, ticks: int
     params = planner.default_params()
     keys = trial_keys(0, range(trials))
     runner.warm(wp, params, trials)  # compile first: its peak is not the batch's
-    before = _rss()
+    before = rss()
     state = runner.start(wp, params, keys)
     t = time.perf_counter()
     state = jax.block_until_ready(runner.advance(wp, params, state, keys,
                                               jax.numpy.int32(NO_STOP)))
     wall = time.perf_counter() - t
-    peak = _rss("VmHWM") or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    print(json.dumps(dict(peak=peak, before=before, after=_rss(), wall=wall,
+    peak = rss("VmHWM") or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(json.dumps(dict(peak=peak, before=before, after=rss(), wall=wall,
                           ticks=int(state.tick.max()))))
 
 
-def _rss(field: str = "VmRSS") -> int:
+def rss(field: str = "VmRSS") -> int:
     """This process's resident set size in bytes from ``/proc/self/status``: ``VmRSS`` now, or
     ``VmHWM``, its peak (0 where /proc is missing).
 

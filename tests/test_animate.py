@@ -80,7 +80,7 @@ def test_the_gif_has_a_frame_per_drawn_tick_showing_the_robot_where_it_was(dynam
 def _full_draw(scenario, f, title) -> np.ndarray:
     """Tick ``f`` drawn the slow way: a new figure with every artist, one full draw."""
     fig, ax = render.figure_for(scenario)
-    overlay = animate._Overlay(ax)
+    overlay = animate.Overlay(ax)
     overlay.update(f)
     k = int(f["path_len"])
     render.draw_scene(ax, scenario, robot=f["robot"], movers=f["movers"], sensed=f["sensed"],
@@ -115,5 +115,5 @@ def test_drawing_over_the_saved_map_gives_the_pixels_of_a_full_draw(dynamic):
     assert np.abs(fast[2][row, col] - hidden).max() > 30
     assert np.abs(fast[3][row, col] - hidden).max() < 2
     for t, got in zip(ticks, fast, strict=True):
-        want = _full_draw(sc, animate._at(frames, t), "T")
+        want = _full_draw(sc, animate.frame_at(frames, t), "T")
         np.testing.assert_array_equal(got, want, err_msg=f"tick {t}")

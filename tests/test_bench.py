@@ -3,8 +3,8 @@
 * the sign-picked segment test (used for box sets of more than two scan chunks) gives the same
   flags as the min/max one, on random, integer-grid (exact touches), axis-parallel and
   zero-length segments, with padding;
-* the one-division direction in ``segment._axes`` equals ``d / max(|dx|, |dy|)`` bit for bit
-  (ties, zeros and signed zeros included), in float32 and float64;
+* the one-division direction in ``segment.separating_axes`` equals ``d / max(|dx|, |dy|)``
+  bit for bit (ties, zeros and signed zeros included), in float32 and float64;
 * ``docs/benchmarks.md`` is written from sections, with the machine line and an RRT section
   read from ``scripts/bench_rrt.py --json`` output.
 """
@@ -49,7 +49,7 @@ def test_one_division_direction_equals_two_divisions(dtype):
     p1 = (p0 + d).astype(dtype)
     bs = S.prepare_boxes(jnp.zeros((1, 4), dtype))
     with jax.enable_x64(dtype == np.float64):
-        got = jax.jit(jax.vmap(lambda a, b: S._axes(a, b, bs)[1:3]))(p0, p1)
+        got = jax.jit(jax.vmap(lambda a, b: S.separating_axes(a, b, bs)[1:3]))(p0, p1)
     dd = (p1 - p0).astype(dtype)
     m = np.max(np.abs(dd), 1, keepdims=True)
     want = dd / np.where(m > 0, m, dtype(1))
@@ -59,7 +59,7 @@ def test_one_division_direction_equals_two_divisions(dtype):
 def test_signed_segment_test_matches_min_max_form():
     rng = np.random.default_rng(0)
     both = jax.jit(jax.vmap(lambda a, b, bs: (S.segment_hits_set(a, b, bs),
-                                              S._segment_hits_set_signed(a, b, bs)),
+                                              S.segment_hits_set_signed(a, b, bs)),
                             in_axes=(0, 0, None)))
     for grid in (False, True):
         n_seg, n_box = 4000, 96
@@ -135,11 +135,11 @@ def test_memory_peak_is_the_childs_own():
     code = ("import importlib.util, json, resource; "
             f"s = importlib.util.spec_from_file_location('b', {path!r}); "
             "m = importlib.util.module_from_spec(s); s.loader.exec_module(m); "
-            "print(json.dumps([m._rss('VmHWM'), "
+            "print(json.dumps([m.rss('VmHWM'), "
             "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024]))")
     own, inherited = json.loads(subprocess.run([sys.executable, "-c", code], check=True,
                                                capture_output=True, text=True).stdout)
     assert held.sum() == held.size
     assert inherited >= 300 * 2**20 > 4 * own > 0
     bench = _bench()
-    assert 0 < bench._rss() <= bench._rss("VmHWM")
+    assert 0 < bench.rss() <= bench.rss("VmHWM")

@@ -591,7 +591,7 @@ def test_forest_largest_keys_equal_top_k(eligible):
     rng = np.random.default_rng(eligible)
     key = np.full(2048, -1, np.int32)
     key[rng.permutation(2048)[:eligible]] = rng.permutation(10**6)[:eligible]
-    got = jax.jit(lambda k: F._largest(k, 25))(jnp.asarray(key))
+    got = jax.jit(lambda k: F.largest_keys(k, 25))(jnp.asarray(key))
     np.testing.assert_array_equal(np.asarray(got), np.asarray(jax.lax.top_k(key, 25)[0]))
 
 

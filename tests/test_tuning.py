@@ -241,14 +241,14 @@ def test_command_defaults_and_printing(capsys):
 
 def test_rounds_follow_the_local_search_budget_rule():
     length, first = np.array([3, 10, 30, 5]), np.array([0, 4, 20, 1])
-    got = harvest._rounds(length, first, 225, cap=64)
+    got = harvest.allowed_rounds(length, first, 225, cap=64)
     for n, ln, f in zip(got, length, first, strict=True):  # the while loop, literally
         used, rounds = f + 1, 0
         while used + 5 + 2 * (ln + 2) <= 225:
             used += harvest.round_cost(f)
             rounds += 1
         assert n == min(rounds, 64)
-    assert harvest._rounds(np.array([3]), np.array([0]), 225, cap=4)[0] == 4
+    assert harvest.allowed_rounds(np.array([3]), np.array([0]), 225, cap=4)[0] == 4
 
 
 def test_near_boxes_keeps_the_nearest_within_reach():
@@ -256,7 +256,7 @@ def test_near_boxes_keeps_the_nearest_within_reach():
     boxes = np.array([[[100, 100, 110, 110], [12, -1, 14, 1], [500, 0, 510, 5], [-30, 0, -20, 4],
                        [5, 5, 6, 6]]], float)
     mask = np.array([[True, True, True, True, False]])
-    b, m, dropped = harvest._near_boxes(points, np.array([0]), boxes, mask, 2, 150.0)
+    b, m, dropped = harvest.near_boxes(points, np.array([0]), boxes, mask, 2, 150.0)
     np.testing.assert_array_equal(b[0], boxes[0, [1, 3]])  # nearest first, far and masked out
     assert m[0].all() and dropped == 1  # three were in reach, two kept
 

@@ -40,8 +40,10 @@ import jax.numpy as jnp
 # more than two over the worst case: roundings of the coordinate difference, the normalised
 # direction, the products and the differences.
 _ERR_ULPS = 16.0
-# Coordinate given to the padding rows of a prepared box set: they can never be hit.
-_EMPTY = 1e30
+# Coordinate given to the padding rows of a prepared box set (``lo = EMPTY``,
+# ``hi = -EMPTY``): they can never be hit. Code that builds a BoxSet's rows itself
+# (jaxplan.trees.treeops) pads with it too.
+EMPTY = 1e30
 # Boxes per step of the any-hit scan (measured best on CPU for 64-1500 boxes).
 ANY_CHUNK = 32
 # Box sets of up to this many chunks unroll the any-hit scan: the planners test a few segments
@@ -72,19 +74,22 @@ def prepare_boxes(boxes: chex.Array, mask: chex.Array | None = None) -> BoxSet:
     if mask is None:
         mask = jnp.ones(boxes.shape[:1], bool)
     chex.assert_shape(mask, boxes.shape[:1])
-    empty = jnp.asarray(_EMPTY, boxes.dtype)
+    empty = jnp.asarray(EMPTY, boxes.dtype)
     lo = jnp.where(mask[:, None], boxes[:, :2], empty)
     hi = jnp.where(mask[:, None], boxes[:, 2:], -empty)
     mag = jnp.max(jnp.where(mask[:, None], jnp.abs(boxes), 0.0), initial=0.0)
     return BoxSet(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1], mag)
 
 
-def _axes(p0: chex.Array, p1: chex.Array, bs: BoxSet):
-    """What both forms of the hit test share: the bounding-box flags ``(B,)`` (separating axes
-    x and y, exact comparisons) and the segment's normal axis. With ``u = d / |d|_max`` the
-    line function is ``f(x, y) = ux * y - uy * x - k``; a box lies on one side iff its four
+def separating_axes(p0: chex.Array, p1: chex.Array, bs: BoxSet):
+    """The separating-axis data of one segment ``p0, p1: (2,)`` against a prepared set.
+
+    What both forms of the hit test (:func:`segment_hits_set`,
+    :func:`segment_hits_set_signed`) share: the bounding-box flags ``hit (B,)`` (separating
+    axes x and y, exact comparisons) and the segment's normal axis. With ``u = d / |d|_max``
+    the line function is ``f(x, y) = ux * y - uy * x - k``; a box lies on one side iff its four
     corners share a strict sign (max over corners < 0 or min over corners > 0), up to ``tol``.
-    Returns ``(hit, ux, uy, k, tol)``.
+    Returns ``(hit (B,), ux (), uy (), k (), tol ())``.
 
     Written on the scalar coordinates, not on ``(2,)`` vectors: under ``vmap`` over segments
     every per-segment quantity is then an elementwise op on ``(S,)`` columns, which XLA fuses
@@ -113,7 +118,7 @@ def _axes(p0: chex.Array, p1: chex.Array, bs: BoxSet):
 def segment_hits_set(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
     """Per-box hit flags ``(B,)`` of one segment ``p0, p1: (2,)`` against a prepared set."""
     chex.assert_shape([p0, p1], (2,))
-    hit, ux, uy, k, tol = _axes(p0, p1, bs)
+    hit, ux, uy, k, tol = separating_axes(p0, p1, bs)
     a, b = ux * bs.loy, ux * bs.hiy
     c, e = uy * bs.lox, uy * bs.hix
     f_max = jnp.maximum(a, b) - jnp.minimum(c, e)
@@ -121,8 +126,9 @@ def segment_hits_set(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
     return hit & (f_max >= k - tol) & (f_min <= k + tol)
 
 
-def _segment_hits_set_signed(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
-    """:func:`segment_hits_set` with the corner extremes picked by the signs of ``u``.
+def segment_hits_set_signed(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex.Array:
+    """:func:`segment_hits_set` with the corner extremes picked by the signs of ``u``: the
+    same per-box hit flags ``(B,)`` of one segment ``p0, p1: (2,)`` against a prepared set.
 
     Rounding is monotone, so for a box (``lo <= hi``) ``max(ux*loy, ux*hiy)`` is the product
     with the coordinate the sign of ``ux`` picks (equal up to the sign of a zero, which no
@@ -131,7 +137,7 @@ def _segment_hits_set_signed(p0: chex.Array, p1: chex.Array, bs: BoxSet) -> chex
     per-segment condition; faster on CPU for long box sets (``scripts/bench.py collision``),
     slower for a scan of one or two chunks.
     """
-    hit, ux, uy, k, tol = _axes(p0, p1, bs)
+    hit, ux, uy, k, tol = separating_axes(p0, p1, bs)
     px, py = ux >= 0, uy >= 0
     f_max = ux * jnp.where(px, bs.hiy, bs.loy) - uy * jnp.where(py, bs.lox, bs.hix)
     f_min = ux * jnp.where(px, bs.loy, bs.hiy) - uy * jnp.where(py, bs.hix, bs.lox)
@@ -161,7 +167,7 @@ def segment_hits_any_set(p0: chex.Array, p1: chex.Array, bs: BoxSet,
     segments, XLA then fuses each chunk's tests with their reduction (vectorised across
     segments) instead of materialising the ``(S, B)`` matrix; about 1.5-2x faster on CPU
     (``scripts/bench.py collision``). Padding to a multiple of ``chunk`` uses empty boxes.
-    Sets of more than two chunks use :func:`_segment_hits_set_signed` (same flags): measured
+    Sets of more than two chunks use :func:`segment_hits_set_signed` (same flags): measured
     1.1-1.7x faster at 128-1500 boxes, 0.8x at 64 (``scripts/bench.py collision``). Up to
     :data:`UNROLL_CHUNKS` chunks the scan is unrolled (the same operations, no loop).
     """
@@ -174,11 +180,11 @@ def segment_hits_any_set(p0: chex.Array, p1: chex.Array, bs: BoxSet,
     def blocks(v, fill):
         return jnp.pad(v, (0, pad), constant_values=fill).reshape(nb, chunk)
 
-    e = jnp.asarray(_EMPTY, bs.lox.dtype)
+    e = jnp.asarray(EMPTY, bs.lox.dtype)
     blk = BoxSet(blocks(bs.lox, e), blocks(bs.loy, e), blocks(bs.hix, -e), blocks(bs.hiy, -e),
                  jnp.broadcast_to(bs.mag, (nb,)))
 
-    hits = _segment_hits_set_signed if nb > 2 else segment_hits_set
+    hits = segment_hits_set_signed if nb > 2 else segment_hits_set
 
     def body(acc, b):
         return acc | jnp.any(hits(p0, p1, b)), None

@@ -137,7 +137,7 @@ def lane_init(start: chex.Array, goal: chex.Array, key: chex.Array, cfg: QueryCo
 
 def lane_active(lane: Lane, cfg: QueryConfig) -> chex.Array:
     """``()`` bool: ``rrt.grow``'s loop condition (with ``max_checks = cfg.max_checks``)."""
-    return (~lane.tree.connected & ~rrt._exhausted(lane.tree)
+    return (~lane.tree.connected & ~rrt.exhausted(lane.tree)
             & (lane.counters.checks + 2 <= cfg.max_checks) & (lane.i < cfg.max_checks))
 
 

@@ -189,7 +189,7 @@ def first_contact(p0: chex.Array, p1: chex.Array, bs: collision.BoxSet) -> chex.
     rounding-down of ``t``. Measured on map 800 (404 boxes), 64 lanes, same run: 3.45 us per
     lane-iteration with the argmin form, 2.5 with the min, 2.2-2.3 with both changes.
     """
-    hit_set = seg._segment_hits_set_signed if bs.lox.shape[0] > 64 else seg.segment_hits_set
+    hit_set = seg.segment_hits_set_signed if bs.lox.shape[0] > 64 else seg.segment_hits_set
     hits = hit_set(p0, p1, bs)
     d = p1 - p0
     near_x = jnp.where(d[0] > 0, bs.lox, bs.hix)

@@ -54,7 +54,7 @@ def select(forest: Forest, up: chex.Array, in_use: chex.Array, now: chex.Array,
     age = jnp.where(saved, saved_age, now)
     flat = jnp.arange(t * n).reshape(t, n)
     key = jnp.where(eligible, age * (t * n) + (t * n - 1 - flat), -1).reshape(-1)
-    val = _largest(key, f)
+    val = largest_keys(key, f)
     pos = jnp.where(val >= 0, t * n - 1 - val % (t * n), 0)  # the flat index is in the key
     ok = val >= 0
     table = Forest(jnp.where(ok, pos // n, -1).astype(jnp.int32),
@@ -65,10 +65,10 @@ def select(forest: Forest, up: chex.Array, in_use: chex.Array, now: chex.Array,
     return table, keep
 
 
-def _largest(key: chex.Array, k: int) -> chex.Array:
-    """The ``k`` largest of the distinct-or-negative int32 ``key (M,)``, descending (-1 where
-    fewer than ``k`` are >= 0): ``lax.top_k``'s values, by ``k`` rounds of a max reduction
-    (XLA's CPU top_k sorts all ``M``: 0.5 ms at M = 2048, k = 25)."""
+def largest_keys(key: chex.Array, k: int) -> chex.Array:
+    """``(k,)``: the ``k`` largest of the distinct-or-negative int32 ``key (M,)``, descending
+    (-1 where fewer than ``k`` are >= 0): ``lax.top_k``'s values, by ``k`` rounds of a max
+    reduction (XLA's CPU top_k sorts all ``M``: 0.5 ms at M = 2048, k = 25)."""
     def body(i, c):
         key, out = c
         m = jnp.max(key)

@@ -279,8 +279,9 @@ def birrt_iteration(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig,
     return out, counters
 
 
-def _exhausted(state: BiRRT) -> chex.Array:
-    """A full tree can no longer reach a fresh sample, so the trees can no longer merge."""
+def exhausted(state: BiRRT) -> chex.Array:
+    """``()`` bool: either tree of ``state`` is full. A full tree can no longer reach a fresh
+    sample, so the trees can no longer merge (:func:`grow` stops there)."""
     cap = state.start.nodes.shape[0]
     return (state.start.count >= cap) | (state.goal.count >= cap)
 
@@ -304,7 +305,7 @@ def grow(state: BiRRT, view: View, key: chex.Array, max_checks: chex.Array, cfg:
         st, cnt, i = c
         nxt = cost.iteration_bound(st.start.count, st.goal.count, w)
         within = cost.units(cnt, w) + nxt <= max_checks
-        return ~st.connected & ~_exhausted(st) & within & (i < max_checks)
+        return ~st.connected & ~exhausted(st) & within & (i < max_checks)
 
     def body(c):
         st, cnt, i = c

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxplan import collision, validity
-from jaxplan.collision.segment import _EMPTY
+from jaxplan.collision.segment import EMPTY
 from jaxplan.trees.rrt import Tree
 
 
@@ -53,8 +53,8 @@ def _chunk(cur: collision.BoxSet, changed: chex.Array, offset: chex.Array, size:
     want = offset + jnp.arange(size) + 1
     rows = jnp.clip(jnp.searchsorted(csum, want, side="left"), 0, changed.shape[0] - 1)
     ok = want <= csum[-1]
-    lo = lambda a: jnp.where(ok, a[rows], _EMPTY)  # noqa: E731
-    hi = lambda a: jnp.where(ok, a[rows], -_EMPTY)  # noqa: E731
+    lo = lambda a: jnp.where(ok, a[rows], EMPTY)  # noqa: E731
+    hi = lambda a: jnp.where(ok, a[rows], -EMPTY)  # noqa: E731
     return collision.BoxSet(lo(cur.lox), lo(cur.loy), hi(cur.hix), hi(cur.hiy), cur.mag)
 
 

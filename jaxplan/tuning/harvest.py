@@ -102,10 +102,10 @@ def harvest(scenario: Scenario, seed: int = 0, hc: HarvestConfig = HarvestConfig
                            .round().astype(int))]
     get = {k: rec[k][pick[:, 0], pick[:, 1]] for k in ("points", "length", "first", "boxes",
                                                         "mask")}
-    boxes, mask, dropped = _near_boxes(get["points"], get["first"], get["boxes"], get["mask"],
-                                       hc.box_capacity, hc.reach)
+    boxes, mask, dropped = near_boxes(get["points"], get["first"], get["boxes"], get["mask"],
+                                      hc.box_capacity, hc.reach)
     budget = int(round(float(episode.budget(wp, params).units)))
-    allowed = _rounds(get["length"], get["first"], budget, 10**6)
+    allowed = allowed_rounds(get["length"], get["first"], budget, 10**6)
     k = hc.attempts or max(8, -(-int(allowed.max()) // 8) * 8)
     rounds = np.minimum(allowed, k).astype(np.int32)
     movers = mover_mask = None
@@ -137,7 +137,7 @@ def round_cost(first: np.ndarray) -> np.ndarray:
     return 3 + np.asarray(first) + 1
 
 
-def _rounds(length: np.ndarray, first: np.ndarray, budget: int, cap: int) -> np.ndarray:
+def allowed_rounds(length: np.ndarray, first: np.ndarray, budget: int, cap: int) -> np.ndarray:
     """Rounds ``multistage._local_search`` runs before its budget test stops it (all failing).
 
     A round starts while ``used + 5 + 2 (length + 2) <= budget``; ``used`` starts at the
@@ -154,7 +154,7 @@ def _restart_cost(waiting: np.ndarray, restarts: np.ndarray, dt: float) -> float
     return float(waiting.sum() * dt / starts.sum())
 
 
-def _near_boxes(points, first, boxes, mask, capacity: int, reach: float):
+def near_boxes(points, first, boxes, mask, capacity: int, reach: float):
     """Per problem, the ``capacity`` known boxes nearest the blocked segment's neighbourhood.
 
     The neighbourhood is the bounding box of points ``first - 1 .. first + 2`` (every point an
