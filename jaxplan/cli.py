@@ -289,11 +289,11 @@ def load_calibration(name: str):
 def _run_locked(args, scenario) -> int:
     import time
 
-    from jaxplan import report
+    from jaxplan import compile_options, report
     from jaxplan.experiment import run_trials
     from jaxplan.runtime import Interrupted
 
-    _enable_compilation_cache()
+    compile_options.enable_cache()
     t0 = time.perf_counter()
     meta = dict(scenario=scenario.name, planner=args.planner, seed=args.seed)
     if args.set:
@@ -333,11 +333,11 @@ def _animate(args) -> int:
     if args.calibration is not None:
         scenario = _calibrated(args, scenario)
     get_planner(args.planner)
-    from jaxplan import render
+    from jaxplan import compile_options, render
 
     render.require_matplotlib()
     with outputs.lock_file(out):
-        _enable_compilation_cache()
+        compile_options.enable_cache()
         frames = animate.record(scenario, args.planner, args.seed, args.trial,
                                 checks_per_second=args.checks_per_second,
                                 nn_weight=args.nn_weight)
@@ -349,12 +349,6 @@ def _animate(args) -> int:
     print(f"trial {args.trial}: {'reached the goal' if ok else 'did not reach the goal'} "
           f"at t = {t:.2f} s; wrote {args.out} ({n} frames)")
     return 0
-
-
-def _enable_compilation_cache() -> None:
-    from jaxplan.compile_options import enable_cache
-
-    enable_cache()
 
 
 def _save(fig, out: Path) -> None:
@@ -437,9 +431,9 @@ def _reproduce(args) -> int:
 
 
 def _reproduce_locked(args, exp, out: Path, docs: Path | None, shard) -> int:
-    from jaxplan import reproduce, runtime
+    from jaxplan import compile_options, reproduce, runtime
 
-    _enable_compilation_cache()
+    compile_options.enable_cache()
     try:
         timing = reproduce.reproduce(exp, out, resume=args.resume, shard=shard)
     except runtime.Interrupted:
@@ -504,13 +498,13 @@ def _sweep(args) -> int:
 def _sweep_locked(args, spec, scenario, out: Path, png: Path, done: dict) -> int:
     import time
 
-    from jaxplan import report, sweep
+    from jaxplan import compile_options, report, sweep
     from jaxplan.sweep import report as sweep_report
 
     total = len(spec.items())
     if args.resume and done:
         print(f"resuming: {len(done)} of {total} items already in {out}")
-    _enable_compilation_cache()
+    compile_options.enable_cache()
     t0 = time.perf_counter()
     journal = sweep_report.Journal(out, spec, done)  # every finished item, fsynced
     try:

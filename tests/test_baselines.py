@@ -271,13 +271,13 @@ def test_cli_run_and_animate_take_every_baseline_name(small, runners, monkeypatc
                                                       capsys):
     import json
 
-    from jaxplan import cli
+    from jaxplan import cli, compile_options
 
     real = runtime.Runner
     monkeypatch.setattr(experiment, "Runner", lambda planner, cfg, chunk_ticks=200: (
         runners[planner.name] if runners[planner.name].cfg == cfg else real(planner, cfg,
                                                                              chunk_ticks)))
-    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    monkeypatch.setattr(compile_options, "enable_cache", lambda: None)
     out = tmp_path / "r.json"
     rc = cli.main(["run", "--scenario", str(small.paths["dynamic"]), "--planner", "drrt-adv",
                    "--trials", "3", "--batch", "8", "--out", str(out)])

@@ -19,7 +19,7 @@ import pytest
 from PIL import Image
 from scipy import stats as st
 
-from jaxplan import cli, experiment, runtime
+from jaxplan import cli, compile_options, experiment, runtime
 from jaxplan.experiment import run_trials
 from jaxplan.planners.multistage import default_params
 from jaxplan.runtime import EXTRA_FIELDS, RECORD_FIELDS, trial_keys
@@ -235,7 +235,7 @@ def shared_runner(runner, monkeypatch):
         return real(planner, cfg, chunk_ticks)
 
     monkeypatch.setattr(experiment, "Runner", make)
-    monkeypatch.setattr(cli, "_enable_compilation_cache",
+    monkeypatch.setattr(compile_options, "enable_cache",
                         lambda: calls.__setitem__("cache", calls["cache"] + 1))
     return calls
 

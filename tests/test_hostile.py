@@ -16,7 +16,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from jaxplan import cli, limits
+from jaxplan import cli, compile_options, limits
 from tests.conftest import SCENARIO_DIR, set_field
 
 OFFICE = (SCENARIO_DIR / "office-dynamic.toml").read_text()
@@ -27,7 +27,7 @@ MAP800 = (SCENARIO_DIR / "800-dynamic.toml").read_text()
 def _no_compilation_cache(monkeypatch):
     def refuse():
         raise AssertionError("a hostile case got as far as setting up compilation")
-    monkeypatch.setattr(cli, "_enable_compilation_cache", refuse)
+    monkeypatch.setattr(compile_options, "enable_cache", refuse)
 
 
 def _one_line_exit_2(capsys, argv, *fragments):

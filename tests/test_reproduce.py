@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxplan import cli, reproduce, runtime
+from jaxplan import cli, compile_options, reproduce, runtime
 from jaxplan.errors import ConfigError
 from jaxplan.reproduce import analysis, cells
 from jaxplan.reproduce.config import load_experiment
@@ -131,7 +131,7 @@ def test_resume_refuses_a_folder_of_another_experiment(exp_file, make_runner, tm
     exp = load_experiment(str(exp_file))
     out = tmp_path / "r"
     reproduce.reproduce(exp, out, progress=False, make_runner=make_runner, log=lambda s: None)
-    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    monkeypatch.setattr(compile_options, "enable_cache", lambda: None)
     rc = cli.main(["reproduce", "--experiment", str(exp_file), "--out", str(out), "--resume",
                    "--trials", "2"])
     _, err = capsys.readouterr()
@@ -278,7 +278,7 @@ def test_two_processes_split_the_cells_and_merge_into_the_one_process_tables(
         assert ran[i] == [c.key for c in cells.shard_of(exp.cells(), i, 2)]
     assert ran[0] and ran[1] and sorted(ran[0] + ran[1]) == sorted(keys)  # split, none twice
     assert not (shared / "reproduction.md").exists()  # a shard writes no tables
-    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    monkeypatch.setattr(compile_options, "enable_cache", lambda: None)
     rc = cli.main(["reproduce", "--experiment", str(exp_file), "--out", str(shared),
                    "--resume"])
     out, err = capsys.readouterr()
@@ -351,7 +351,7 @@ def test_resume_checks_the_fingerprint_from_the_cells(exp_file, tmp_path, capsys
     out = tmp_path / "r"
     for c in exp.cells():
         cells.write_cell(cells.cell_path(out, c), exp, c, _records([1.0] * 3, [10] * 3, [5] * 3))
-    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    monkeypatch.setattr(compile_options, "enable_cache", lambda: None)
     rc = cli.main(["reproduce", "--experiment", str(exp_file), "--out", str(out), "--resume",
                    "--trials", "2"])
     _, err = capsys.readouterr()

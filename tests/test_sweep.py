@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplan import cli, experiment, runtime, stats, sweep
+from jaxplan import cli, compile_options, experiment, runtime, stats, sweep
 from jaxplan.errors import ConfigError
 from jaxplan.planners import get_planner
 from jaxplan.sweep import report as sweep_report
@@ -118,7 +118,7 @@ def test_cli_sweep_table_file_plot_resume_and_refusal(small, runner, threaded, t
     real = runtime.Runner
     monkeypatch.setattr(experiment, "Runner", lambda p, c, **kw: runner if not kw else
                         real(p, c, **kw))
-    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    monkeypatch.setattr(compile_options, "enable_cache", lambda: None)
     out = tmp_path / "s.json"
     spec = _spec(small)
     sweep_report.write(out, spec, {0: threaded[0][0]}, complete=False)  # an interrupted run

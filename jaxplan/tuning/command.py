@@ -112,7 +112,9 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)  # ConfigError for unknown names / bad files
     if cal is not None:
         scenario = cal.scenario(scenario)
-    _enable_compilation_cache()
+    from jaxplan import compile_options
+
+    compile_options.enable_cache()
     from jaxplan.tuning.pipeline import tune_scenario
 
     try:
@@ -169,9 +171,3 @@ def print_result(result: dict) -> None:
                   f"wall time {w['total']:.1f} s (harvest {w['harvest']:.1f} s, "
                   f"tuning {w['tune']:.1f} s)")
     print(f"final vicinity {result['final']:.2f}")
-
-
-def _enable_compilation_cache() -> None:
-    from jaxplan.compile_options import enable_cache
-
-    enable_cache()
