@@ -201,23 +201,37 @@ def test_validation_charges_follow_the_mode(mode):
         assert int(got) == want[mode], (changed, int(got))
 
 
-def test_run_calibration_applies_the_experiments_fit_unless_overridden(tmp_path):
-    import argparse
-
-    from jaxplan import cli
-    from jaxplan.errors import ConfigError
+def test_run_calibration_applies_the_experiments_fit_unless_overridden(tmp_path, monkeypatch,
+                                                                       capsys):
+    """``jaxplan run --calibration``: what reaches ``run_trials`` (stopped there, nothing runs
+    or compiles)."""
+    from jaxplan import cli, compile_options, experiment
     from jaxplan.reproduce.config import load_experiment
 
+    class Stop(Exception):
+        pass
+
+    seen = {}
+
+    def run_trials(scenario, planner, trials, **kw):
+        seen.update(kw, scenario=scenario)
+        raise Stop
+
+    monkeypatch.setattr(experiment, "run_trials", run_trials)
+    monkeypatch.setattr(compile_options, "enable_cache", lambda: None)
     cal = load_experiment("paper").calibration
     sc = load_scenario("office-dynamic")
-    args = argparse.Namespace(calibration="paper", checks_per_second=None, nn_weight=0.5)
-    out = cli._calibrated(args, sc)
-    assert out.robot.speed == cal.value("robot_speed") != sc.robot.speed
-    assert args.checks_per_second == cal.value("checks_per_second")
-    assert args.nn_weight == 0.5  # the command line wins
+    with pytest.raises(Stop):
+        cli.main(["run", "--scenario", "office-dynamic", "--calibration", "paper",
+                  "--nn-weight", "0.5", "--trials", "1"])
+    assert seen["scenario"].robot.speed == cal.value("robot_speed") != sc.robot.speed
+    assert seen["checks_per_second"] == cal.value("checks_per_second")
+    assert seen["nn_weight"] == 0.5  # the command line wins
     bare = tmp_path / "bare.toml"
     with open(load_experiment("paper").file) as f:
         bare.write_text(f.read().split("\n# Written by scripts/calibrate.py")[0])
-    with pytest.raises(ConfigError, match="no \\[calibration\\] table"):
-        cli._calibrated(argparse.Namespace(calibration=str(bare), checks_per_second=None,
-                                           nn_weight=None), sc)
+    capsys.readouterr()
+    rc = cli.main(["run", "--calibration", str(bare), "--trials", "1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert str(bare) in err and "no [calibration] table" in err, err

@@ -4,9 +4,10 @@ byte-identical to an uninterrupted run's.
 
 The kills come from inside (a hook in the subprocess sends itself SIGKILL at an exact point:
 after a cell's first trial, between writing a cell's temporary file and renaming it, after an
-item's journal line, halfway through one) and from outside (this process kills a sweep as soon
-as its journal holds two items). Every subprocess shares one persistent compilation cache, so
-only the first compiles.
+item's journal line is fsynced, or with that line cut to its first half; the hooks wrap public
+calls, ``os.replace`` and ``os.fsync`` among them) and from outside (this process kills a sweep
+as soon as its journal holds two items). Every subprocess shares one persistent compilation
+cache, so only the first compiles.
 """
 
 from __future__ import annotations
@@ -52,21 +53,26 @@ elif hook.startswith("replace:"):  # replace:<suffix>: temporary file written, n
     os.replace = replace
 elif hook.startswith(("item:", "torn:")):  # after the n-th journal line, or halfway through
     kind, n = hook.split(":")
-    from jaxplan.sweep import report
-    real_append, count = report.Journal._append, [0]
-    def append(self, obj):
-        count[0] += 1
-        if count[0] == int(n) and kind == "torn":
-            import json
-            line = json.dumps(obj, sort_keys=True)
-            self._f.write(line[: len(line) // 2])
-            self._f.flush()
-            os.fsync(self._f.fileno())
-            die()
-        real_append(self, obj)
-        if count[0] == int(n):
-            die()
-    report.Journal._append = append
+    from jaxplan.sweep.report import journal_path
+    journal = journal_path(sys.argv[sys.argv.index("--out") + 1])
+    real_fsync, count = os.fsync, [0]
+    def fsync(fd):  # the journal fsyncs each line it appends (its first lines: another file)
+        real_fsync(fd)
+        try:
+            ours = os.path.samestat(os.fstat(fd), os.stat(journal))
+        except OSError:
+            ours = False
+        if ours:
+            count[0] += 1
+            if count[0] == int(n):
+                if kind == "torn":  # keep the first half of the line just written
+                    with open(journal, "rb") as f:
+                        data = f.read()
+                    line = data.splitlines()[-1]
+                    os.ftruncate(fd, len(data) - len(line) - 1 + len(line) // 2)
+                    real_fsync(fd)
+                die()
+    os.fsync = fsync
 from jaxplan import cli
 sys.exit(cli.main(sys.argv[1:]))
 """

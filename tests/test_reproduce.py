@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 from jaxplan import cli, compile_options, reproduce, runtime
-from jaxplan.errors import ConfigError
 from jaxplan.reproduce import analysis, cells
 from jaxplan.reproduce.config import load_experiment
 from tests.conftest import ROOT
@@ -161,14 +160,15 @@ def test_bad_experiment_files_are_one_line_exit_2(exp_file, capsys, edit, fragme
     assert str(exp_file) in err and fragment in err, err
 
 
-def test_shards_partition_the_cells():
+def test_shards_partition_the_cells(tmp_path, capsys):
     exp = load_experiment("paper")
     all_cells = exp.cells()
     parts = [cells.shard_of(all_cells, i, 3) for i in range(3)]
     assert sorted(c.key for p in parts for c in p) == sorted(c.key for c in all_cells)
     assert sum(len(p) for p in parts) == len(all_cells)
-    with pytest.raises(ConfigError, match="0 <= I < N"):
-        cli._shard(type("A", (), {"distributed": False, "shard": "3/3"})())
+    rc = cli.main(["reproduce", "--shard", "3/3", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--shard" in err and "0 <= I < N" in err, err
 
 
 def _records(times, checks, nn, success=True):
