@@ -18,7 +18,9 @@ from jaxplan import cost, navigate, validity
 from jaxplan import path as P
 from jaxplan.planners import get_planner, multistage
 from tests import reference as ref
-from tests.test_path import BOUNDS, CAP, _cases, _padded, ref_free
+from tests.test_path import BOUNDS, CAP, ref_free
+from tests.test_path import grid_cases as _cases
+from tests.test_path import padded as _padded
 
 STEPS, FRAC = 2, 0.5
 

@@ -35,8 +35,9 @@ NEAR = 1e-3  # distance below which a reference-free off-grid segment is "ambigu
 # ------------------------------------------------------------------------------ references
 
 
-def _cases(seed, n, lmin=2, lmax=CAP, pmask=0.8, max_size=14):
-    """``n`` random (boxes, mask, points, lengths) on the integer grid."""
+def grid_cases(seed, n, lmin=2, lmax=CAP, pmask=0.8, max_size=14):
+    """``n`` random cases on the integer grid: ``boxes (n, NBOX, 4)``, ``mask (n, NBOX)``,
+    ``points (n, CAP, 2)``, ``lengths (n,)`` (shared with tests/test_navigate.py)."""
     rng = np.random.default_rng(seed)
     lo = rng.integers(0, GRID - 2, (n, NBOX, 2))
     hi = np.minimum(lo + rng.integers(1, max_size, (n, NBOX, 2)), GRID)
@@ -47,7 +48,7 @@ def _cases(seed, n, lmin=2, lmax=CAP, pmask=0.8, max_size=14):
     return boxes, mask, pts, lengths
 
 
-def _padded(pts, length, cap=CAP):
+def padded(pts, length, cap=CAP):
     """``pts[:length]`` padded to ``cap`` rows with the last valid point."""
     pts = np.asarray(pts)
     idx = np.minimum(np.arange(cap), length - 1)
@@ -211,10 +212,10 @@ _FC_CASES = [
 
 
 def test_first_collision_matches_reference():
-    boxes, mask, pts, lengths = _cases(0, 400)
+    boxes, mask, pts, lengths = grid_cases(0, 400)
     for c, (p, _) in enumerate(_FC_CASES):  # the hand-made cases ride in the same batch
         boxes[c, :3], mask[c] = _FC_BOXES, np.arange(NBOX) < 3
-        pts[c], lengths[c] = _padded(np.array(p, np.float32), len(p)), len(p)
+        pts[c], lengths[c] = padded(np.array(p, np.float32), len(p)), len(p)
     index, obstacle, checks = map(np.asarray, _first_collision(boxes, mask, pts, lengths))
     got = np.stack([index, obstacle, checks], 1)[:len(_FC_CASES)]
     np.testing.assert_array_equal(got, [want for _, want in _FC_CASES])
@@ -266,11 +267,11 @@ def test_insert_and_delete_keep_order_and_are_noops_at_capacity():
         else:
             want, noops, at_cap = base, noops + 1, at_cap + (L + k[c] > CAP and 0 <= a < L)
         assert int(out.length[c]) == len(want)
-        np.testing.assert_array_equal(out.points[c], _padded(np.array(want), len(want)))
+        np.testing.assert_array_equal(out.points[c], padded(np.array(want), len(want)))
         i = int(index[c])
         dwant = base[:i] + base[i + 1:] if (0 <= i < L and L >= 2) else base
         assert int(dout.length[c]) == len(dwant)
-        np.testing.assert_array_equal(dout.points[c], _padded(np.array(dwant), len(dwant)))
+        np.testing.assert_array_equal(dout.points[c], padded(np.array(dwant), len(dwant)))
     assert noops > 30
     assert at_cap > 5
 
@@ -282,14 +283,14 @@ N_WALL, N_WALL_FULL = 64, 4  # rows of the arc batch: the wall case, then at cap
 
 
 def _arc_inputs(seed, n=1000):
-    boxes, mask, pts, lengths = _cases(seed, n, pmask=0.5, max_size=8)
+    boxes, mask, pts, lengths = grid_cases(seed, n, pmask=0.5, max_size=8)
     rng = np.random.default_rng(seed + 100)
     vic = rng.uniform(0.5, 12.0, n).astype(np.float32)
     keys = jax.random.split(jax.random.PRNGKey(seed), n)
     if seed == 2:  # the arc batch carries the hand-made rows
         w = N_WALL + N_WALL_FULL
         boxes[:w, 0], mask[:w] = _WALL, np.arange(NBOX) == 0
-        pts[:w], vic[:w] = _padded(_WALL_PATH, 3), 12.0
+        pts[:w], vic[:w] = padded(_WALL_PATH, 3), 12.0
         lengths[:N_WALL], lengths[N_WALL:w] = 3, CAP - 1  # no room for two more points
     return boxes, mask, pts, lengths, keys, vic
 
@@ -309,7 +310,7 @@ def test_arc_accepts_only_feasible_changes(fail_mode):
     counts = dict(full=0, one=0, none=0, skipped=0)
     for c in range(len(lengths)):
         bx, L, f = boxes[c][mask[c]], int(lengths[c]), int(fc[c])
-        base = _padded(pts[c], L)[:L]
+        base = padded(pts[c], L)[:L]
         if f < 0:  # nothing to repair
             assert not acc[c] and checks[c] == 0 and out_len[c] == L
             np.testing.assert_array_equal(out_pts[c][:L], base)
@@ -405,7 +406,7 @@ def test_mutate_accepts_only_feasible_moves():
     counts = dict(acc=0, rej=0, idle=0, skipped=0, robot=0)
     for c in range(len(lengths)):
         bx, L, f = boxes[c][mask[c]], int(lengths[c]), int(fc[c])
-        base = _padded(pts[c], L)[:L]
+        base = padded(pts[c], L)[:L]
         got = out_pts[c][:L]
         assert out_len[c] == L
         np.testing.assert_array_equal(got[0], base[0])  # never the robot
@@ -482,7 +483,7 @@ def test_tracked_hits_equal_a_full_retest():
 
 
 def test_post_process_matches_algorithm_5_and_never_lengthens():
-    boxes, mask, pts, lengths = _cases(5, 400, lmin=1)
+    boxes, mask, pts, lengths = grid_cases(5, 400, lmin=1)
     # Make half of the cases feasible by dropping every box the path touches.
     for c in range(0, len(lengths), 2):
         L = lengths[c]
@@ -498,7 +499,7 @@ def test_post_process_matches_algorithm_5_and_never_lengthens():
         want, want_checks = ref_post_process(base, bx)
         got = out_pts[c][:out_len[c]]
         np.testing.assert_array_equal(got, want)
-        np.testing.assert_array_equal(out_pts[c], _padded(want, len(want)))  # padding
+        np.testing.assert_array_equal(out_pts[c], padded(want, len(want)))  # padding
         assert checks[c] == want_checks
         np.testing.assert_array_equal(got[0], base[0])
         np.testing.assert_array_equal(got[-1], base[-1])
@@ -515,7 +516,7 @@ def test_post_process_matches_algorithm_5_and_never_lengthens():
 
 
 def test_advance_matches_reference():
-    boxes, mask, pts, lengths = _cases(6, 400, lmin=1, pmask=0.4, max_size=8)
+    boxes, mask, pts, lengths = grid_cases(6, 400, lmin=1, pmask=0.4, max_size=8)
     rng = np.random.default_rng(7)
     costs = np.array([_cost(pts[c, :lengths[c]]) for c in range(len(lengths))])
     dist = (rng.uniform(-0.1, 1.2, len(lengths)) * costs).astype(np.float32)
@@ -531,7 +532,7 @@ def test_advance_matches_reference():
         got = out_pts[c][:out_len[c]]
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-4)
         np.testing.assert_array_equal(got[1:], want[1:])  # untouched points stay exact
-        np.testing.assert_array_equal(out_pts[c], _padded(out_pts[c], out_len[c]))
+        np.testing.assert_array_equal(out_pts[c], padded(out_pts[c], out_len[c]))
         assert checks[c] == want_checks
         assert moved[c] == pytest.approx(want_moved, rel=1e-5, abs=1e-4)
         # The robot only moved along free segments, and by at most `distance`.

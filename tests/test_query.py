@@ -41,7 +41,7 @@ def _ring(pb):
 K = 416  # every view is padded to K boxes: all tests share one program per function
 
 
-def _view(pb, blocked=False):
+def padded_view(pb, blocked=False):
     """The map's view, then the goal's ring (masked out unless ``blocked``), then padding."""
     boxes = np.zeros((K, 4))
     n = len(pb["boxes"])
@@ -51,27 +51,34 @@ def _view(pb, blocked=False):
                               jnp.asarray(pb["bounds"], jnp.float32))
 
 
+# Shared with tests/test_shortcut.py (one compiled program per function for both files).
+
+
 @functools.cache
-def _problem(name):
+def problem(name):
+    """``scripts/bench_rrt.py``'s query problem ``name`` (``"office"`` or ``"800"``): a dict
+    with ``boxes (B, 4)``, ``bounds (2,)``, ``start (2,)``, ``goal (2,)``."""
     return bench.problem(name)
 
 
-def _ends(pb, q=Q):
+def query_ends(pb, q=Q):
+    """``(starts (q, 2), goals (q, 2))``: ``q`` copies of the problem's start and goal."""
     s = jnp.broadcast_to(jnp.asarray(pb["start"], jnp.float32), (q, 2))
     g = jnp.broadcast_to(jnp.asarray(pb["goal"], jnp.float32), (q, 2))
     return s, g
 
 
 _batch = jax.jit(query.solve_batch, static_argnames="cfg")
-_stream = jax.jit(query.solve_stream, static_argnames=("cfg", "lanes"))
+stream = jax.jit(query.solve_stream, static_argnames=("cfg", "lanes"))  # solve_stream, jitted
 _one = jax.jit(query.solve, static_argnames="cfg")
 
 
 @functools.cache
 def _run(name):
-    pb = _problem(name)
-    s, g = _ends(pb)
-    return jax.tree_util.tree_map(np.asarray, _batch(s, g, _view(pb), jax.random.key(3), CFG))
+    pb = problem(name)
+    s, g = query_ends(pb)
+    return jax.tree_util.tree_map(np.asarray,
+                                  _batch(s, g, padded_view(pb), jax.random.key(3), CFG))
 
 
 def _paths(p):
@@ -82,7 +89,7 @@ def _paths(p):
 def test_paths_are_free_under_float64_recheck_and_join_start_to_goal(name):
     out = _run(name)
     assert out.success.any()  # the budget solves some queries on both maps
-    _assert_free_joined_paths(out, _problem(name))
+    _assert_free_joined_paths(out, problem(name))
     assert np.all(out.short.length <= out.raw.length)
 
 
@@ -107,7 +114,7 @@ def _assert_free_joined_paths(out, pb, distinct: bool = False) -> None:
 def test_recheck_detects_a_clipping_path():
     # The float64 recheck itself must be able to fail: a straight line start -> goal crosses
     # the office's walls, one grazing a box corner touches it, one passing beside it does not.
-    pb = _problem("office")
+    pb = problem("office")
     line = np.stack([pb["start"], pb["goal"]])
     assert bench.paths_clip([line], pb["boxes"])[0]
     box = np.array([[10.0, 10.0, 20.0, 20.0]])
@@ -118,8 +125,8 @@ def test_recheck_detects_a_clipping_path():
 
 def test_batch_equals_per_query_results():
     name = "office"
-    pb = _problem(name)
-    view = _view(pb)
+    pb = problem(name)
+    view = padded_view(pb)
     out = _run(name)
     key = jax.random.key(3)
     for i in (0, 5):
@@ -132,12 +139,12 @@ def test_batch_equals_per_query_results():
 
 def test_stream_equals_the_batch_loop():
     name = "office"
-    pb = _problem(name)
-    s, g = _ends(pb)
-    view = _view(pb)
+    pb = problem(name)
+    s, g = query_ends(pb)
+    view = padded_view(pb)
     out = _run(name)
     key = jax.random.key(3)
-    streamed = _stream(s, g, view, key, CFG, lanes=3)  # lanes refilled several times
+    streamed = stream(s, g, view, key, CFG, lanes=3)  # lanes refilled several times
     for a, b in zip(jax.tree_util.tree_leaves(streamed), jax.tree_util.tree_leaves(out),
                     strict=True):
         np.testing.assert_array_equal(np.asarray(a), b)
@@ -148,10 +155,10 @@ def test_stream_equals_the_batch_loop():
 def test_blocked_goal_fails_cleanly():
     # The goal walled in by four boxes: every query must fail within its budget, returning the
     # start alone, with the budget respected.
-    pb = _problem("office")
-    s, g = _ends(pb)
+    pb = problem("office")
+    s, g = query_ends(pb)
     out = jax.tree_util.tree_map(
-        np.asarray, _stream(s, g, _view(pb, blocked=True), jax.random.key(0), CFG, lanes=3))
+        np.asarray, stream(s, g, padded_view(pb, blocked=True), jax.random.key(0), CFG, lanes=3))
     assert not out.success.any()
     assert np.all(out.raw.length == 1) and np.all(out.short.length == 1)
     np.testing.assert_array_equal(out.raw.points[:, 0], s)
@@ -164,30 +171,32 @@ def test_blocked_goal_fails_cleanly():
 
 
 @functools.cache
-def _run_c(name, blocked=False):
-    pb = _problem(name)
-    s, g = _ends(pb)
-    out = _stream(s, g, _view(pb, blocked), jax.random.key(3), CFG_C, lanes=3)
+def run_connect(name, blocked=False):
+    """The ``Q`` RRT-Connect queries of problem ``name`` (key 3, ``CFG_C``, 3 refilled lanes),
+    as NumPy."""
+    pb = problem(name)
+    s, g = query_ends(pb)
+    out = stream(s, g, padded_view(pb, blocked), jax.random.key(3), CFG_C, lanes=3)
     return jax.tree_util.tree_map(np.asarray, out)
 
 
 @pytest.mark.parametrize("name", ["office", "800"])
 def test_connect_paths_are_free_under_float64_recheck(name):
-    out = _run_c(name)
+    out = run_connect(name)
     assert out.success.any()  # the small budget solves some queries on both maps
-    _assert_free_joined_paths(out, _problem(name), distinct=True)
+    _assert_free_joined_paths(out, problem(name), distinct=True)
     assert np.all(out.counters.checks <= CFG_C.max_checks + CFG_C.path_capacity)
 
 
 def test_connect_batch_equals_per_query_results():
     # Same trees, counters and path lengths; the interpolated node coordinates may differ by
     # an ulp between the one-query and the batch programs (XLA's rounding choices differ).
-    pb = _problem("office")
-    out = _run_c("office")
+    pb = problem("office")
+    out = run_connect("office")
     key = jax.random.key(3)
     for i in (0, 6):
         one = _one(jnp.asarray(pb["start"], jnp.float32), jnp.asarray(pb["goal"], jnp.float32),
-                   _view(pb), jax.random.fold_in(key, i), CFG_C)
+                   padded_view(pb), jax.random.fold_in(key, i), CFG_C)
         for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(out),
                         strict=True):
             if np.issubdtype(b.dtype, np.floating):
@@ -198,9 +207,9 @@ def test_connect_batch_equals_per_query_results():
 
 
 def test_connect_blocked_goal_fails_cleanly():
-    pb = _problem("office")
-    s, _ = _ends(pb)
-    out = _run_c("office", blocked=True)
+    pb = problem("office")
+    s, _ = query_ends(pb)
+    out = run_connect("office", blocked=True)
     assert not out.success.any()
     assert np.all(out.raw.length == 1) and np.all(out.short.length == 1)
     np.testing.assert_array_equal(out.raw.points[:, 0], s)
@@ -248,13 +257,13 @@ def test_connect_restarts_when_a_tree_fills_up():
     # tree is full; with them the same queries keep searching within the budget, more of
     # them succeed, and their paths are free. The first attempt is the same either way, so a
     # query that succeeded without restarts (never filled a tree) gives the same result.
-    pb = _problem("office")
-    s, g = _ends(pb, 16)
-    view = _view(pb)
+    pb = problem("office")
+    s, g = query_ends(pb, 16)
+    view = padded_view(pb)
     cfg = lambda r: query.QueryConfig(  # noqa: E731
         algorithm="connect", connect=connect.ConnectConfig(capacity=24, restart=r),
         max_checks=1024, shorten="greedy")
-    out = {r: jax.tree_util.tree_map(np.asarray, _stream(s, g, view, jax.random.key(1),
+    out = {r: jax.tree_util.tree_map(np.asarray, stream(s, g, view, jax.random.key(1),
                                                          cfg(r), lanes=4))
            for r in (False, True)}
     assert out[True].success.sum() > out[False].success.sum()

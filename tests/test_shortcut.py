@@ -85,8 +85,8 @@ def _keys(seed, n=N):
 @given(seed=st.integers(0, 2**31 - 1), name=st.sampled_from(["office", "800"]),
        feasible=st.booleans())
 def test_never_longer_never_infeasible_ends_kept_converged(seed, name, feasible):
-    pb = TQ._problem(name)
-    view = TQ._view(pb)
+    pb = TQ.problem(name)
+    view = TQ.padded_view(pb)
     rng = np.random.default_rng(seed)
     sizes = rng.integers(3, 70 if feasible else 12, N)  # > work_capacity (32) sometimes
     ins = [_walk(rng, pb, int(n), feasible) for n in sizes]
@@ -134,12 +134,12 @@ CFG_CONV = dataclasses.replace(TQ.CFG_C, shorten="converge")
 def test_query_default_is_converge_and_counts_its_checks():
     assert query.QueryConfig().shorten == "converge"
     assert M.MultiStageConfig().shorten == "greedy"  # the paper's planner keeps Algorithm 5
-    pb = TQ._problem("office")
-    view = TQ._view(pb)
-    s, g = TQ._ends(pb)
+    pb = TQ.problem("office")
+    view = TQ.padded_view(pb)
+    s, g = TQ.query_ends(pb)
     key = jax.random.key(3)
-    out = jax.tree_util.tree_map(np.asarray, TQ._stream(s, g, view, key, CFG_CONV, lanes=3))
-    greedy_q = TQ._run_c("office")  # the same queries with greedy shortcutting (same key)
+    out = jax.tree_util.tree_map(np.asarray, TQ.stream(s, g, view, key, CFG_CONV, lanes=3))
+    greedy_q = TQ.run_connect("office")  # the same queries with greedy shortcutting (same key)
     np.testing.assert_array_equal(out.raw.points, greedy_q.raw.points)  # the same RRT paths
     conv, greedy, _ = _programs()
     short, checks = conv(out.raw, view, _keys(3))  # query i: fold_in(key, i), then KEY_TAG
