@@ -43,7 +43,7 @@ def _spy(runner, monkeypatch) -> list[tuple[int, bool]]:
         calls.append((len(tick), bool((tick == 0).any() and ((tick > 0) & ~done).any())))
         return real(wp, params, state, keys, stop)
 
-    monkeypatch.setattr(runner, "_run", spy)
+    monkeypatch.setattr(runner, "advance", spy)
     return calls
 
 
@@ -114,7 +114,7 @@ def test_refilling_slots_compiles_nothing_new(small, short, monkeypatch):
         if event == "/jax/core/compile/backend_compile_duration":
             compiles.append(duration)
 
-    monkeypatch.setattr(short, "_run", spy)
+    monkeypatch.setattr(short, "advance", spy)
     monkeypatch.setattr(short, "refill_fraction", 7)  # leave the program for every free slot
     _run(small, short, 7, trials=12, first_trial=12)
     first = set(freed)
@@ -137,7 +137,7 @@ def test_batches_on_threads_give_the_same_records(small, runner, monkeypatch):
         threads.append((threading.get_ident(), len(np.asarray(state.tick))))
         return real(wp, params, state, keys, stop)
 
-    monkeypatch.setattr(runner, "_run", spy)
+    monkeypatch.setattr(runner, "advance", spy)
     both = _run(small, runner, 8, trials=2 * TRIALS, workers=2)
     assert len({t for t, _ in threads}) == 2 and {n for _, n in threads} == {8}
     assert both[:TRIALS] == small.records(runner, "dynamic", TRIALS, batch=8)
