@@ -427,9 +427,9 @@ def test_bad_published_sweep_figures(tmp_path, edit, fragment):
 def test_outputs_carry_the_cells_csv_ratios_calibration_and_paired_verdicts(calibrated,
                                                                            tmp_path,
                                                                            monkeypatch):
-    from jaxplan import reproduce
+    from jaxplan.reproduce import report
 
-    monkeypatch.setattr(reproduce, "_plots", lambda *a: {})  # matplotlib is tested elsewhere
+    monkeypatch.setattr(report, "_plots", lambda *a: {})  # matplotlib is tested elsewhere
     exp = load_experiment(str(calibrated), trials=6)
     rng = np.random.default_rng(1)
     out, docs = tmp_path / "out", tmp_path / "docs"

@@ -98,7 +98,7 @@ def test_resume_after_an_interruption_is_byte_identical(exp_file, make_runner, t
         calls.append(path)
         raise runtime.Interrupted([])
 
-    monkeypatch.setattr(reproduce, "write_cell", dying)
+    monkeypatch.setattr(cells, "write_cell", dying)
     with pytest.raises(runtime.Interrupted):
         reproduce.reproduce(exp, broken, progress=False, make_runner=make_runner,
                             log=lambda s: None)
@@ -109,7 +109,7 @@ def test_resume_after_an_interruption_is_byte_identical(exp_file, make_runner, t
     stray = cells.cell_path(broken, exp.cells()[1])
     stray.parent.mkdir(parents=True, exist_ok=True)
     (stray.parent / (stray.name + "x1.tmp")).write_text('{"trial": 0, "succ')
-    monkeypatch.setattr(reproduce, "write_cell", lambda p, *a: (calls.append(p), real(p, *a)))
+    monkeypatch.setattr(cells, "write_cell", lambda p, *a: (calls.append(p), real(p, *a)))
     timing = reproduce.reproduce(exp, broken, resume=True, progress=False,
                                  make_runner=make_runner, log=lambda s: None)
     assert timing["cells_run"] == 2 and len(calls) == 3
