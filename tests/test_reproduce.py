@@ -8,6 +8,7 @@ so nothing here compiles except the subprocesses (two devices; two distributed p
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -20,7 +21,7 @@ import pytest
 from jaxplan import cli, reproduce, runtime
 from jaxplan.errors import ConfigError
 from jaxplan.reproduce import analysis, cells
-from jaxplan.reproduce.config import load_experiment
+from jaxplan.reproduce.config import Calibration, load_experiment
 from tests.conftest import ROOT
 
 EXPERIMENT = """\
@@ -152,6 +153,22 @@ def test_resume_refuses_a_folder_of_another_experiment(exp_file, make_runner, tm
     (("trials = 3", "trials = 3\ntrails = 4"), "experiment.trails: unknown key"),
     (("published.multistage", "published.drrt"), "table[0].published.drrt: unknown planner"),
     (('name = "t-dynamic"', 'name = "t-static"'), "duplicate table name"),
+    # The planners' traced parameters: names, planners and values as `jaxplan run --set`.
+    (("[sweep]", "[params.multistage]\nvicinty = 30\n\n[sweep]"),
+     "params.multistage.vicinty: not a parameter of multistage (available: vicinity"),
+    (("[sweep]", "[params.multistage]\nvicinity = -1\n\n[sweep]"),
+     "params.multistage.vicinity: vicinity must be > 0, got -1"),
+    (("[sweep]", "[params.multistage]\nvicinity = \"far\"\n\n[sweep]"),
+     "params.multistage.vicinity: expected a number"),
+    (("[sweep]", "[params.rrt-star]\nvicinity = 30\n\n[sweep]"),
+     "params.rrt-star: unknown planner"),
+    (("[sweep]", "[params.drrt-adv]\ngoal_bias = 0.1\n\n[sweep]"),
+     "params.drrt-adv: 'drrt-adv' is not one of experiment.planners (multistage)"),
+    (("published.multistage", "params.multistage = { vicinity = 0 }\npublished.multistage"),
+     "table[0].params.multistage.vicinity: vicinity must be > 0, got 0"),
+    (('planners = ["multistage"]',
+      'planners = ["multistage", "rrt-epn"]\n\n[params.rrt-epn]\noffspring = 2.5'),
+     "params.rrt-epn.offspring: offspring must be an integer, got 2.5"),
 ])
 def test_bad_experiment_files_are_one_line_exit_2(exp_file, capsys, edit, fragment):
     exp_file.write_text(exp_file.read_text().replace(*edit))
@@ -159,6 +176,93 @@ def test_bad_experiment_files_are_one_line_exit_2(exp_file, capsys, edit, fragme
     _, err = capsys.readouterr()
     assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
     assert str(exp_file) in err and fragment in err, err
+
+
+PARAMS = """
+[params.multistage]
+restart_after = 2.0
+vicinity = 30.0
+"""
+
+
+def test_params_set_the_traced_parameters_of_their_planner_only(exp_file):
+    """``[params.<planner>]`` (every table and the sweep) and a table's ``params.<planner>``
+    (winning name by name): into the cells, into the params the cells run with (on top of the
+    calibration's cost fields), and into the fingerprint; other planners keep defaults."""
+    from jaxplan.planners import get_planner
+
+    text = exp_file.read_text().replace('planners = ["multistage"]',
+                                        'planners = ["multistage", "drrt-adv"]')
+    exp_file.write_text(text)
+    base = load_experiment(str(exp_file))
+    exp_file.write_text(text.replace("[sweep]", PARAMS + "\n[sweep]").replace(
+        "published.multistage", "params.multistage = { vicinity = 10.0 }\npublished.multistage"))
+    exp = load_experiment(str(exp_file))
+    got = {c.key: c.params for c in exp.cells()}
+    assert got["t-static/multistage"] == (("restart_after", 2.0), ("vicinity", 10.0))
+    assert got["t-dynamic/multistage"] == got["sw-1/multistage"] == (
+        ("restart_after", 2.0), ("vicinity", 30.0))
+    assert got["t-static/drrt-adv"] == got["sw-1/drrt-adv"] == ()
+    ms = cells.cell_params(exp, exp.cells()[0])
+    assert (float(ms.vicinity), float(ms.restart_after)) == (10.0, 2.0)
+    default = get_planner("multistage").default_params()
+    assert float(ms.checks_per_second) == float(default.checks_per_second)
+    drrt = exp.cells()[1]
+    assert drrt.planner == "drrt-adv"
+    assert [float(x) for x in cells.cell_params(exp, drrt)] == [
+        float(x) for x in cells.cell_params(base, drrt)]
+    assert exp.fingerprint() != base.fingerprint()
+    # The file's order does not matter; a changed value does.
+    exp_file.write_text(exp_file.read_text().replace(
+        "restart_after = 2.0\nvicinity = 30.0", "vicinity = 30.0\nrestart_after = 2.0"))
+    assert load_experiment(str(exp_file)).fingerprint() == exp.fingerprint()
+    exp_file.write_text(exp_file.read_text().replace("vicinity = 30.0", "vicinity = 31.0"))
+    assert load_experiment(str(exp_file)).fingerprint() != exp.fingerprint()
+    # Cost fields set here win over the calibration's.
+    cal = exp.__class__(**{**exp.__dict__, "calibration": Calibration(
+        parameters=(("checks_per_second", 9000.0), ("nn_weight", 0.5)))})
+    cell = dataclasses.replace(exp.cells()[0], params=(("nn_weight", 0.25),))
+    p = cells.cell_params(cal, cell)
+    assert (float(p.checks_per_second), float(p.nn_weight)) == (9000.0, 0.25)
+    # The shipped experiment sets none: its cells and fingerprint are as before the field.
+    paper = load_experiment("paper")
+    assert paper.params == () and all(c.params == () for c in paper.cells())
+    d = paper.as_dict()
+    assert "params" not in d and not any("params" in t for t in d["tables"])
+
+
+def test_params_change_the_records_of_their_cells_without_recompiling(
+        exp_file, make_runner, runner, tmp_path, capsys, monkeypatch):
+    """A table's ``params.multistage`` changes that table's records only, through the same
+    compiled programs; the sweep point that reused the table's cell gets its own (default
+    parameters: the table's old records); a changed value is refused by ``--resume``."""
+    base = load_experiment(str(exp_file), trials=2)
+    exp_file.write_text(exp_file.read_text().replace(
+        'environment = "partial"', 'environment = "partial"\n'
+        "params.multistage = { vicinity = 5.0, restart_after = 0.5 }"))
+    exp = load_experiment(str(exp_file), trials=2)
+    assert [c.key for c in exp.cells()] == [c.key for c in base.cells()] + ["sw-3/multistage"]
+    old, new = tmp_path / "old", tmp_path / "new"
+    reproduce.reproduce(base, old, progress=False, make_runner=make_runner, log=lambda s: None)
+    compiled = (runner.start._cache_size(), runner.advance._cache_size())
+    reproduce.reproduce(exp, new, progress=False, make_runner=make_runner, log=lambda s: None)
+    assert (runner.start._cache_size(), runner.advance._cache_size()) == compiled
+
+    def recs(folder, key):
+        return cells.read_jsonl(folder / "cells" / f"{key}.jsonl")
+
+    for key in ("t-static/multistage", "sw-1/multistage"):
+        assert recs(new, key) == recs(old, key)
+    assert recs(new, "sw-3/multistage") == recs(old, "t-dynamic/multistage")
+    assert recs(new, "t-dynamic/multistage") != recs(old, "t-dynamic/multistage")
+    reproduce.write_outputs(exp, new)
+    assert "`vicinity = 5`" in (new / "reproduction.md").read_text()
+    exp_file.write_text(exp_file.read_text().replace("vicinity = 5.0", "vicinity = 6.0"))
+    monkeypatch.setattr(cli, "_enable_compilation_cache", lambda: None)
+    rc = cli.main(["reproduce", "--experiment", str(exp_file), "--out", str(new), "--resume",
+                   "--trials", "2"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and len(err.splitlines()) == 1 and "different experiment" in err, err
 
 
 def test_shards_partition_the_cells():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -257,7 +258,9 @@ def test_set_params_sets_traced_parameters_at_the_boundary():
 
     p = set_params("multistage", ["vicinity=30", "restart_after=2.5"])
     assert float(p.vicinity) == 30.0 and float(p.restart_after) == 2.5
-    assert p.vicinity.dtype == get_planner("multistage").default_params().vicinity.dtype
+    default = get_planner("multistage").default_params()
+    # The same abstract value (dtype, weak type) as the default: the same compiled program.
+    assert [jax.typeof(x) for x in p] == [jax.typeof(x) for x in default]
     q = set_params("rrt-epn", ["offspring=4"])
     assert int(q.offspring) == 4 and q.offspring.dtype == jnp.int32
     assert float(q.vicinity) == float(get_planner("rrt-epn").default_params().vicinity)

@@ -28,9 +28,11 @@ from pathlib import Path
 from jaxplan import experiment, runtime, world
 from jaxplan.errors import ConfigError
 from jaxplan.planners import get_planner
+from jaxplan.planners.base import Planner
 from jaxplan.report import write_json, write_text
 from jaxplan.reproduce.config import Calibration, Cell, Experiment
 from jaxplan.scenario import Scenario, load_scenario
+from jaxplan.sweep.core import set_param
 
 
 def scenario_of(cell: Cell, calibration: Calibration | None = None) -> Scenario:
@@ -173,9 +175,8 @@ def mark(exp: Experiment, out: Path) -> None:
     """Write ``experiment.json`` (after the cells were checked: a refused resume leaves the
     folder as it was)."""
     Path(out).mkdir(parents=True, exist_ok=True)
-    write_json(Path(out) / "experiment.json", dict(
-        fingerprint=exp.fingerprint(),
-        experiment=dataclasses.asdict(dataclasses.replace(exp, file=""))))
+    write_json(Path(out) / "experiment.json", dict(fingerprint=exp.fingerprint(),
+                                                   experiment=exp.as_dict()))
 
 
 def shard_of(cells: list[Cell], index: int, count: int) -> list[Cell]:
@@ -201,12 +202,24 @@ class CellRunner:
         return self._runners[key]
 
     def run(self, cell: Cell, progress=None) -> list[dict]:
-        cal = self.exp.calibration
-        sc = scenario_of(cell, cal)
+        sc = scenario_of(cell, self.exp.calibration)
         runner = self.runner(cell, sc)
         cap = self.caps[sc.map.name]
-        self.compile_s += runner.warm(world.make_params(sc, cap),
-                                      runner.planner.default_params(), 1)
-        cost = {} if cal is None else cal.cost()
+        params = cell_params(self.exp, cell, runner.planner)
+        self.compile_s += runner.warm(world.make_params(sc, cap), params, 1)
         return experiment.run_trials(sc, cell.planner, self.exp.trials, seed=self.exp.seed,
-                                     capacity=cap, runner=runner, progress=progress, **cost)
+                                     capacity=cap, runner=runner, params=params,
+                                     progress=progress)
+
+
+def cell_params(exp: Experiment, cell: Cell, planner: Planner | None = None):
+    """The params ``cell`` runs with: ``planner``'s defaults (default: the cell's planner),
+    the calibrated cost-model fields, then the cell's own settings (``params.<planner>`` of
+    the experiment file, which win over the calibration). Every leaf keeps the default's
+    shape and dtype, so all cells of a planner share one compiled program."""
+    planner = planner or get_planner(cell.planner)
+    cal = exp.calibration
+    params = experiment.with_cost(planner.default_params(), **({} if cal is None else cal.cost()))
+    for name, value in cell.params:
+        params = set_param(params, name, value, f"params.{cell.planner}.{name}", exp.file)
+    return params

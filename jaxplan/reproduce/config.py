@@ -6,6 +6,12 @@ compare against) and an optional sweep over the number of moving obstacles. It e
 
 An optional ``[calibration]`` table records what a calibration script fitted, on which table
 and seeds (:class:`Calibration`); it is reported and fingerprinted here, applied elsewhere.
+
+Optional ``[params.<planner>]`` tables (and ``params.<planner>`` inside a ``[[table]]``, which
+win for that table's cells) set a planner's traced parameters, as ``jaxplan run --set`` does:
+``[params.multistage]`` / ``vicinity = 30.0``. They are checked by the same rules as ``--set``
+(:func:`jaxplan.sweep.core.set_param`), carried by each :class:`Cell` and part of the
+fingerprint, so changed values never resume old cells.
 """
 
 from __future__ import annotations
@@ -20,6 +26,12 @@ from jaxplan.limits import MAX_MOVERS, MAX_SEED, MAX_TRIALS
 from jaxplan.planners import PLANNERS
 
 ENVIRONMENTS = ("dynamic", "partial", "unknown")
+
+Settings = tuple[tuple[str, float], ...]
+"""Traced planner parameters set by an experiment file: (name, value) pairs, sorted by name."""
+
+PlannerSettings = tuple[tuple[str, Settings], ...]
+"""A ``params`` table: (planner, its :data:`Settings`) pairs, sorted by planner."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,6 +50,7 @@ class Table:
     scenario: str
     environment: str  # dynamic, partial or unknown (which of the paper's claims it tests)
     published: tuple[tuple[str, Published], ...] = ()
+    params: PlannerSettings = ()  # this table's params.<planner>: win over the experiment's
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,6 +120,7 @@ class Cell:
     scenario: str
     planner: str
     movers: int | None = None  # override of the scenario's mover count
+    params: Settings = ()  # the planner's parameters set by the experiment file
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,11 +133,24 @@ class Experiment:
     sweep: Sweep | None
     file: str = ""
     calibration: Calibration | None = None
+    params: PlannerSettings = ()  # [params.<planner>]: for every table and the sweep
+
+    def settings(self, planner: str, table: Table | None = None) -> Settings:
+        """The parameters the file sets for ``planner``: the experiment's ``params``, with
+        ``table``'s own winning name by name."""
+        merged = dict(dict(self.params).get(planner, ()))
+        if table is not None:
+            merged.update(dict(table.params).get(planner, ()))
+        return tuple(sorted(merged.items()))
+
+    def table_cell(self, table: Table, planner: str) -> Cell:
+        return Cell(f"{table.name}/{planner}", table.scenario, planner,
+                    params=self.settings(planner, table))
 
     def cells(self) -> list[Cell]:
         """Every cell, tables first; a sweep point equal to a table's scenario at its own
         mover count reuses that table's cell (see :meth:`sweep_cell`)."""
-        out = [Cell(f"{t.name}/{p}", t.scenario, p) for t in self.tables for p in self.planners]
+        out = [self.table_cell(t, p) for t in self.tables for p in self.planners]
         if self.sweep:
             for m in self.sweep.movers:
                 for p in self.planners:
@@ -136,19 +163,32 @@ class Experiment:
         from jaxplan.scenario import load_scenario
 
         s = self.sweep
+        want = self.settings(planner)
         if load_scenario(s.scenario).movers.count == movers:
-            for t in self.tables:
-                if t.scenario == s.scenario:
-                    return Cell(f"{t.name}/{planner}", t.scenario, planner)
-        return Cell(f"{s.name}-{movers}/{planner}", s.scenario, planner, movers)
+            for t in self.tables:  # the same run: same scenario, same parameters
+                if t.scenario == s.scenario and self.settings(planner, t) == want:
+                    return self.table_cell(t, planner)
+        return Cell(f"{s.name}-{movers}/{planner}", s.scenario, planner, movers, want)
+
+    def as_dict(self) -> dict:
+        """The experiment as JSON data (``experiment.json``), without the file's location.
+
+        Empty ``params`` (the experiment's, a table's) are left out, so an experiment without
+        them reads, and hashes, as before the field existed."""
+        d = dataclasses.asdict(dataclasses.replace(self, file=""))
+        for t in [d, *d["tables"]]:
+            if not t["params"]:
+                del t["params"]
+        return d
 
     def fingerprint(self) -> str:
         """A hash of everything that determines the results (not the file's location).
 
-        The calibration is included (an absent one leaves the hash as it was before the field
-        existed). The sweep's published figures are not: they are text to compare against and
-        decide nothing, so adding them does not invalidate finished cells."""
-        d = dataclasses.asdict(dataclasses.replace(self, file=""))
+        The calibration and the ``params`` are included (absent ones leave the hash as it was
+        before the fields existed). The sweep's published figures are not: they are text to
+        compare against and decide nothing, so adding them does not invalidate finished
+        cells."""
+        d = self.as_dict()
         if d["calibration"] is None:
             del d["calibration"]
         if d["sweep"] is not None:
@@ -183,7 +223,9 @@ def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
     exp = dict(name=ex.string("name", path.stem), trials=trials or exp_trials,
                seed=ex.integer("seed", 0, min=0, max=MAX_SEED), planners=tuple(planners))
     ex.done()
-    tables = tuple(_table(t, file) for t in top.list_of_tables("table"))
+    if top.has("params"):
+        exp["params"] = _params(top.table_of("params"), exp["planners"])
+    tables = tuple(_table(t, file, exp["planners"]) for t in top.list_of_tables("table"))
     names = [t.name for t in tables]
     for i, n in enumerate(names):
         if n in names[:i]:
@@ -208,7 +250,7 @@ def _scenario(f: Fields, key: str, file: str) -> str:
     return name
 
 
-def _table(t: Fields, file: str) -> Table:
+def _table(t: Fields, file: str, planners: tuple[str, ...]) -> Table:
     name = t.string("name")
     out = dict(name=name, title=t.string("title", name), scenario=_scenario(t, "scenario", file),
                environment=t.string("environment", choices=ENVIRONMENTS))
@@ -225,8 +267,42 @@ def _table(t: Fields, file: str) -> Table:
                 std=q.number("std", None, min=0) if q.has("std") else None)))
             q.done()
         p.done()
+    if t.has("params"):
+        out["params"] = _params(t.table_of("params"), planners)
     t.done()
     return Table(published=tuple(pub), **out)
+
+
+def _params(p: Fields, planners: tuple[str, ...]) -> PlannerSettings:
+    """A ``params`` table: ``params.<planner>.<name> = number`` for the traced parameters of
+    the experiment's planners, each checked as ``jaxplan run --set`` checks it (name, domain,
+    integer fields). Sorted, and without empty planner tables (the same run, the same
+    fingerprint, whatever the file's order)."""
+    from jaxplan.planners import get_planner
+    from jaxplan.sweep.core import set_param
+
+    out = []
+    for planner in list(p.table):
+        if planner not in PLANNERS:
+            raise p.error(planner, f"unknown planner (available: {', '.join(PLANNERS)})")
+        if planner not in planners:
+            raise p.error(planner, f"{planner!r} is not one of experiment.planners "
+                          f"({', '.join(planners)})")
+        q = p.table_of(planner)
+        default = get_planner(planner).default_params()
+        settings = []
+        for name in list(q.table):
+            if name not in default._fields:
+                raise q.error(name, f"not a parameter of {planner} "
+                              f"(available: {', '.join(default._fields)})")
+            value = q.number(name)
+            set_param(default, name, value, q.name(name), p.file)  # raises for a bad value
+            settings.append((name, value))
+        q.done()
+        if settings:
+            out.append((planner, tuple(sorted(settings))))
+    p.done()
+    return tuple(sorted(out))
 
 
 def _int_list(f: Fields, key: str, most: int) -> tuple[int, ...]:

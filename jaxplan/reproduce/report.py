@@ -12,7 +12,7 @@ from pathlib import Path
 from jaxplan.outputs import write_bytes, write_text
 from jaxplan.reproduce import analysis
 from jaxplan.reproduce.cells import BadCell, cell_path, read_cell
-from jaxplan.reproduce.config import Cell, Experiment
+from jaxplan.reproduce.config import Experiment
 
 CELLS_CSV = "reproduction-cells.csv"
 """The per-cell figures with their intervals, beside ``reproduction.md``."""
@@ -33,7 +33,7 @@ def _results(exp: Experiment, out: Path) -> tuple[dict, dict, list[str]]:
             return []
 
     for t in exp.tables:
-        tables[t.name] = {p: load(Cell(f"{t.name}/{p}", t.scenario, p)) for p in exp.planners}
+        tables[t.name] = {p: load(exp.table_cell(t, p)) for p in exp.planners}
     if exp.sweep:
         for m in exp.sweep.movers:
             sweep[m] = {p: load(exp.sweep_cell(m, p)) for p in exp.planners}
@@ -153,6 +153,18 @@ Why our figures differ from the published ones (docs/planners.md, docs/scenarios
 """
 
 
+def _params_md(exp) -> str:
+    """The planner parameters the experiment file sets (``params``), one line per scope."""
+    def line(planner, settings, where):
+        values = ", ".join(f"`{name} = {value:g}`" for name, value in settings)
+        return f"- {analysis.LABELS.get(planner, planner)} {where}: {values}\n"
+
+    rows = [line(p, st, "(every table and the sweep)") for p, st in exp.params]
+    rows += [line(p, st, f"on `{t.name}`") for t in exp.tables for p, st in t.params]
+    return ("Set by the experiment file's `params`, in place of the planners' defaults; a "
+            "table's own win name by name (docs/experiments.md):\n\n" + "".join(rows))
+
+
 def _verdict(ok: bool) -> str:
     return "holds" if ok else "does not hold"
 
@@ -167,6 +179,8 @@ def _report(exp, md_tables, summaries, claims, figdir, cost_md="") -> str:
            f"figures with their intervals are in `{CELLS_CSV}`.\n\n"]
     if exp.calibration is not None:
         out += ["## Calibration\n\n", analysis.calibration_markdown(exp), "\n"]
+    if exp.params or any(t.params for t in exp.tables):
+        out += ["## Planner parameters\n\n", _params_md(exp), "\n"]
     out.append("## Tables\n\n")
     for t, md, _ in md_tables:
         out += [md, "\n", f"![{t.title}]({figdir}/{t.name}.png)\n\n"]

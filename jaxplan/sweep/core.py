@@ -136,17 +136,19 @@ probabilities in [0, 1], waypoint_radius >= 0, checks_per_second in (0, 100000],
 [0, 1000] (time units per scanned node)."""
 
 
-def check_values(param: str, values, field: str = "--values") -> None:
-    """Every value inside ``param``'s domain (:data:`PARAM_DOMAINS`), or a one-line error."""
+def check_values(param: str, values, field: str = "--values",
+                 file: str = "command line") -> None:
+    """Every value inside ``param``'s domain (:data:`PARAM_DOMAINS`), or a one-line error
+    naming ``file`` and ``field``."""
     lo, hi, strict = PARAM_DOMAINS.get(param, (None, None, False))
     for v in values:
         if not math.isfinite(v):
-            raise ConfigError("command line", field, f"{param} must be finite, got {v}")
+            raise ConfigError(file, field, f"{param} must be finite, got {v}")
         if lo is not None and (v <= lo if strict else v < lo):
-            raise ConfigError("command line", field,
+            raise ConfigError(file, field,
                               f"{param} must be {'>' if strict else '>='} {lo:g}, got {v:g}")
         if hi is not None and v > hi:
-            raise ConfigError("command line", field, f"{param} must be <= {hi:g}, got {v:g}")
+            raise ConfigError(file, field, f"{param} must be <= {hi:g}, got {v:g}")
 
 
 def param_names(planner_name: str) -> tuple[str, ...]:
@@ -154,9 +156,23 @@ def param_names(planner_name: str) -> tuple[str, ...]:
     return tuple(get_planner(planner_name).default_params()._fields)
 
 
+def set_param(params, name: str, value: float, field: str = "--set",
+              file: str = "command line"):
+    """``params`` with field ``name`` set to ``value``, checked against its domain
+    (:data:`PARAM_DOMAINS`) and dtype (an integer field takes whole numbers only); a one-line
+    ``ConfigError`` naming ``file`` and ``field`` for a bad one. The new leaf has the old one's
+    shape, dtype and weak type, so the value stays a traced argument of the same compiled
+    program (no recompilation per value)."""
+    check_values(name, [value], field, file)
+    old = jnp.asarray(getattr(params, name))
+    if jnp.issubdtype(old.dtype, jnp.integer) and value != int(value):
+        raise ConfigError(file, field, f"{name} must be an integer, got {value!r}")
+    return params._replace(**{name: jnp.full_like(old, value)})
+
+
 def set_params(planner_name: str, settings: Sequence[str], field: str = "--set"):
     """The planner's default params with ``NAME=VALUE`` settings applied (the traced
-    parameters a sweep varies, e.g. ``vicinity=30``), each checked against its domain;
+    parameters a sweep varies, e.g. ``vicinity=30``), each checked by :func:`set_param`;
     ``ConfigError`` naming ``field`` for a bad one."""
     params = get_planner(planner_name).default_params()
     for item in settings:
@@ -171,11 +187,7 @@ def set_params(planner_name: str, settings: Sequence[str], field: str = "--set")
         except ValueError:
             raise ConfigError("command line", field,
                               f"{name}: expected a number, got {text!r}") from None
-        check_values(name, [value], field)
-        dtype = jnp.asarray(getattr(params, name)).dtype
-        if jnp.issubdtype(dtype, jnp.integer) and value != int(value):
-            raise ConfigError("command line", field, f"{name} must be an integer, got {text}")
-        params = params._replace(**{name: jnp.asarray(value, dtype)})
+        params = set_param(params, name, value, field)
     return params
 
 
