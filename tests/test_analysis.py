@@ -344,9 +344,12 @@ def test_the_calibration_table_is_parsed_reported_and_fingerprinted(calibrated):
     changed = calibrated.read_text().replace("nn_weight = 0.05", "nn_weight = 0.06")
     calibrated.write_text(changed)
     assert load_experiment(str(calibrated)).fingerprint() != exp.fingerprint()
-    # Where there is no calibration the fingerprint is the one older folders carry.
+    # Where there is no calibration (and no params) the fingerprint is the one older folders
+    # carry: the experiment's fields before those existed.
     d = rconfig.dataclasses.asdict(rconfig.dataclasses.replace(plain, file=""))
-    del d["calibration"], d["sweep"]["published"]
+    del d["calibration"], d["sweep"]["published"], d["params"]
+    for t in d["tables"]:
+        del t["params"]
     assert plain.fingerprint() == rconfig.hashlib.sha256(
         rconfig.json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
     md = analysis.calibration_markdown(exp)

@@ -156,7 +156,7 @@ Why our figures differ from the published ones (docs/planners.md, docs/scenarios
 def _params_md(exp) -> str:
     """The planner parameters the experiment file sets (``params``), one line per scope."""
     def line(planner, settings, where):
-        values = ", ".join(f"`{name} = {value:g}`" for name, value in settings)
+        values = ", ".join(f"`{name} = {value:.10g}`" for name, value in settings)
         return f"- {analysis.LABELS.get(planner, planner)} {where}: {values}\n"
 
     rows = [line(p, st, "(every table and the sweep)") for p, st in exp.params]
