@@ -28,7 +28,7 @@ import jax.numpy as jnp
 
 from jaxplan import validity
 from jaxplan.collision.distance import safe_norm
-from jaxplan.path import Path, delete_point, insert_points, segment_ends
+from jaxplan.path import Path, as_int32, delete_point, insert_points, segment_ends
 
 INFEASIBLE = 1e6  # offset of an infeasible path's score: above any feasible path's cost
 OPERATORS = ("crossover", "mutate_1", "mutate_2", "insert_delete", "delete", "swap", "smooth",
@@ -51,10 +51,6 @@ class Evaluation(NamedTuple):
     blocked: chex.Array  # (C,) bool interior node inside an obstacle
     checks: chex.Array  # () int32 segment and point checks
     gaps: chex.Array  # () int32 gap queries (the clearance of a feasible path)
-
-
-def _i32(x):
-    return jnp.asarray(x, jnp.int32)
 
 
 def turning(path: Path) -> tuple[chex.Array, chex.Array]:
@@ -94,8 +90,8 @@ def evaluate_cost(length: chex.Array, feasible: chex.Array) -> tuple[chex.Array,
     """``(checks, gaps)`` :func:`evaluate` charges a path of ``length`` points: a check per
     segment and per interior node, and a gap query per segment of a feasible path."""
     n_seg = jnp.maximum(length - 1, 0)
-    return (_i32(n_seg + jnp.maximum(length - 2, 0)),
-            _i32(jnp.where(feasible, n_seg, 0)))
+    return (as_int32(n_seg + jnp.maximum(length - 2, 0)),
+            as_int32(jnp.where(feasible, n_seg, 0)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -142,8 +138,8 @@ def crossover(key, parent, ev, mate, view, prm):
     j = jnp.minimum(i, length - 1)
     pts = jnp.where((j <= a)[:, None], parent.points[jnp.clip(j, 0, c - 1)],
                     mate.points[jnp.clip(j - a - 1 + b, 0, c - 1)])
-    child = Path(pts, _i32(length))
-    return jax.tree.map(lambda x, y: jnp.where(ok, x, y), child, parent), _i32(0)
+    child = Path(pts, as_int32(length))
+    return jax.tree.map(lambda x, y: jnp.where(ok, x, y), child, parent), as_int32(0)
 
 
 def mutate_1(key, parent, ev, mate, view, prm):
@@ -152,7 +148,7 @@ def mutate_1(key, parent, ev, mate, view, prm):
     ki, kd = jax.random.split(key)
     i = pick(ki, _interior(parent))
     p = parent.points[jnp.maximum(i, 0)] + prm.small_step * jax.random.normal(kd, (2,))
-    return _set(parent, i, _clip(view, p)), _i32(0)
+    return _set(parent, i, _clip(view, p)), as_int32(0)
 
 
 def mutate_2(key, parent, ev, mate, view, prm):
@@ -161,7 +157,7 @@ def mutate_2(key, parent, ev, mate, view, prm):
     ki, kd = jax.random.split(key)
     i = pick(ki, _interior(parent))
     d = jax.random.uniform(kd, (2,), minval=-1.0, maxval=1.0) * prm.large_step
-    return _set(parent, i, _clip(view, parent.points[jnp.maximum(i, 0)] + d)), _i32(0)
+    return _set(parent, i, _clip(view, parent.points[jnp.maximum(i, 0)] + d)), as_int32(0)
 
 
 def insert_delete(key, parent, ev, mate, view, prm):
@@ -174,7 +170,7 @@ def insert_delete(key, parent, ev, mate, view, prm):
     mid = 0.5 * (parent.points[jnp.maximum(s, 0)] + parent.points[jnp.maximum(s, 0) + 1])
     q = _clip(view, mid + jax.random.uniform(kp, (2,), minval=-1.0, maxval=1.0) * prm.vicinity)
     grown = insert_points(parent, jnp.where(s >= 0, s, -1), jnp.stack([q, q]), 1)
-    return jax.tree.map(lambda x, y: jnp.where(jnp.any(ev.blocked), x, y), gone, grown), _i32(0)
+    return jax.tree.map(lambda x, y: jnp.where(jnp.any(ev.blocked), x, y), gone, grown), as_int32(0)
 
 
 def delete(key, parent, ev, mate, view, prm):
@@ -186,7 +182,7 @@ def delete(key, parent, ev, mate, view, prm):
     free = validity.segment_free(view, parent.points[k - 1], parent.points[k + 1])
     ok = (i >= 1) & (~ev.feasible | free)
     checks = jnp.where((i >= 1) & ev.feasible, 1, 0)
-    return delete_point(parent, jnp.where(ok, i, -1)), _i32(checks)
+    return delete_point(parent, jnp.where(ok, i, -1)), as_int32(checks)
 
 
 def swap(key, parent, ev, mate, view, prm):
@@ -195,7 +191,8 @@ def swap(key, parent, ev, mate, view, prm):
     i = pick(key, _interior(parent) & (jnp.arange(parent.points.shape[0]) <= parent.length - 3))
     k = jnp.maximum(i, 1)
     a, b = parent.points[k], parent.points[k + 1]
-    return _set(_set(parent, jnp.where(i >= 1, k, -1), b), jnp.where(i >= 1, k + 1, -1), a), _i32(0)
+    swapped = _set(_set(parent, jnp.where(i >= 1, k, -1), b), jnp.where(i >= 1, k + 1, -1), a)
+    return swapped, as_int32(0)
 
 
 def smooth(key, parent, ev, mate, view, prm):
@@ -212,7 +209,7 @@ def smooth(key, parent, ev, mate, view, prm):
     q2 = p + u[1] * (parent.points[k + 1] - p)
     fits = parent.length < parent.points.shape[0]
     cut = insert_points(_set(parent, k, q1), k, jnp.stack([q2, q2]), 1)
-    return jax.tree.map(lambda x, y: jnp.where((i >= 1) & fits, x, y), cut, parent), _i32(0)
+    return jax.tree.map(lambda x, y: jnp.where((i >= 1) & fits, x, y), cut, parent), as_int32(0)
 
 
 def repair(key, parent, ev, mate, view, prm):
@@ -231,7 +228,7 @@ def repair(key, parent, ev, mate, view, prm):
     q = corners[jnp.argmin(detour)]
     ok = (s >= 0) & (box_i >= 0)
     child = insert_points(parent, jnp.where(ok, k, -1), jnp.stack([q, q]), 1)
-    return child, _i32(jnp.where(s >= 0, 1, 0))
+    return child, as_int32(jnp.where(s >= 0, 1, 0))
 
 
 BRANCHES = (crossover, mutate_1, mutate_2, insert_delete, delete, swap, smooth, repair)
