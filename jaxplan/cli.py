@@ -272,10 +272,12 @@ def _set_params(args):
 
 def _calibrated(args, scenario):
     """``--calibration``: the experiment's fitted robot speed on the scenario, its budget and
-    lookup price into ``args`` where the command line left them unset."""
+    lookup price into ``args`` where the command line left them unset (by their own flags or
+    ``--set NAME=VALUE``: the command line wins, as a TOML ``params`` table does)."""
     cal = load_calibration(args.calibration)
+    given = {s.split("=", 1)[0].strip() for s in getattr(args, "set", None) or ()}
     for name, value in cal.cost().items():
-        if getattr(args, name) is None:
+        if getattr(args, name) is None and name not in given:
             setattr(args, name, value)
     return cal.scenario(scenario)
 

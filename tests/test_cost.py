@@ -227,6 +227,11 @@ def test_run_calibration_applies_the_experiments_fit_unless_overridden(tmp_path,
     assert seen["scenario"].robot.speed == cal.value("robot_speed") != sc.robot.speed
     assert seen["checks_per_second"] == cal.value("checks_per_second")
     assert seen["nn_weight"] == 0.5  # the command line wins
+    with pytest.raises(Stop):  # also by --set, over the calibration's cost fields
+        cli.main(["run", "--scenario", "office-dynamic", "--calibration", "paper",
+                  "--set", "checks_per_second=900", "--trials", "1"])
+    assert seen["checks_per_second"] is None
+    assert float(seen["params"].checks_per_second) == 900.0
     bare = tmp_path / "bare.toml"
     with open(load_experiment("paper").file) as f:
         bare.write_text(f.read().split("\n# Written by scripts/calibrate.py")[0])
