@@ -74,9 +74,9 @@ def note(tag: str, amount: Any) -> None:
         observer(tag, value)
 
 
-def reported(tag: str):
-    """Decorator: the function reports the checks it returns last as ``tag``, and the
-    kernels it calls are muted."""
+def reported(tag: str | None):
+    """Decorator: the function reports the checks it returns last as ``tag`` (None: nothing),
+    and the kernels it calls are muted."""
     def wrap(fn):
         @functools.wraps(fn)
         def call(*args, **kwargs):
@@ -84,18 +84,12 @@ def reported(tag: str):
                 return fn(*args, **kwargs)
             with muted():
                 out = fn(*args, **kwargs)
-            note(tag, out[-1])
+            if tag is not None:
+                note(tag, out[-1])
             return out
         return call
     return wrap
 
 
-def silent(fn):
-    """Decorator: the kernels the function calls are muted (it reports nothing itself)."""
-    @functools.wraps(fn)
-    def call(*args, **kwargs):
-        if not _state().observers:
-            return fn(*args, **kwargs)
-        with muted():
-            return fn(*args, **kwargs)
-    return call
+silent = reported(None)
+"""Decorator: the kernels the function calls are muted (it reports nothing itself)."""
