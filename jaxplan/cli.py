@@ -265,7 +265,7 @@ def _run(args) -> int:
 
 
 def _set_params(args):
-    from jaxplan.sweep.core import set_params
+    from jaxplan.planners.params import set_params
 
     return set_params(args.planner, args.set)
 

@@ -254,7 +254,7 @@ def test_cli_sweep_bad_calibration_is_one_line(tmp_path, capsys, name, frag):
 def test_set_params_sets_traced_parameters_at_the_boundary():
     """``jaxplan run --set NAME=VALUE`` (CLI parity with a one-value sweep): the value lands in
     the planner's params with the parameter's dtype; the other fields keep their defaults."""
-    from jaxplan.sweep.core import set_params
+    from jaxplan.planners.params import set_params
 
     p = set_params("multistage", ["vicinity=30", "restart_after=2.5"])
     assert float(p.vicinity) == 30.0 and float(p.restart_after) == 2.5

@@ -29,10 +29,10 @@ from jaxplan import experiment, runtime, world
 from jaxplan.errors import ConfigError
 from jaxplan.planners import get_planner
 from jaxplan.planners.base import Planner
+from jaxplan.planners.params import set_param
 from jaxplan.report import write_json, write_text
 from jaxplan.reproduce.config import Calibration, Cell, Experiment
 from jaxplan.scenario import Scenario, load_scenario
-from jaxplan.sweep.core import set_param
 
 
 def scenario_of(cell: Cell, calibration: Calibration | None = None) -> Scenario:

@@ -10,7 +10,7 @@ and seeds (:class:`Calibration`); it is reported and fingerprinted here, applied
 Optional ``[params.<planner>]`` tables (and ``params.<planner>`` inside a ``[[table]]``, which
 win for that table's cells) set a planner's traced parameters, as ``jaxplan run --set`` does:
 ``[params.multistage]`` / ``vicinity = 30.0``. They are checked by the same rules as ``--set``
-(:func:`jaxplan.sweep.core.set_param`), carried by each :class:`Cell` and part of the
+(:func:`jaxplan.planners.params.set_param`), carried by each :class:`Cell` and part of the
 fingerprint, so changed values never resume old cells.
 """
 
@@ -279,7 +279,7 @@ def _params(p: Fields, planners: tuple[str, ...]) -> PlannerSettings:
     integer fields). Sorted, and without empty planner tables (the same run, the same
     fingerprint, whatever the file's order)."""
     from jaxplan.planners import get_planner
-    from jaxplan.sweep.core import set_param
+    from jaxplan.planners.params import set_param
 
     out = []
     for planner in list(p.table):

@@ -4,14 +4,12 @@ See :mod:`jaxplan.sweep.core` for how the grid runs and :mod:`jaxplan.sweep.repo
 table, the plot and the resumable results file; ``docs/vicinity.md`` for the vicinity study.
 """
 
+from jaxplan.planners.params import PARAM_DOMAINS, check_values, param_names
 from jaxplan.sweep.core import (
     OBJECTIVE,
-    PARAM_DOMAINS,
     SweepSpec,
     best_value,
     calibrated_spec,
-    check_values,
-    param_names,
     parse_values,
     records_by_value,
     run_sweep,
