@@ -6,13 +6,19 @@
 * the one-division direction in ``segment.separating_axes`` equals ``d / max(|dx|, |dy|)``
   bit for bit (ties, zeros and signed zeros included), in float32 and float64;
 * ``docs/benchmarks.md`` is written from sections, with the machine line and an RRT section
-  read from ``scripts/bench_rrt.py --json`` output.
+  read from ``scripts/bench_rrt.py --json`` output;
+* ``scripts/bench.py`` finds its ``scripts/benchmarks/`` package when run as a script.
+
+The benchmark modules are imported as ``scripts/bench.py`` imports them: ``benchmarks.<name>``
+with ``scripts/`` first on ``sys.path`` (scripts/ is not a package).
 """
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -23,13 +29,14 @@ import pytest
 from jaxplan.collision import segment as S
 
 ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = ROOT / "scripts"
 
 
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench", ROOT / "scripts" / "bench.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+@pytest.fixture
+def bench(monkeypatch):
+    """``name -> scripts/benchmarks/<name>.py``, imported with scripts/ on ``sys.path``."""
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    return lambda name: importlib.import_module(f"benchmarks.{name}")
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -87,18 +94,18 @@ def test_signed_segment_test_matches_min_max_form():
                                       np.asarray(a).any(1))
 
 
-def test_docs_writer_renders_sections_and_rrt_json(tmp_path):
-    bench = _bench()
+def test_docs_writer_renders_sections_and_rrt_json(tmp_path, bench):
+    common, page = bench("common"), bench("page")
     rrt = tmp_path / "rrt.json"
     rrt.write_text(json.dumps({"title": "RRT growth", "command": "python scripts/bench_rrt.py",
                                "rows": [{"batch": 16, "s": 0.25}, {"batch": 64, "s": 0.5}]}))
-    sec = bench.section("Thing", "python scripts/bench.py thing",
-                        bench.md_table(["a", "b"], [[1, "2x"]]), "a note")
+    sec = common.section("Thing", "python scripts/bench.py thing",
+                         common.md_table(["a", "b"], [[1, "2x"]]), "a note")
     mach = dict(cpu="CPU X", cores=2, load=1.0, jax="0", jaxlib="0", numpy="0",
                 backend="cpu", python="3", commit="abc")
     out = tmp_path / "benchmarks.md"
-    bench.write_docs([sec, bench.rrt_section(str(rrt))], mach, "python scripts/bench.py all",
-                     12.0, out)
+    page.write_docs([sec, page.rrt_section(str(rrt))], mach, "python scripts/bench.py all",
+                    12.0, out)
     text = out.read_text()
     for want in ("# Benchmarks", "CPU X, 2 cores", "commit abc", "## Thing",
                  "`python scripts/bench.py thing`", "| a | b |", "| 1 | 2x |", "a note",
@@ -106,7 +113,7 @@ def test_docs_writer_renders_sections_and_rrt_json(tmp_path):
         assert want in text, want
     # a bare list of rows works too
     rrt.write_text(json.dumps([{"x": 1}]))
-    assert "| x |" in bench.rrt_section(str(rrt))["table"]
+    assert "| x |" in page.rrt_section(str(rrt))["table"]
 
 
 def test_vmap_trials_runs_one_trial_unbatched_with_the_same_results():
@@ -125,21 +132,34 @@ def test_vmap_trials_runs_one_trial_unbatched_with_the_same_results():
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
-def test_memory_peak_is_the_childs_own():
+def test_memory_peak_is_the_childs_own(bench):
     """A child of a big process reports its own peak, not the parent's (ru_maxrss would)."""
-    import subprocess
-    import sys
-
     held = np.ones(300 * 2**20, np.uint8)  # this process: at least 300 MiB resident
-    path = str(ROOT / "scripts" / "bench.py")
-    code = ("import importlib.util, json, resource; "
-            f"s = importlib.util.spec_from_file_location('b', {path!r}); "
-            "m = importlib.util.module_from_spec(s); s.loader.exec_module(m); "
-            "print(json.dumps([m.rss('VmHWM'), "
+    code = (f"import json, resource, sys; sys.path.insert(0, {str(SCRIPTS)!r}); "
+            "from benchmarks.memory import rss; "
+            "print(json.dumps([rss('VmHWM'), "
             "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024]))")
     own, inherited = json.loads(subprocess.run([sys.executable, "-c", code], check=True,
                                                capture_output=True, text=True).stdout)
     assert held.sum() == held.size
     assert inherited >= 300 * 2**20 > 4 * own > 0
-    bench = _bench()
-    assert 0 < bench.rss() <= bench.rss("VmHWM")
+    memory = bench("memory")
+    assert 0 < memory.rss() <= memory.rss("VmHWM")
+
+
+def test_entry_point_finds_its_package_and_lists_every_subcommand(bench):
+    """``python scripts/bench.py`` imports ``benchmarks`` from its own folder (no PYTHONPATH
+    to scripts/, run from elsewhere), and the path the subprocesses re-execute is that entry
+    point."""
+    entry = bench("common").BENCH
+    assert entry == SCRIPTS / "bench.py"
+
+    def usage(*args):
+        return subprocess.run([sys.executable, str(entry), *args, "--help"], cwd=ROOT.parent,
+                              capture_output=True, text=True, check=True).stdout
+
+    top = usage()
+    for cmd in ("collision", "episodes", "memory", "profile", "all", "_memory-child"):
+        assert cmd in top, cmd
+    assert "--baseline-src" in usage("profile")
+    assert "scenario planner trials ticks" in usage("_memory-child")
