@@ -20,7 +20,6 @@ compiled with :func:`jaxplan.compile_options.cpu` (same results, 1.16-1.24x plan
 from __future__ import annotations
 
 import functools
-from concurrent.futures import ThreadPoolExecutor
 
 import chex
 import jax
@@ -29,7 +28,7 @@ import numpy as np
 
 from jaxplan import compile_options
 from jaxplan.query import solve as query
-from jaxplan.runtime.threads import default_workers
+from jaxplan.runtime.threads import default_workers, map_threads
 from jaxplan.validity import View
 
 # Lanes per chunk program (RRT-Connect). Batch 1024, two threads, compile_options.cpu(),
@@ -98,16 +97,11 @@ class QueryRunner:
         if len(starts) == 0:
             raise ValueError("no queries")
         los = range(0, len(starts), self.chunk)
-        if self.workers == 1 or len(los) == 1:
-            parts = [self._chunk(starts, goals, view, key, lo) for lo in los]
-        else:
-            with ThreadPoolExecutor(self.workers) as ex:  # XLA releases the GIL while it runs
-                futures = [ex.submit(self._chunk, starts, goals, view, key, lo) for lo in los]
-                try:
-                    parts = [f.result() for f in futures]
-                except BaseException:  # interrupted: start no more chunks
-                    for f in futures:
-                        f.cancel()
-                    raise
+        parts: list = [None] * len(los)
+
+        def chunk(j):  # XLA releases the GIL while it runs
+            parts[j] = self._chunk(starts, goals, view, key, los[j])
+
+        map_threads(chunk, len(los), self.workers)
         return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *parts)
 
