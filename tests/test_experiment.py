@@ -328,9 +328,9 @@ def test_the_cost_model_is_traced_a_new_budget_compiles_nothing(small, runner):
 def test_schedule_picks_batches_only_where_they_were_measured_faster(monkeypatch):
     """No flags for speed: one-trial programs on every core by default; multi-stage runs in
     vmapped batches on every core from BATCHED's trial count; explicit settings win."""
-    from jaxplan.runtime import schedule as S
+    from jaxplan.runtime import batching
 
-    monkeypatch.setattr(S, "default_workers", lambda: 2)
+    monkeypatch.setattr(batching, "default_workers", lambda: 2)
     slots, many = runtime.BATCHED["multistage"]
     batch, groups, threads = runtime.schedule(100, planner="multistage")
     assert (batch, threads, len(groups)) == (1, 2, 100)

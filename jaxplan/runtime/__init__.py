@@ -7,7 +7,7 @@ Layers, each usable on its own:
 * :mod:`.vmap`: per-trial functions batched at the edge (:func:`vmap_trials`, row gathers);
 * :mod:`.slots`: :class:`Runner`, a fixed number of slots in one compiled program, refilled
   as trials finish, optionally sharded over devices;
-* :mod:`.schedule`: how many slots per program and how many threads, by planner and trial
+* :mod:`.batching`: how many slots per program and how many threads, by planner and trial
   count (the one rule, so no user needs ``--batch`` or ``--workers`` to be fast);
 * :mod:`.threads`: the worker threads, with one default-worker rule.
 
@@ -15,6 +15,14 @@ Layers, each usable on its own:
 :mod:`jaxplan.animate` and :mod:`jaxplan.tuning.harvest` run through it.
 """
 
+from jaxplan.runtime.batching import (
+    BATCHED,
+    DEFAULT_BATCH,
+    NO_STOP,
+    REFILL_FRACTION,
+    batch_sizes,
+    schedule,
+)
 from jaxplan.runtime.records import (
     EXTRA_FIELDS,
     RECORD_FIELDS,
@@ -22,14 +30,6 @@ from jaxplan.runtime.records import (
     summary,
     trial_keys,
     trial_record,
-)
-from jaxplan.runtime.schedule import (
-    BATCHED,
-    DEFAULT_BATCH,
-    NO_STOP,
-    REFILL_FRACTION,
-    batch_sizes,
-    schedule,
 )
 from jaxplan.runtime.slots import Runner
 from jaxplan.runtime.threads import default_workers, map_threads

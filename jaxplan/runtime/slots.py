@@ -22,8 +22,8 @@ import numpy as np
 
 from jaxplan import episode, world
 from jaxplan.planners.base import Planner
+from jaxplan.runtime.batching import NO_STOP, REFILL_FRACTION
 from jaxplan.runtime.records import summary, trial_keys
-from jaxplan.runtime.schedule import NO_STOP, REFILL_FRACTION
 from jaxplan.runtime.vmap import take_rows, vmap_trials, where_rows
 
 
