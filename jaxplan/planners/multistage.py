@@ -183,7 +183,7 @@ def stages(cfg: MultiStageConfig) -> tuple[Stage, ...]:
 
 @functools.cache
 def compacted_stages(cfg: MultiStageConfig):
-    """``(rrt_stage, local_search)``: :func:`rrt_stage` and :func:`local_search` for this
+    """``(rrt_c, search_c)``: :func:`rrt_stage` and :func:`local_search` for this
     ``cfg`` (their other arguments in the same order), run through
     :func:`jaxplan.compact.on_active`: under ``vmap`` only the trials that need a stage run
     it, in groups of ``cfg.group`` lanes.
