@@ -41,7 +41,7 @@ def on_active(fn: Callable[[Carry, Consts], Carry], group: int
 
     def call(active, carry, consts):
         # Fresh closures per call: jax caches traces by function identity, and a stage must be
-        # retraced when what observes it changes (jaxplan.audit's observers, episode hooks).
+        # retraced when jaxplan.audit observers come or go (their notes are made while tracing).
         @jax.custom_batching.custom_vmap
         def apply(active, carry, consts):
             return jax.lax.cond(active, lambda c, k: fn(c, k), lambda c, _: c, carry, consts)
