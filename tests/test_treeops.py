@@ -38,7 +38,7 @@ TOL = 1e-4  # collinearity tolerance of the re-rooting checks (float32 interpola
 
 _prep = jax.jit(prepare_boxes)
 _view = jax.jit(validity.make_view)
-_invalidate4 = jax.jit(functools.partial(T.invalidate, chunk=4))
+_invalidate4 = jax.jit(functools.partial(T.invalidate, chunk=4, block=16))  # several passes
 _changed = jax.jit(lambda bp, mp, bc, mc: T.changed_rows(prepare_boxes(bp, mp),
                                                          prepare_boxes(bc, mc)))
 _roots = jax.jit(T.component_roots)
@@ -202,6 +202,7 @@ def _reference_invalidate(nodes, parent, count, boxes, live):
 def test_invalidate_matches_reference_over_several_passes():
     rng = np.random.default_rng(1)
     late_cuts = 0  # cuts only a box after the first pass (chunk 4) makes
+    later_block = 0  # cuts of edges past the first block of 16 rows
     total_cuts = total_checks = 0
     for case in range(300):
         nodes, parent, count = random_tree(rng, dup=0.1)
@@ -223,10 +224,31 @@ def test_invalidate_matches_reference_over_several_passes():
         only_first[first] = True
         c1, _ = _reference_invalidate(nodes, parent, count, boxes, only_first & mask)
         late_cuts += int(np.sum(want_cut & ~c1))
+        later_block += int(want_cut[16:].sum())
         total_cuts += int(want_cut.sum())
         total_checks += want_checks
     # The cases exercise cuts, near-but-free edges and cuts from later passes.
     assert late_cuts > 20 and total_cuts > 200 and total_checks > total_cuts
+    assert later_block > 100
+
+
+def test_invalidate_by_blocks_equals_all_rows_at_once_under_vmap():
+    """Trees of different counts in one vmapped call (the loop runs to the largest): every
+    block size gives the answer of testing all rows in one block."""
+    rng = np.random.default_rng(4)
+    trees = [random_tree(rng, count=c, dup=0.1) for c in (1, 5, 17, 40, 64, 33)]
+    nodes, parent, count = (np.stack(x) for x in zip(*trees, strict=True))
+    boxes = np.stack([random_boxes(rng, max_size=40) for _ in trees])
+    mask = rng.random((len(trees), K)) < 0.75
+    changed = jnp.asarray(rng.random((len(trees), K)) < 0.5)
+    bs = jax.vmap(prepare_boxes)(f32(boxes), mask)
+    tree = make_tree(nodes, parent, count)
+    outs = [jax.jit(jax.vmap(functools.partial(T.invalidate, chunk=4, block=blk)))(
+        tree, bs, changed) for blk in (N, 16, 7, 1)]
+    assert int(outs[0][0].sum()) > 10
+    for cut, checks in outs[1:]:
+        np.testing.assert_array_equal(np.asarray(cut), np.asarray(outs[0][0]))
+        np.testing.assert_array_equal(np.asarray(checks), np.asarray(outs[0][1]))
 
 
 def test_invalidate_with_nothing_changed_is_free():

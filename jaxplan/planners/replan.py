@@ -61,6 +61,7 @@ class ReplanConfig:
     forest_size: int = 0  # MP-RRT's forest capacity (subtrees), 0 for none (DRRT trims)
     forest_min_nodes: int = 5  # smallest subtree saved to the forest
     changed_chunk: int = 64  # changed obstacles re-checked per pass
+    edge_block: int = T.EDGE_BLOCK  # tree rows re-checked per pass (only the used ones)
     # What validation charges (the answer is the same; jaxplan.cost): "near" the edges whose
     # bounding box meets a changed obstacle; "all" every edge whenever anything changed;
     # "path" (DRRT) the solution path's edges every tick and the edges near changed obstacles;
@@ -76,6 +77,8 @@ class ReplanConfig:
         if self.validation not in ("near", "all", "path", "tree"):
             raise ValueError("validation must be 'near', 'all', 'path' or 'tree', "
                              f"got {self.validation!r}")
+        if self.edge_block < 1:
+            raise ValueError(f"edge_block must be >= 1, got {self.edge_block}")
 
 
 class ReplanParams(NamedTuple):
@@ -197,9 +200,10 @@ def stages(cfg: ReplanConfig) -> tuple[Stage, ...]:
     def invalidate(carry, t):
         state = carry.state
         changed = T.changed_rows(state.prev, t.view.boxes)
-        cut_s, near_s = T.near_changed(state.start, t.view.boxes, changed, cfg.changed_chunk)
+        cut_s, near_s = T.near_changed(state.start, t.view.boxes, changed, cfg.changed_chunk,
+                                       cfg.edge_block)
         cut_g, near_g = T.near_changed(state.goal_tree, t.view.boxes, changed,
-                                       cfg.changed_chunk)
+                                       cfg.changed_chunk, cfg.edge_block)
         used = validation_checks(cfg, state, changed, near_s, near_g)
         return Carry(state, used, (cut_s, cut_g))
 

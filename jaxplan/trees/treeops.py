@@ -17,6 +17,8 @@ parents having lower indices.
 
 from __future__ import annotations
 
+from functools import partial
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -58,48 +60,74 @@ def _chunk(cur: collision.BoxSet, changed: chex.Array, offset: chex.Array, size:
     return collision.BoxSet(lo(cur.lox), lo(cur.loy), hi(cur.hix), hi(cur.hiy), cur.mag)
 
 
+EDGE_BLOCK = 128  # tree rows a pass of near_changed tests at once
+
+
 def invalidate(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: int = 64,
-               every_edge: bool = False) -> tuple[chex.Array, chex.Array]:
+               every_edge: bool = False, block: int = EDGE_BLOCK
+               ) -> tuple[chex.Array, chex.Array]:
     """Edges of ``tree`` that the changed obstacles now cut, and the checks that cost.
 
     An edge was free when it was made and the unchanged obstacles still leave it free, so
     only the changed rows (``changed (K,)``) can cut it. An edge whose bounding box overlaps
     a changed obstacle is re-checked, and charged one collision check (the broad phase, a
     bounding-box overlap a grid would answer, is free); the others are not touched. The
-    changed rows are processed ``chunk`` at a time (usually one pass). With ``every_edge``
-    (static) there is no broad phase: when anything changed, every edge is re-checked and
-    charged.
+    changed rows are processed ``chunk`` at a time (usually one pass), the tree's used rows
+    ``block`` at a time (:func:`near_changed`). With ``every_edge`` (static) there is no broad
+    phase: when anything changed, every edge is re-checked and charged.
 
     Returns ``(cut (N,) bool, checks () int32)``: ``cut[i]`` when the edge from node ``i`` to
     its parent is cut.
     """
-    cut, near = near_changed(tree, cur, changed, chunk)
+    cut, near = near_changed(tree, cur, changed, chunk, block)
     has = edges(tree)[2]
     charged = has & jnp.any(changed) if every_edge else near
     return cut, jnp.sum(charged.astype(jnp.int32))
 
 
-def near_changed(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: int = 64
-                 ) -> tuple[chex.Array, chex.Array]:
+def near_changed(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: int = 64,
+                 block: int = EDGE_BLOCK) -> tuple[chex.Array, chex.Array]:
     """:func:`invalidate`'s answer with its broad phase: ``(cut (N,), near (N,))``, ``near``
-    the edges whose bounding box meets a changed obstacle (the ones it re-checks)."""
+    the edges whose bounding box meets a changed obstacle (the ones it re-checks).
+
+    Only the used rows are tested: ``ceil(count / block)`` blocks of ``block`` edges against
+    each chunk of ``chunk`` changed rows (a tree a third full costs a third of a full one).
+    Every edge's answer is the same as testing all ``N`` rows at once.
+    """
     a, b, has = edges(tree)
+    n = a.shape[0]
+    block = max(1, min(block, n))
+    rows = -(-n // block) * block
+    a, b = (jnp.pad(x, ((0, rows - n), (0, 0))) for x in (a, b))
     lo, hi = jnp.minimum(a, b), jnp.maximum(a, b)
     total = jnp.sum(changed.astype(jnp.int32))
+    blocks = (tree.count + block - 1) // block
     hits = jax.vmap(collision.segment_hits_any_set, in_axes=(0, 0, None))
 
-    def body(c):
+    def edge_block(bs, c):
+        e, near, cut = c
+        at = e * block
+        rows_of = lambda x: jax.lax.dynamic_slice_in_dim(x, at, block)  # noqa: E731
+        l, h = rows_of(lo), rows_of(hi)
+        over = ((l[:, 0:1] <= bs.hix[None]) & (h[:, 0:1] >= bs.lox[None])
+                & (l[:, 1:2] <= bs.hiy[None]) & (h[:, 1:2] >= bs.loy[None]))
+        near = jax.lax.dynamic_update_slice_in_dim(near, rows_of(near) | jnp.any(over, axis=1),
+                                                   at, 0)
+        cut = jax.lax.dynamic_update_slice_in_dim(cut, rows_of(cut) | hits(rows_of(a),
+                                                                         rows_of(b), bs), at, 0)
+        return e + 1, near, cut
+
+    def changed_chunk(c):
         offset, near, cut = c
         bs = _chunk(cur, changed, offset, chunk)
-        over = ((lo[:, 0:1] <= bs.hix[None]) & (hi[:, 0:1] >= bs.lox[None])
-                & (lo[:, 1:2] <= bs.hiy[None]) & (hi[:, 1:2] >= bs.loy[None]))
-        return offset + chunk, near | jnp.any(over, axis=1), cut | hits(a, b, bs)
+        _, near, cut = jax.lax.while_loop(lambda d: d[0] < blocks, partial(edge_block, bs),
+                                          (jnp.zeros((), jnp.int32), near, cut))
+        return offset + chunk, near, cut
 
-    n = tree.nodes.shape[0]
-    init = (jnp.zeros((), jnp.int32), jnp.zeros((n,), bool), jnp.zeros((n,), bool))
-    _, near, cut = jax.lax.while_loop(lambda c: c[0] < total, body, init)
-    near = near & has
-    return near & cut, near
+    init = (jnp.zeros((), jnp.int32), jnp.zeros((rows,), bool), jnp.zeros((rows,), bool))
+    _, near, cut = jax.lax.while_loop(lambda c: c[0] < total, changed_chunk, init)
+    near = near[:n] & has
+    return near & cut[:n], near
 
 
 def on_route(n: int, rte: chex.Array, length: chex.Array) -> chex.Array:
