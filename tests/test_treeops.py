@@ -298,6 +298,19 @@ def test_component_roots_of_random_forests():
         assert got.dtype == np.int32
 
 
+def test_component_roots_under_vmap_equal_one_at_a_time():
+    # Lanes of different depths in one vmapped call (its loop runs to the deepest lane).
+    rng = np.random.default_rng(5)
+    chain = np.append(np.arange(1, N), -1)
+    flat = np.full(N, -1)
+    star = np.where(np.arange(N) == 0, -1, 0)
+    rand = np.array([-1] + [int(rng.integers(0, j)) for j in range(1, N)])
+    batch = i32(np.stack([chain, flat, star, rand]))
+    got = np.asarray(jax.jit(jax.vmap(T.component_roots))(batch))
+    for row, parent in zip(got, batch, strict=True):
+        np.testing.assert_array_equal(row, [walk(parent, i)[-1] for i in range(N)])
+
+
 @pytest.mark.parametrize("n", [1, 2, 3, 63, 64, 65, 100])
 def test_component_roots_of_longest_chains(n):
     down = np.append(np.arange(1, n), -1)  # i -> i + 1: depth n - 1, parents above children

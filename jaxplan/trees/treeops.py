@@ -168,14 +168,22 @@ def shortcut_route(tree: Tree, rte: chex.Array, length: chex.Array, view: validi
 def component_roots(parent: chex.Array) -> chex.Array:
     """``(N,) int32``: the root (node with parent -1) of each node's component.
 
-    Pointer doubling: ``ceil(log2 N)`` rounds of ``up = up[up]``.
+    Pointer doubling: rounds of ``up = up[up]`` until nothing changes, at most
+    ``ceil(log2 N)`` (what a branch of depth ``d`` needs is about ``log2 d`` rounds, and one
+    more to see that nothing changed; the same answer as always doing all of them).
     """
     n = parent.shape[0]
     idx = jnp.arange(n, dtype=jnp.int32)
     up = jnp.where(parent < 0, idx, parent).astype(jnp.int32)
-    for _ in range(max(1, (n - 1).bit_length())):
-        up = up[up]
-    return up
+    rounds = max(1, (n - 1).bit_length())
+
+    def body(c):
+        up, _, i = c
+        nxt = up[up]
+        return nxt, jnp.any(nxt != up), i + 1
+
+    return jax.lax.while_loop(lambda c: c[1] & (c[2] < rounds), body,
+                              (up, jnp.ones((), bool), jnp.zeros((), jnp.int32)))[0]
 
 
 def remap_index(remap: chex.Array, i: chex.Array) -> chex.Array:
