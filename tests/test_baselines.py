@@ -127,9 +127,12 @@ def _trees(ps):
     return (("start", ps.start), ("goal", ps.goal_tree))
 
 
+_component_roots = jax.jit(T.component_roots)  # jitted: its while loop compiles once
+
+
 def _roots(tree):
     c = int(tree.count)
-    return np.asarray(T.component_roots(jnp.asarray(tree.parent)))[:c]
+    return np.asarray(_component_roots(jnp.asarray(tree.parent)))[:c]
 
 
 @pytest.mark.parametrize("name", ["drrt-noadv", "mprrt-adv"])
@@ -315,6 +318,9 @@ def test_animation_draws_the_forest(small, tmp_path):
     assert np.any(np.abs(rgb - want).max(axis=-1) < 40), "no forest-coloured pixel"
 
 
+_invalidate = jax.jit(T.invalidate, static_argnames=("chunk", "every_edge", "block"))
+
+
 def test_invalidate_all_charges_every_edge_whenever_anything_changed():
     from jaxplan import collision
     from jaxplan.trees import rrt
@@ -326,8 +332,8 @@ def test_invalidate_all_charges_every_edge_whenever_anything_changed():
     # Edge 1 crosses box 0; edge 3 (the diagonal) only has its bounding box meet it.
     for changed, near_checks in (([True, False], 2), ([False, True], 0), ([False, False], 0)):
         changed = jnp.asarray(changed)
-        cut, checks = T.invalidate(tree, bs, changed)
-        cut_all, checks_all = T.invalidate(tree, bs, changed, every_edge=True)
+        cut, checks = _invalidate(tree, bs, changed)
+        cut_all, checks_all = _invalidate(tree, bs, changed, every_edge=True)
         assert int(checks) == near_checks
         assert int(checks_all) == (3 if bool(changed.any()) else 0)
         np.testing.assert_array_equal(cut, cut_all)
