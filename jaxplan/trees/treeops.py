@@ -91,7 +91,7 @@ def near_changed(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: 
     the edges whose bounding box meets a changed obstacle (the ones it re-checks).
 
     Only the used rows are tested: ``ceil(count / block)`` blocks of ``block`` edges against
-    each chunk of ``chunk`` changed rows (a tree a third full costs a third of a full one).
+    each chunk of ``chunk`` changed rows, instead of all ``N`` rows.
     Every edge's answer is the same as testing all ``N`` rows at once.
     """
     a, b, has = edges(tree)
