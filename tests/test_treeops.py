@@ -43,6 +43,7 @@ _changed = jax.jit(lambda bp, mp, bc, mc: T.changed_rows(prepare_boxes(bp, mp),
                                                          prepare_boxes(bc, mc)))
 _roots = jax.jit(T.component_roots)
 _compact = jax.jit(T.compact)
+_compact_order = jax.jit(T.compact_order)
 _route = jax.jit(functools.partial(T.route, cap=CAP))
 _reroot = jax.jit(T.reroot)
 _append = jax.jit(T.append_chain)
@@ -343,6 +344,9 @@ def test_compact_matches_reference():
         assert (g_nodes[g_count:] == nodes[0]).all() and (g_parent[g_count:] == -1).all()
         r = np.asarray(remap)
         np.testing.assert_array_equal(g_nodes[r[r >= 0]], nodes[r >= 0])
+        # compact_order's order: the old index of each new row (its inverse on kept rows).
+        order = np.asarray(_compact_order(make_tree(nodes, parent, count), jnp.asarray(keep))[2])
+        np.testing.assert_array_equal(order[:g_count], np.nonzero(r >= 0)[0])
 
 
 def test_remap_index():
@@ -619,15 +623,29 @@ def test_forest_select_replaces_the_oldest_saved_subtrees():
         assert not np.asarray(keep)[small[0], small[1]]
 
 
-@pytest.mark.parametrize("eligible", [0, 3, 25, 400])
+def _sparse_keys(eligible, seed=None):
+    rng = np.random.default_rng(eligible if seed is None else seed)
+    key = np.full(2048, -1, np.int32)
+    key[rng.permutation(2048)[:eligible]] = rng.permutation(10**6)[:eligible]
+    return key
+
+
+# 64 and 65: the last count gathered into SMALL_KEYS slots and the first that is not.
+@pytest.mark.parametrize("eligible", [0, 3, 25, F.SMALL_KEYS, F.SMALL_KEYS + 1, 400])
 def test_forest_largest_keys_equal_top_k(eligible):
     # select's replacement for lax.top_k: the same values in the same (descending) order,
     # -1 where fewer keys are eligible (the table's slot order depends on it).
-    rng = np.random.default_rng(eligible)
-    key = np.full(2048, -1, np.int32)
-    key[rng.permutation(2048)[:eligible]] = rng.permutation(10**6)[:eligible]
+    key = _sparse_keys(eligible)
     got = jax.jit(lambda k: F.largest_keys(k, 25))(jnp.asarray(key))
     np.testing.assert_array_equal(np.asarray(got), np.asarray(jax.lax.top_k(key, 25)[0]))
+
+
+def test_forest_largest_keys_under_vmap_equal_top_k_per_row():
+    # Rows on both sides of the gathered buffer's size in one batch (the cond becomes a
+    # select): every row still gets its own top k.
+    keys = np.stack([_sparse_keys(e, seed=i) for i, e in enumerate([0, 5, 64, 65, 300])])
+    got = jax.jit(jax.vmap(lambda k: F.largest_keys(k, 25)))(jnp.asarray(keys))
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(jax.lax.top_k(keys, 25)[0]))
 
 
 def test_forest_select_drops_saved_subtrees_cut_below_min_nodes():

@@ -203,14 +203,18 @@ def compact(tree: Tree, keep: chex.Array) -> tuple[Tree, chex.Array]:
 
 def compact_order(tree: Tree, keep: chex.Array) -> tuple[Tree, chex.Array, chex.Array]:
     """:func:`compact`, also returning ``order (N,) int32``: the old index of each new row
-    (rows past the new count hold an arbitrary valid index)."""
+    (rows past the new count hold 0)."""
     n = tree.nodes.shape[0]
     keep = keep & _in_use(tree)
     csum = jnp.cumsum(keep.astype(jnp.int32))
     m = csum[-1]
     j = jnp.arange(n)
-    order = jnp.clip(jnp.searchsorted(csum, j + 1, side="left"), 0, n - 1).astype(jnp.int32)
     remap = jnp.where(keep, csum - 1, -1).astype(jnp.int32)
+    # Each kept row writes its old index at its new place; the other rows write nowhere. (A
+    # scatter instead of a binary search per new row: 1.05x per MP-RRT-noadv episode and
+    # 1.12x per DRRT-noadv episode, same-process A/B with overlapping spreads.)
+    order = jnp.zeros((n,), jnp.int32).at[jnp.where(keep, remap, n)].set(
+        j.astype(jnp.int32), mode="drop")
     live = j < m
     nodes = jnp.where(live[:, None], tree.nodes[order], tree.nodes[0])
     parent = jnp.where(live, remap_index(remap, tree.parent[order]), -1)
