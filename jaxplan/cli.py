@@ -454,8 +454,10 @@ def _reproduce_locked(args, exp, out: Path, docs: Path | None, shard) -> int:
         print(f"jaxplan: {e}", file=sys.stderr)
         return 3
     reproduce.write_timing(out, timing)
+    rss = timing.get("peak_rss_mib")
     print(f"wall time {timing['wall_s']:.1f} s, of which compilation "
-          f"{timing['compile_s']:.1f} s ({timing['cells_run']} cells run)")
+          f"{timing['compile_s']:.1f} s ({timing['cells_run']} cells run)"
+          + (f"; peak RSS {rss:.0f} MiB" if rss else ""))
     print(f"wrote {len(written)} files under {out}"
           + (f" and {docs}" if docs else ""))
     return 0

@@ -4,12 +4,14 @@
     python scripts/bench.py episodes [--scenario S] [--planner P] [--batches 16 64] [--single 8]
     python scripts/bench.py memory [--trials 1000]            # peak RSS of a 1,000-trial batch
     python scripts/bench.py profile [--planners ...] [--batch 16] [--baseline-src DIR]
-    python scripts/bench.py all [--write-docs] [--rrt-json FILE]   # everything
+    python scripts/bench.py all [--write-docs] [--rrt-json FILE] [--reproduce-json FILE]
 
 ``--write-docs`` writes ``docs/benchmarks.md``: the machine (CPU model, cores, jax/jaxlib,
 commit), every figure with its baseline and ratio, and the command that produced it.
 ``--rrt-json FILE`` adds a section rendered from ``scripts/bench_rrt.py --json`` output (a
-list of row dicts, or a dict with ``rows`` and optional ``title``/``command``/``notes``).
+list of row dicts, or a dict with ``rows`` and optional ``title``/``command``/``notes``);
+``--reproduce-json FILE`` one from a cold ``jaxplan reproduce`` run's ``timing.json`` (its wall
+time, compilation and peak memory against the targets, time per planner).
 
 ``profile`` times the pieces of one closed-loop tick (world step, each planner stage, the
 motion rule, the whole tick) on episode states captured after 20-120 ticks, run one trial per
@@ -34,7 +36,7 @@ from benchmarks.collision import bench_collision
 from benchmarks.common import DOCS, ROOT, machine, machine_line, print_section
 from benchmarks.episodes import bench_episodes
 from benchmarks.memory import bench_memory, memory_child
-from benchmarks.page import lengths_section, rrt_section, write_docs
+from benchmarks.page import lengths_section, reproduce_section, rrt_section, write_docs
 from benchmarks.profile import (
     ALL_MODES,
     ALL_STAGES,
@@ -85,6 +87,8 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--rrt-json", help="add scripts/bench_rrt.py --json output as a section")
     a.add_argument("--lengths-json",
                    help="add scripts/bench_rrt.py --lengths N --json output as a section")
+    a.add_argument("--reproduce-json",
+                   help="add a `jaxplan reproduce` run's timing.json as a section")
     a.add_argument("--big", action="store_true", help="bigger collision sizes")
     ch = sub.add_parser("_memory-child")
     ch.add_argument("scenario")
@@ -110,6 +114,8 @@ def run_all(args) -> list[dict]:
         makers.append(lambda: rrt_section(args.rrt_json))
     if args.lengths_json:
         makers.append(lambda: lengths_section(args.lengths_json))
+    if args.reproduce_json:
+        makers.append(lambda: reproduce_section(args.reproduce_json))
     sections = []
     for make in makers:
         s = make()

@@ -116,6 +116,25 @@ def test_docs_writer_renders_sections_and_rrt_json(tmp_path, bench):
     assert "| x |" in page.rrt_section(str(rrt))["table"]
 
 
+def test_reproduce_section_sums_cells_by_planner_and_judges_the_targets(tmp_path, bench):
+    page = bench("page")
+    timing = tmp_path / "timing.json"
+    timing.write_text(json.dumps({
+        "cells_run": 3, "wall_s": 200.0, "compile_s": 15.0, "peak_rss_mib": 3000.0,
+        "commit": "abc", "load": 1.5,
+        "cells": {"t1/multistage": {"wall_s": 10.0, "compile_s": 5.0},
+                  "t2/multistage": {"wall_s": 20.0, "compile_s": 2.0},
+                  "t1/mprrt-adv": {"wall_s": 170.0, "compile_s": 8.0}}}))
+    sec = page.reproduce_section(str(timing))
+    assert "| mprrt-adv | 1 | 170.0 | 8.0 | 162.0 | 85% |" in sec["table"]
+    assert "| multistage | 2 | 30.0 | 7.0 | 23.0 | 15% |" in sec["table"]
+    assert sec["table"].index("mprrt-adv") < sec["table"].index("multistage")
+    for want in ("wall 200.0 s of at most 180 s (missed)",
+                 "compilation 15.0 s (8%) of at most 20 s (met)",
+                 "peak RSS 3000 MiB of at most 2 GB (missed)"):
+        assert want in sec["notes"], want
+
+
 def test_vmap_trials_runs_one_trial_unbatched_with_the_same_results():
     from jaxplan.runtime import vmap_trials
 

@@ -113,6 +113,7 @@ def test_resume_after_an_interruption_is_byte_identical(exp_file, make_runner, t
     timing = reproduce.reproduce(exp, broken, resume=True, progress=False,
                                  make_runner=make_runner, log=lambda s: None)
     assert timing["cells_run"] == 2 and len(calls) == 3
+    assert timing["peak_rss_mib"] > 0  # this process's VmHWM (Linux)
     reproduce.write_outputs(exp, broken)
     a, b = _files(whole), _files(broken)
     assert set(a) >= {"cells/t-static/multistage.jsonl", "tables/t-static.md",

@@ -123,7 +123,18 @@ def reproduce(exp: Experiment, out: Path, resume: bool = False, shard: tuple[int
                                    compile_s=round(runner.compile_s - compiled, 2))
             update(finished=True)
     wall = time.perf_counter() - t0
-    return dict(cells_run=len(todo), wall_s=wall, compile_s=runner.compile_s, cells=per_cell)
+    return dict(cells_run=len(todo), wall_s=wall, compile_s=runner.compile_s,
+                peak_rss_mib=peak_rss_mib(), cells=per_cell)
+
+
+def peak_rss_mib() -> float | None:
+    """This process's peak resident memory so far, MiB (``VmHWM``; None where there is no
+    ``/proc``)."""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return round(int(line.split()[1]) / 1024, 1)
+    return None
 
 
 def machine() -> dict:

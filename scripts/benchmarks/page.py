@@ -82,6 +82,45 @@ def lengths_section(path: str) -> dict:
     return section(got["title"], got["command"], got["table"], got["notes"], got)
 
 
+REPRODUCE_TARGETS = {"wall_s": 180.0, "compile_s": 20.0}  # issue 17, cold, 100 trials
+
+
+def reproduce_section(path: str) -> dict:
+    """A section from ``jaxplan reproduce``'s ``timing.json``: the run's wall time, its
+    compilation and peak memory against the targets, and the time per planner (summed over
+    its cells)."""
+    got = json.loads(Path(path).read_text())
+    per = {}
+    for key, c in got.get("cells", {}).items():
+        p = per.setdefault(key.rsplit("/", 1)[-1], [0, 0.0, 0.0])
+        p[0] += 1
+        p[1] += c["wall_s"]
+        p[2] += c["compile_s"]
+    total = sum(p[1] for p in per.values()) or 1.0
+    rows = [[name, n, f"{w:.1f}", f"{c:.1f}", f"{w - c:.1f}", f"{w / total:.0%}"]
+            for name, (n, w, c) in sorted(per.items(), key=lambda kv: -kv[1][1])]
+    table = md_table(["planner", "cells", "wall s", "compile s", "run s", "share of wall"],
+                     rows)
+    wall, comp, rss = got["wall_s"], got["compile_s"], got.get("peak_rss_mib")
+    verdicts = [f"wall {wall:.1f} s of at most {REPRODUCE_TARGETS['wall_s']:.0f} s "
+                f"({met(wall <= REPRODUCE_TARGETS['wall_s'])})",
+                f"compilation {comp:.1f} s ({comp / wall:.0%}) of at most "
+                f"{REPRODUCE_TARGETS['compile_s']:.0f} s "
+                f"({met(comp <= REPRODUCE_TARGETS['compile_s'])})"]
+    if rss:
+        verdicts.append(f"peak RSS {rss:.0f} MiB of at most 2 GB "
+                        f"({met(rss * 2 ** 20 <= TARGETS['memory_bytes'])})")
+    notes = (f"{got.get('cells_run', len(got.get('cells', {})))} cells; the run's own "
+             f"`timing.json` (commit {got.get('commit', '?')}, load {got.get('load', 0):.1f} "
+             "at its end), rendered here: it is one run, not a median. Wall time is "
+             "`reproduce`'s loop over the cells (the tables and plots after it are not "
+             "counted); compilation is the time the cells' programs took to compile, inside "
+             "it. Targets: " + "; ".join(verdicts) + ".")
+    return section("Full reproduction, cold", got.get(
+        "command", "JAXPLAN_CACHE_DIR=$(mktemp -d) jaxplan reproduce --trials 100"),
+        table, notes, got)
+
+
 def write_docs(sections: list[dict], mach: dict, command: str, wall: float,
                path: Path = DOCS) -> None:
     parts = [
