@@ -355,20 +355,28 @@ def _merge(tree, up, status, index, count_before, ours, root):
     """Re-attach the forest subtree ``root`` when this tree's EXTEND reached it (``ours``:
     the subtree lies in this tree). The EXTEND appended a node at the root's position; the
     root takes its parent instead and the duplicate is dropped. Returns
-    ``(tree, up, bridge index, merged)``."""
-    # One-row writes (an out-of-range row when nothing changes), not selects over the whole
-    # tree: inside the growth loop XLA updates the buffers in place.
-    n = tree.nodes.shape[0]
+    ``(tree, up, bridge index, merged)``.
+
+    A ``cond``: a trial run alone skips the bookkeeping in the iterations that merge nothing
+    (most of them); under ``vmap`` both branches run and the result is selected."""
     do = ours & (status == rrt.REACHED)
-    appended = index >= count_before
-    near = jnp.where(appended, tree.parent[jnp.clip(index, 0)], index)
-    parent = tree.parent.at[jnp.where(do, root, n)].set(near.astype(jnp.int32), mode="drop")
-    last = jnp.where(do & appended, tree.count - 1, n)
-    nodes = tree.nodes.at[last].set(tree.nodes[0], mode="drop")
-    parent = parent.at[last].set(-1, mode="drop")
-    tree = rrt.Tree(nodes, parent, tree.count - (do & appended).astype(jnp.int32))
-    up = jnp.where(do & (up == root), 0, up)
-    return tree, up, jnp.where(do, root, index).astype(jnp.int32), do
+
+    def merged(tree, up, index):
+        # One-row writes, not selects over the whole tree: XLA updates the buffers in place.
+        n = tree.nodes.shape[0]
+        appended = index >= count_before
+        near = jnp.where(appended, tree.parent[jnp.clip(index, 0)], index)
+        parent = tree.parent.at[root].set(near.astype(jnp.int32), mode="drop")
+        last = jnp.where(appended, tree.count - 1, n)
+        nodes = tree.nodes.at[last].set(tree.nodes[0], mode="drop")
+        parent = parent.at[last].set(-1, mode="drop")
+        tree = rrt.Tree(nodes, parent, tree.count - appended.astype(jnp.int32))
+        return tree, jnp.where(up == root, 0, up), jnp.asarray(root, jnp.int32), jnp.ones((), bool)
+
+    def unchanged(tree, up, index):
+        return tree, up, jnp.asarray(index, jnp.int32), jnp.zeros((), bool)
+
+    return jax.lax.cond(do, merged, unchanged, tree, up, index)
 
 
 def connect_steps(tree, view, q, cfg, up, status, index, counters, do, left, w):
