@@ -73,19 +73,19 @@ def largest_keys(key: chex.Array, k: int, small: int = SMALL_KEYS) -> chex.Array
     (-1 where fewer than ``k`` are >= 0): ``lax.top_k``'s values, by ``k`` rounds of a max
     reduction (XLA's CPU top_k sorts all ``M``: 0.5 ms at M = 2048, k = 25).
 
-    The keys >= 0 (a prune's candidate subtrees, usually a handful) are first gathered, in
-    order, into ``small`` slots when they fit (a ``cond``), so the rounds scan ``small``
-    keys instead of ``M``; the answer is the same either way.
+    The keys >= 0 (a prune's candidate subtrees, usually a handful) are first gathered into
+    ``small`` slots when they fit (a ``cond``), and those are sorted (one small sort instead
+    of ``k`` rounds over ``M``); the answer is the same either way.
     """
     m = key.shape[0]
-    if m <= small:
+    if m <= small or k > small:
         return _max_rounds(key, k)
     pos = key >= 0
 
     def gathered(key):
         at = jnp.where(pos, jnp.cumsum(pos.astype(jnp.int32)) - 1, small)
         buf = jnp.full((small,), -1, key.dtype).at[at].set(key, mode="drop")
-        return _max_rounds(buf, k)
+        return jnp.sort(buf)[::-1][:k]
 
     return jax.lax.cond(jnp.sum(pos.astype(jnp.int32)) <= small, gathered,
                         lambda key: _max_rounds(key, k), key)
