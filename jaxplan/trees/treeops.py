@@ -51,10 +51,15 @@ def changed_rows(prev: collision.BoxSet, cur: collision.BoxSet) -> chex.Array:
 def _chunk(cur: collision.BoxSet, changed: chex.Array, offset: chex.Array, size: int
            ) -> collision.BoxSet:
     """The changed rows ``offset .. offset + size`` (in row order) as a small box set."""
-    csum = jnp.cumsum(changed.astype(jnp.int32))
-    want = offset + jnp.arange(size) + 1
-    rows = jnp.clip(jnp.searchsorted(csum, want, side="left"), 0, changed.shape[0] - 1)
-    ok = want <= csum[-1]
+    k = changed.shape[0]
+    rank = jnp.cumsum(changed.astype(jnp.int32)) - 1  # a changed row's place among them
+    slot = rank - offset
+    mine = changed & (slot >= 0) & (slot < size)
+    # Each changed row of the chunk writes its index into its slot (a scatter: one kernel,
+    # where a binary search per slot is a loop of them).
+    rows = jnp.zeros((size,), jnp.int32).at[jnp.where(mine, slot, size)].set(
+        jnp.arange(k, dtype=jnp.int32), mode="drop")
+    ok = offset + jnp.arange(size) <= rank[-1]
     lo = lambda a: jnp.where(ok, a[rows], EMPTY)  # noqa: E731
     hi = lambda a: jnp.where(ok, a[rows], -EMPTY)  # noqa: E731
     return collision.BoxSet(lo(cur.lox), lo(cur.loy), hi(cur.hix), hi(cur.hiy), cur.mag)
