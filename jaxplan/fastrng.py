@@ -9,7 +9,8 @@ fuses with its neighbours:
 
 * :func:`fold_in` equals ``jax.random.fold_in(key, i)``;
 * :func:`split` equals ``jax.random.split(key, n)``;
-* :func:`uniform` equals ``jax.random.uniform(key, shape, float32, minval, maxval)``.
+* :func:`uniform` equals ``jax.random.uniform(key, shape, float32, minval, maxval)``;
+* :func:`randint` equals ``jax.random.randint(key, shape, minval, maxval, int32)``.
 
 Where it is used, and why only there (same-run A/B, office-dynamic or the query benchmark,
 records and results equal in every case): RRT-Connect's iteration (:mod:`jaxplan.trees.connect`,
@@ -106,3 +107,29 @@ def uniform(key: chex.Array, shape: tuple[int, ...] = (), dtype=jnp.float32,
     lo = jnp.asarray(minval, jnp.float32)
     hi = jnp.asarray(maxval, jnp.float32)
     return jnp.maximum(lo, (floats * (hi - lo) + lo).reshape(shape))
+
+
+def _bits(key: chex.Array, n: int) -> chex.Array:
+    """``n`` 32-bit random words of a scalar key: ``jax.random.bits(key, (n,), uint32)``."""
+    k1, k2 = _words(key)
+    b1, b2 = threefry2x32(k1, k2, jnp.uint32(0), _counters(n))
+    return b1 ^ b2
+
+
+def randint(key: chex.Array, shape: tuple[int, ...], minval, maxval,
+            dtype=jnp.int32) -> chex.Array:
+    """``jax.random.randint(key, shape, minval, maxval, dtype)`` (int32): JAX's two words
+    per value reduced modulo the span (``minval`` when ``maxval <= minval``)."""
+    shape = tuple(shape)
+    if not _supported(key) or jnp.dtype(dtype) != jnp.int32:
+        return jax.random.randint(key, shape, minval, maxval, dtype)
+    lo = jnp.asarray(minval, jnp.int32)
+    hi = jnp.asarray(maxval, jnp.int32)
+    n = math.prod(shape)
+    k_high, k_low = split(key)
+    high, low = (_bits(k, n).reshape(shape) for k in (k_high, k_low))
+    span = jnp.where(hi <= lo, jnp.uint32(1), (hi - lo).astype(jnp.uint32))
+    mult = jnp.uint32(2 ** 16) % span  # 2^32 mod span, without overflow
+    mult = (mult * mult) % span
+    offset = ((high % span) * mult + low % span) % span
+    return lo + offset.astype(jnp.int32)

@@ -40,6 +40,27 @@ def test_uniform_equals_jax_random(shape, lo, hi):
     assert got.shape == (64, *shape) and got.dtype == jnp.float32
 
 
+@pytest.mark.parametrize("shape, lo, hi", [((), 0, 1), ((), 0, 7), ((), 0, 25), ((3,), -5, 9),
+                                           ((4,), 0, 2 ** 31 - 1), ((2,), -2 ** 31, 2 ** 31 - 1),
+                                           ((), 3, 3), ((), 5, -2)])
+def test_randint_equals_jax_random(shape, lo, hi):
+    got = jax.jit(jax.vmap(lambda k: fastrng.randint(k, shape, lo, hi)))(KEYS)
+    want = jax.jit(jax.vmap(lambda k: jax.random.randint(k, shape, lo, hi)))(KEYS)
+    _same(got, want)
+    assert got.shape == (64, *shape) and got.dtype == jnp.int32
+
+
+def test_randint_with_traced_bounds_equals_jax_random():
+    # The replanning baselines draw a waypoint index below a traced count (1..W).
+    hi = jnp.arange(64) % 9 - 1  # 0 and -1 too: then minval is returned
+    got = jax.jit(jax.vmap(lambda k, h: fastrng.randint(k, (), 0, jnp.maximum(h, 1))))(KEYS, hi)
+    want = jax.jit(jax.vmap(lambda k, h: jax.random.randint(k, (), 0, jnp.maximum(h, 1))))(
+        KEYS, hi)
+    _same(got, want)
+    _same(jax.jit(jax.vmap(lambda k, h: fastrng.randint(k, (2,), 0, h)))(KEYS, hi),
+          jax.jit(jax.vmap(lambda k, h: jax.random.randint(k, (2,), 0, h)))(KEYS, hi))
+
+
 def test_unsupported_cases_fall_back_to_jax_random():
     k = jax.random.key(3, impl="rbg")
     _same(jax.random.key_data(fastrng.split(k, 3)), jax.random.key_data(jax.random.split(k, 3)))
@@ -69,7 +90,7 @@ def test_fast_path_has_no_threefry_loop():
         return jax.jit(f).lower(k).as_text()
 
     for f in (lambda k: fastrng.fold_in(k, 3), lambda k: fastrng.split(k, 4),
-              lambda k: fastrng.uniform(k, (5,))):
+              lambda k: fastrng.uniform(k, (5,)), lambda k: fastrng.randint(k, (5,), 0, 9)):
         assert "while" not in hlo(f)
     if jax.default_backend() == "cpu":
         assert "while" in hlo(lambda k: jax.random.uniform(k, (5,)))
