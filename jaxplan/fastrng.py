@@ -10,15 +10,18 @@ fuses with its neighbours:
 * :func:`fold_in` equals ``jax.random.fold_in(key, i)``;
 * :func:`split` equals ``jax.random.split(key, n)``;
 * :func:`uniform` equals ``jax.random.uniform(key, shape, float32, minval, maxval)``;
-* :func:`randint` equals ``jax.random.randint(key, shape, minval, maxval, int32)``.
+* :func:`randint` equals ``jax.random.randint(key, shape, minval, maxval, int32)``;
+* :func:`normal` equals ``jax.random.normal(key, shape, float32)``.
 
-Where it is used, and why only there (same-run A/B, office-dynamic or the query benchmark,
-records and results equal in every case): RRT-Connect's iteration (:mod:`jaxplan.trees.connect`,
-1.07-1.15x plans/s at 64 lanes) and the replanning baselines' growth loop
-(:mod:`jaxplan.planners.replan`: DRRT-noadv 1.13x, MP-RRT-adv 1.04-1.10x per episode, one at
-a time). Not in the multistage planner, its RRT or the world step: there, one trial at a time,
-the unrolled hash made episodes 0.85x as fast (XLA then emits it as many small unfused
-kernels on scalars, which cost more than the rolled loop).
+Where it is used (same-run A/B, office-dynamic or the query benchmark, records and results
+equal in every case): RRT-Connect's iteration (:mod:`jaxplan.trees.connect`, 1.07-1.15x
+plans/s at 64 lanes); the replanning baselines' growth loop (:mod:`jaxplan.planners.replan`:
+DRRT-noadv 1.13x, MP-RRT-adv 1.04-1.10x per episode, one at a time; its sampler's uniform
+and waypoint ``randint`` too, DRRT-noadv 1.20x more); the world step and the tick's keys
+(:func:`jaxplan.world.step`, :func:`jaxplan.episode.observe`: multistage 1.11x, MP-RRT-noadv
+1.38x per episode, one at a time, 6 rounds; XLA thunks per DRRT-noadv tick 84 + 17 -> 18 +
+12). Not in the multistage planner's own stages, where an earlier measurement found the
+unrolled hash 0.85x as fast one trial at a time (many small unfused kernels on scalars).
 
 They implement the default threefry scheme of the installed JAX (``jax_threefry_partitionable``
 True, JAX >= 0.5), checked by ``tests/test_fastrng.py`` against ``jax.random`` itself; under
@@ -33,6 +36,7 @@ import math
 import chex
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 _ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
 _PARITY = 0x1BD11BDA
@@ -133,3 +137,14 @@ def randint(key: chex.Array, shape: tuple[int, ...], minval, maxval,
     mult = (mult * mult) % span
     offset = ((high % span) * mult + low % span) % span
     return lo + offset.astype(jnp.int32)
+
+
+def normal(key: chex.Array, shape: tuple[int, ...] = (), dtype=jnp.float32) -> chex.Array:
+    """``jax.random.normal(key, shape, dtype)`` (float32): ``sqrt(2) erfinv(u)`` of a uniform
+    ``u`` on ``(-1, 1)``, as JAX draws it."""
+    shape = tuple(shape)
+    if not _supported(key) or jnp.dtype(dtype) != jnp.float32:
+        return jax.random.normal(key, shape, dtype)
+    lo = np.nextafter(np.float32(-1.0), np.float32(0.0), dtype=np.float32)
+    u = uniform(key, shape, jnp.float32, lo, 1.0)
+    return jax.lax.mul(np.float32(np.sqrt(2)), jax.lax.erf_inv(u))

@@ -61,6 +61,14 @@ def test_randint_with_traced_bounds_equals_jax_random():
           jax.jit(jax.vmap(lambda k, h: jax.random.randint(k, (2,), 0, h)))(KEYS, hi))
 
 
+@pytest.mark.parametrize("shape", [(), (3,), (30,), (4, 5)])
+def test_normal_equals_jax_random(shape):
+    got = jax.jit(jax.vmap(lambda k: fastrng.normal(k, shape)))(KEYS)
+    want = jax.jit(jax.vmap(lambda k: jax.random.normal(k, shape)))(KEYS)
+    _same(got, want)
+    assert got.shape == (64, *shape) and got.dtype == jnp.float32
+
+
 def test_unsupported_cases_fall_back_to_jax_random():
     k = jax.random.key(3, impl="rbg")
     _same(jax.random.key_data(fastrng.split(k, 3)), jax.random.key_data(jax.random.split(k, 3)))
@@ -90,7 +98,8 @@ def test_fast_path_has_no_threefry_loop():
         return jax.jit(f).lower(k).as_text()
 
     for f in (lambda k: fastrng.fold_in(k, 3), lambda k: fastrng.split(k, 4),
-              lambda k: fastrng.uniform(k, (5,)), lambda k: fastrng.randint(k, (5,), 0, 9)):
+              lambda k: fastrng.uniform(k, (5,)), lambda k: fastrng.randint(k, (5,), 0, 9),
+              lambda k: fastrng.normal(k, (5,))):
         assert "while" not in hlo(f)
     if jax.default_backend() == "cpu":
         assert "while" in hlo(lambda k: jax.random.uniform(k, (5,)))
