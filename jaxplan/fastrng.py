@@ -11,7 +11,9 @@ fuses with its neighbours:
 * :func:`split` equals ``jax.random.split(key, n)``;
 * :func:`uniform` equals ``jax.random.uniform(key, shape, float32, minval, maxval)``;
 * :func:`randint` equals ``jax.random.randint(key, shape, minval, maxval, int32)``;
-* :func:`normal` equals ``jax.random.normal(key, shape, float32)``.
+* :func:`normal` equals ``jax.random.normal(key, shape, float32)``;
+* :func:`gumbel` equals ``jax.random.gumbel(key, shape, float32)`` (the default "low" mode);
+* :func:`categorical` equals ``jax.random.categorical(key, logits)`` for a 1-D ``logits``.
 
 Where it is used (same-run A/B, office-dynamic or the query benchmark, records and results
 equal in every case): RRT-Connect's iteration (:mod:`jaxplan.trees.connect`, 1.07-1.15x
@@ -20,7 +22,9 @@ DRRT-noadv 1.13x, MP-RRT-adv 1.04-1.10x per episode, one at a time; its sampler'
 and waypoint ``randint`` too, DRRT-noadv 1.20x more); the world step and the tick's keys
 (:func:`jaxplan.world.step`, :func:`jaxplan.episode.observe`: multistage 1.11x, MP-RRT-noadv
 1.38x per episode, one at a time, 6 rounds; XLA thunks per DRRT-noadv tick 84 + 17 -> 18 +
-12). Not in the multistage planner's own stages, where an earlier measurement found the
+12); RRT-EP/N's population, selection and operators (:mod:`jaxplan.planners.rrt_epn`,
+:mod:`jaxplan.planners.epn_ops`: 1.26x per episode, 599 -> 388 thunks per tick with the world
+step). Not in the multistage planner's own stages, where an earlier measurement found the
 unrolled hash 0.85x as fast one trial at a time (many small unfused kernels on scalars).
 
 They implement the default threefry scheme of the installed JAX (``jax_threefry_partitionable``
@@ -148,3 +152,23 @@ def normal(key: chex.Array, shape: tuple[int, ...] = (), dtype=jnp.float32) -> c
     lo = np.nextafter(np.float32(-1.0), np.float32(0.0), dtype=np.float32)
     u = uniform(key, shape, jnp.float32, lo, 1.0)
     return jax.lax.mul(np.float32(np.sqrt(2)), jax.lax.erf_inv(u))
+
+
+def gumbel(key: chex.Array, shape: tuple[int, ...] = (), dtype=jnp.float32) -> chex.Array:
+    """``jax.random.gumbel(key, shape, dtype)`` (float32, the default low-range mode):
+    ``-log(-log(u))`` of a uniform ``u`` on ``[tiny, 1)``."""
+    shape = tuple(shape)
+    if (not _supported(key) or jnp.dtype(dtype) != jnp.float32
+            or jax.config.jax_high_dynamic_range_gumbel):
+        return jax.random.gumbel(key, shape, dtype)
+    u = uniform(key, shape, jnp.float32, jnp.finfo(jnp.float32).tiny, 1.0)
+    return -jnp.log(-jnp.log(u))
+
+
+def categorical(key: chex.Array, logits: chex.Array) -> chex.Array:
+    """``jax.random.categorical(key, logits)`` for 1-D float32 ``logits``: the Gumbel-max
+    index, ``() int32``."""
+    logits = jnp.asarray(logits)
+    if not _supported(key) or logits.ndim != 1 or logits.dtype != jnp.float32:
+        return jax.random.categorical(key, logits)
+    return jnp.argmax(gumbel(key, logits.shape, logits.dtype) + logits, axis=-1)

@@ -69,6 +69,19 @@ def test_normal_equals_jax_random(shape):
     assert got.shape == (64, *shape) and got.dtype == jnp.float32
 
 
+@pytest.mark.parametrize("shape", [(), (7,), (128,)])
+def test_gumbel_equals_jax_random(shape):
+    _same(jax.jit(jax.vmap(lambda k: fastrng.gumbel(k, shape)))(KEYS),
+          jax.jit(jax.vmap(lambda k: jax.random.gumbel(k, shape)))(KEYS))
+
+
+def test_categorical_equals_jax_random():
+    logits = jnp.log(jnp.asarray([0.1, 0.0, 0.3, 0.05, 0.55]))  # a -inf: never drawn
+    got = jax.jit(jax.vmap(lambda k: fastrng.categorical(k, logits)))(KEYS)
+    _same(got, jax.jit(jax.vmap(lambda k: jax.random.categorical(k, logits)))(KEYS))
+    assert set(np.asarray(got).tolist()) <= {0, 2, 3, 4} and len(set(np.asarray(got))) > 2
+
+
 def test_unsupported_cases_fall_back_to_jax_random():
     k = jax.random.key(3, impl="rbg")
     _same(jax.random.key_data(fastrng.split(k, 3)), jax.random.key_data(jax.random.split(k, 3)))
@@ -99,7 +112,7 @@ def test_fast_path_has_no_threefry_loop():
 
     for f in (lambda k: fastrng.fold_in(k, 3), lambda k: fastrng.split(k, 4),
               lambda k: fastrng.uniform(k, (5,)), lambda k: fastrng.randint(k, (5,), 0, 9),
-              lambda k: fastrng.normal(k, (5,))):
+              lambda k: fastrng.normal(k, (5,)), lambda k: fastrng.gumbel(k, (5,))):
         assert "while" not in hlo(f)
     if jax.default_backend() == "cpu":
         assert "while" in hlo(lambda k: jax.random.uniform(k, (5,)))
