@@ -30,7 +30,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, cost, fastrng, world
+from jaxplan import collision, cost, world
 from jaxplan import path as P
 from jaxplan.planners.base import Hook, Planner, run_stages
 from jaxplan.validity import View, make_view
@@ -95,7 +95,7 @@ def view_of(wp: WorldParams, ws: WorldState) -> View:
 
 def observe(wp: WorldParams, state: EpisodeState, key: chex.Array) -> Observation:
     """A tick's first phase: step the world (its key ``fold_in(key, tick)``), then the view."""
-    k_world, k_plan = fastrng.split(fastrng.fold_in(key, state.tick))  # jax.random's bits
+    k_world, k_plan = jax.random.split(jax.random.fold_in(key, state.tick))
     ws = world.step(wp, state.world, k_world)
     boxes, mask = world.known_obstacles(wp, ws)
     return Observation(ws, boxes, mask, make_view(boxes, mask, wp.bounds), k_plan)

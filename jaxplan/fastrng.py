@@ -17,15 +17,18 @@ fuses with its neighbours:
 
 Where it is used (same-run A/B, office-dynamic or the query benchmark, records and results
 equal in every case): RRT-Connect's iteration (:mod:`jaxplan.trees.connect`, 1.07-1.15x
-plans/s at 64 lanes); the replanning baselines' growth loop (:mod:`jaxplan.planners.replan`:
-DRRT-noadv 1.13x, MP-RRT-adv 1.04-1.10x per episode, one at a time; its sampler's uniform
-and waypoint ``randint`` too, DRRT-noadv 1.20x more); the world step and the tick's keys
-(:func:`jaxplan.world.step`, :func:`jaxplan.episode.observe`: multistage 1.11x, MP-RRT-noadv
-1.38x per episode, one at a time, 6 rounds; XLA thunks per DRRT-noadv tick 84 + 17 -> 18 +
-12); RRT-EP/N's population, selection and operators (:mod:`jaxplan.planners.rrt_epn`,
-:mod:`jaxplan.planners.epn_ops`: 1.26x per episode, 599 -> 388 thunks per tick with the world
-step). Not in the multistage planner's own stages, where an earlier measurement found the
-unrolled hash 0.85x as fast one trial at a time (many small unfused kernels on scalars).
+plans/s at 64 lanes) and the replanning baselines' growth loop (:mod:`jaxplan.planners.replan`:
+DRRT-noadv 1.13x, MP-RRT-adv 1.04-1.10x per episode, one at a time).
+
+Where it is not, although it runs faster there: the unrolled hash makes programs slower to
+compile. Measured with every remaining ``jax.random`` draw of the world step, the tick's keys,
+the replanning sampler, the paper's RRT and RRT-EP/N's operators switched to these functions
+(records equal, same-process A/B, one trial at a time): episodes 1.05-1.38x faster, but the
+RRT-EP/N episode program took 53.9 s to compile against 28.0 s (the world step alone: +3-4 s
+on every planner's program), and a cold ``jaxplan reproduce --trials 100`` compiled for 248 s
+against 139 s and took 610 s against 471 s in all. So the draws stay ``jax.random`` wherever
+the compile costs more than the run saves; :func:`randint`, :func:`normal`, :func:`gumbel` and
+:func:`categorical` are here, tested, for programs that run long enough to pay for it.
 
 They implement the default threefry scheme of the installed JAX (``jax_threefry_partitionable``
 True, JAX >= 0.5), checked by ``tests/test_fastrng.py`` against ``jax.random`` itself; under

@@ -83,12 +83,9 @@ def segment_contact(view: View, a: chex.Array, b: chex.Array
     return collision.segment_first_contact_set(a, b, view.boxes)
 
 
-def sample_free_space(key: chex.Array, view: View, uniform=jax.random.uniform) -> chex.Array:
-    """A uniform sample of the map's rectangle, ``(2,)`` (obstacles are not excluded).
-
-    ``uniform``: the draw, ``jax.random.uniform`` or :func:`jaxplan.fastrng.uniform` (the
-    same bits; faster in some loops on CPU, slower in others)."""
-    return uniform(key, (2,), dtype=view.bounds.dtype) * view.bounds
+def sample_free_space(key: chex.Array, view: View) -> chex.Array:
+    """A uniform sample of the map's rectangle, ``(2,)`` (obstacles are not excluded)."""
+    return jax.random.uniform(key, (2,), dtype=view.bounds.dtype) * view.bounds
 
 
 def segments_hit_counts(view: View, a: chex.Array, b: chex.Array) -> chex.Array:

@@ -26,7 +26,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import fastrng, validity
+from jaxplan import validity
 from jaxplan.collision.distance import safe_norm
 from jaxplan.path import Path, as_int32, delete_point, insert_points, segment_ends
 
@@ -102,7 +102,7 @@ def evaluate_cost(length: chex.Array, feasible: chex.Array) -> tuple[chex.Array,
 def pick(key: chex.Array, mask: chex.Array, logits: chex.Array | None = None) -> chex.Array:
     """``() int32``: a random index where ``mask`` holds (weighted by ``exp(logits)``), -1 if
     none. Gumbel-max over a masked row: no argsort, one pass."""
-    g = fastrng.gumbel(key, mask.shape)
+    g = jax.random.gumbel(key, mask.shape)
     if logits is not None:
         g = g + logits
     i = jnp.argmax(jnp.where(mask, g, -jnp.inf)).astype(jnp.int32)
@@ -129,7 +129,7 @@ def crossover(key, parent, ev, mate, view, prm):
     ``parent[:a+1] + mate[b:]`` with ``0 <= a <= len - 2`` and ``1 <= b <= len' - 1``."""
     del ev, view, prm
     c = parent.points.shape[0]
-    ka, kb = fastrng.split(key)
+    ka, kb = jax.random.split(key)
     i = jnp.arange(c)
     a = pick(ka, i <= parent.length - 2)
     b = pick(kb, (i >= 1) & (i <= mate.length - 1))
@@ -145,18 +145,18 @@ def crossover(key, parent, ev, mate, view, prm):
 def mutate_1(key, parent, ev, mate, view, prm):
     """A small Gaussian move (``small_step`` std) of one random interior node."""
     del ev, mate
-    ki, kd = fastrng.split(key)
+    ki, kd = jax.random.split(key)
     i = pick(ki, _interior(parent))
-    p = parent.points[jnp.maximum(i, 0)] + prm.small_step * fastrng.normal(kd, (2,))
+    p = parent.points[jnp.maximum(i, 0)] + prm.small_step * jax.random.normal(kd, (2,))
     return _set(parent, i, _clip(view, p)), as_int32(0)
 
 
 def mutate_2(key, parent, ev, mate, view, prm):
     """A large uniform move (within ``large_step`` per axis) of one random interior node."""
     del ev, mate
-    ki, kd = fastrng.split(key)
+    ki, kd = jax.random.split(key)
     i = pick(ki, _interior(parent))
-    d = fastrng.uniform(kd, (2,), minval=-1.0, maxval=1.0) * prm.large_step
+    d = jax.random.uniform(kd, (2,), minval=-1.0, maxval=1.0) * prm.large_step
     return _set(parent, i, _clip(view, parent.points[jnp.maximum(i, 0)] + d)), as_int32(0)
 
 
@@ -164,11 +164,11 @@ def insert_delete(key, parent, ev, mate, view, prm):
     """Delete an interior node that lies in an obstacle; else insert a random node (within
     ``vicinity`` of its midpoint per axis) into a random infeasible segment."""
     del mate
-    kd, ks, kp = fastrng.split(key, 3)
+    kd, ks, kp = jax.random.split(key, 3)
     gone = delete_point(parent, pick(kd, ev.blocked))
     s = pick(ks, ev.hits > 0)
     mid = 0.5 * (parent.points[jnp.maximum(s, 0)] + parent.points[jnp.maximum(s, 0) + 1])
-    q = _clip(view, mid + fastrng.uniform(kp, (2,), minval=-1.0, maxval=1.0) * prm.vicinity)
+    q = _clip(view, mid + jax.random.uniform(kp, (2,), minval=-1.0, maxval=1.0) * prm.vicinity)
     grown = insert_points(parent, jnp.where(s >= 0, s, -1), jnp.stack([q, q]), 1)
     return jax.tree.map(lambda x, y: jnp.where(jnp.any(ev.blocked), x, y), gone, grown), as_int32(0)
 
@@ -199,11 +199,11 @@ def smooth(key, parent, ev, mate, view, prm):
     """Cut a corner: node ``i`` (sharper turns chosen more often, weight = angle) is replaced by
     two nodes on its two segments, at uniform fractions in ``[0.1, 0.5]`` of each from it."""
     del ev, mate, view, prm
-    ki, ku = fastrng.split(key)
+    ki, ku = jax.random.split(key)
     angles, interior = turning(parent)
     i = pick(ki, interior & (angles > 1e-3), jnp.log(jnp.maximum(angles, 1e-6)))
     k = jnp.maximum(i, 1)
-    u = fastrng.uniform(ku, (2,), minval=0.1, maxval=0.5)
+    u = jax.random.uniform(ku, (2,), minval=0.1, maxval=0.5)
     p = parent.points[k]
     q1 = p + u[0] * (parent.points[k - 1] - p)
     q2 = p + u[1] * (parent.points[k + 1] - p)

@@ -331,13 +331,13 @@ def _sample(cfg, params, state, view, key, start, gtree, forest):
     """``(q (2,), slot ())``: the next sample and, for a forest root, its slot (else -1)."""
     ku, kq, kw, kj, kf = fastrng.split(key, 5)
     u = fastrng.uniform(ku, ())
-    q = validity.sample_free_space(kq, view, fastrng.uniform).astype(start.nodes.dtype)
+    q = validity.sample_free_space(kq, view).astype(start.nodes.dtype)
     gb = params.goal_bias
     wb = params.waypoint_bias * (state.cache_n > 0) if cfg.waypoints else 0.0
     q = jnp.where(u < gb, state.goal, q)
     slot = jnp.full((), -1, jnp.int32)
     if cfg.waypoints:
-        c = state.cache[fastrng.randint(kw, (), 0, jnp.maximum(state.cache_n, 1))]
+        c = state.cache[jax.random.randint(kw, (), 0, jnp.maximum(state.cache_n, 1))]
         near = c + fastrng.uniform(kj, (2,), minval=-1.0, maxval=1.0) * params.waypoint_radius
         q = jnp.where((u >= gb) & (u < gb + wb), jnp.clip(near, 0.0, view.bounds), q)
     if cfg.forest_size:

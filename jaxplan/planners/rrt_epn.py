@@ -33,7 +33,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import compact, cost, fastrng, shortcut
+from jaxplan import compact, cost, shortcut
 from jaxplan import path as P
 from jaxplan.planners import epn_ops as E
 from jaxplan.planners.base import Carry, Planner, PlannerStats, Stage, step_of
@@ -151,9 +151,9 @@ def _put(pop: Population, i, path: P.Path, ev: E.Evaluation) -> Population:
 
 
 def _random_path(key, robot, goal, view, cfg: EPNConfig) -> P.Path:
-    kn, kp = fastrng.split(key)
-    n = fastrng.randint(kn, (), 1, cfg.random_nodes + 1)
-    mids = fastrng.uniform(kp, (cfg.random_nodes, 2)) * view.bounds
+    kn, kp = jax.random.split(key)
+    n = jax.random.randint(kn, (), 1, cfg.random_nodes + 1)
+    mids = jax.random.uniform(kp, (cfg.random_nodes, 2)) * view.bounds
     rows = jnp.arange(cfg.capacity)
     pts = jnp.where((rows == 0)[:, None], robot,
                     jnp.where((rows <= n)[:, None], mids[jnp.clip(rows - 1, 0,
@@ -165,7 +165,7 @@ def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, Count
     """Take the RRT's path: a new population (first path) or the worst's place (restart)."""
     w = weights(params)
     robot = first.points[0]
-    keys = fastrng.split(key, cfg.population)
+    keys = jax.random.split(key, cfg.population)
     randoms = jax.vmap(_random_path, in_axes=(0, None, None, None, None))(
         keys, robot, state.goal, view, cfg)
     pts = randoms.points.at[0].set(first.points)
@@ -186,8 +186,8 @@ def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, Count
 
 def rrt_stage(cfg, params, state, view, key, budget, used):
     """Grow the RRT with what is left of the budget (while ``growing``); seed from its path."""
-    k_grow, k_seed = fastrng.split(key)
-    k_short = fastrng.fold_in(k_seed, shortcut.KEY_TAG)  # used by "converge" only
+    k_grow, k_seed = jax.random.split(key)
+    k_short = jax.random.fold_in(k_seed, shortcut.KEY_TAG)  # used by "converge" only
     allowance = jnp.where(state.growing, budget.units - used, 0.0)
     tree, c = rrt.grow(state.tree, view, k_grow, allowance, cfg.rrt, budget.nn_weight)
     need = state.growing & tree.connected
@@ -228,16 +228,16 @@ def _compacted_rrt_stage(cfg: EPNConfig):
 def _tournament(key, score, eligible):
     """Binary tournament among ``eligible`` (all when none is)."""
     eligible = jnp.where(jnp.any(eligible), eligible, jnp.ones_like(eligible))
-    ka, kb = fastrng.split(key)
+    ka, kb = jax.random.split(key)
     a, b = E.pick(ka, eligible), E.pick(kb, eligible)
     return jnp.where(score[a] <= score[b], a, b)
 
 
 def _generation(cfg, params, view, pop, success, key):
     """One steady-state generation: ``(pop, success, work)`` (work as :class:`Counters`)."""
-    k_op, k_a, k_b, k_apply = fastrng.split(key, 4)
+    k_op, k_a, k_b, k_apply = jax.random.split(key, 4)
     probs = probabilities(success, cfg.min_prob)
-    op = fastrng.categorical(k_op, jnp.log(probs)).astype(jnp.int32)
+    op = jax.random.categorical(k_op, jnp.log(probs)).astype(jnp.int32)
     wants_bad = jnp.asarray(E.NEEDS_INFEASIBLE)[op]
     i = _tournament(k_a, pop.score, jnp.where(wants_bad, ~pop.feasible, True))
     j = _tournament(k_b, pop.score, jnp.ones_like(pop.feasible))
@@ -271,7 +271,7 @@ def epn_stage(cfg, params, state, view, key, budget, used):
     def body(c):
         pop, success, used, g, work = c
         pop, success, dc = _generation(cfg, params, view, pop, success,
-                                       fastrng.fold_in(key, g))
+                                       jax.random.fold_in(key, g))
         return pop, success, used + cost.units(dc, budget.nn_weight), g + 1, work.plus(dc)
 
     pop, success, used, _, work = jax.lax.while_loop(
@@ -323,7 +323,7 @@ def make_rrt_epn(cfg: EPNConfig = EPNConfig()) -> Planner:
                          jnp.full((n,), E.INFEASIBLE * 2, jnp.float32), jnp.zeros((n,), bool),
                          jnp.zeros((n, c - 1), jnp.int32), jnp.zeros((n, c), bool))
         # The operators' probabilities start random (the thesis): random success ratios.
-        success = fastrng.uniform(key, (N_OPS,), jnp.float32)
+        success = jax.random.uniform(key, (N_OPS,), jnp.float32)
         z = jnp.zeros((), jnp.int32)
         return EPNState(rrt.birrt_init(robot, goal, cfg.rrt), jnp.ones((), bool),
                         jnp.zeros((), bool), pop, z, success, jnp.zeros((), robot.dtype),
@@ -375,13 +375,13 @@ def stages(cfg: EPNConfig) -> tuple[Stage, ...]:
         return Carry(state, cost.units(c_val, t.budget.nn_weight))
 
     def grow(carry, t):
-        k_rrt = fastrng.split(t.key)[0]
+        k_rrt = jax.random.split(t.key)[0]
         state, used = rrt_c(carry.state.growing, (carry.state, carry.used),
                             (t.params, t.view, k_rrt, t.budget))
         return Carry(state, used)
 
     def evolve(carry, t):
-        k_epn = fastrng.split(t.key)[1]
+        k_epn = jax.random.split(t.key)[1]
         state, used = epn_stage(cfg, t.params, carry.state, t.view, k_epn, t.budget,
                                 carry.used)
         return Carry(state, used)

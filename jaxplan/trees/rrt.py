@@ -20,7 +20,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import audit, cost, fastrng, validity
+from jaxplan import audit, cost, validity
 from jaxplan.path import Path
 from jaxplan.validity import Counters, View
 
@@ -250,9 +250,9 @@ def drawable(state: BiRRT) -> list[tuple[chex.Array, chex.Array, chex.Array]]:
 
 
 def _sample(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig) -> chex.Array:
-    k_bias, k_uniform = fastrng.split(key)
-    to_goal = fastrng.uniform(k_bias, ()) < cfg.goal_bias
-    q = validity.sample_free_space(k_uniform, view, fastrng.uniform).astype(state.goal.nodes.dtype)
+    k_bias, k_uniform = jax.random.split(key)
+    to_goal = jax.random.uniform(k_bias, ()) < cfg.goal_bias
+    q = validity.sample_free_space(k_uniform, view).astype(state.goal.nodes.dtype)
     return jnp.where(to_goal, state.goal.nodes[0], q)
 
 
@@ -310,7 +310,7 @@ def grow(state: BiRRT, view: View, key: chex.Array, max_checks: chex.Array, cfg:
 
     def body(c):
         st, cnt, i = c
-        st, d = birrt_iteration(st, view, fastrng.fold_in(key, i), cfg)
+        st, d = birrt_iteration(st, view, jax.random.fold_in(key, i), cfg)
         return st, cnt.plus(d), i + 1
 
     state, counters, _ = jax.lax.while_loop(

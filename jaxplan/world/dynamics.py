@@ -20,7 +20,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, fastrng
+from jaxplan import collision
 from jaxplan.world.types import WorldParams, WorldState
 
 _PLACEMENT_TRIES = 64
@@ -131,13 +131,12 @@ def _move_one(p: WorldParams, bs: collision.BoxSet, pos: chex.Array, heading: ch
 
 def step(p: WorldParams, state: WorldState, key: chex.Array) -> WorldState:
     """Advance the world by one tick of ``p.dt``: turn, move and bounce the movers, sense."""
-    # fastrng: jax.random's bits, without its rolled threefry loops (one per draw on CPU).
-    k_turn, k_new, k_noise = fastrng.split(key, 3)
+    k_turn, k_new, k_noise = jax.random.split(key, 3)
     m = state.mover_heading.shape[0]
-    turn = fastrng.uniform(k_turn, (m,)) < 1.0 - jnp.exp(-p.turn_rate * p.dt)
-    heading = jnp.where(turn, fastrng.uniform(k_new, (m,), maxval=2 * jnp.pi),
+    turn = jax.random.uniform(k_turn, (m,)) < 1.0 - jnp.exp(-p.turn_rate * p.dt)
+    heading = jnp.where(turn, jax.random.uniform(k_new, (m,), maxval=2 * jnp.pi),
                         state.mover_heading)
-    heading = heading + p.heading_noise * jnp.sqrt(p.dt) * fastrng.normal(k_noise, (m,))
+    heading = heading + p.heading_noise * jnp.sqrt(p.dt) * jax.random.normal(k_noise, (m,))
     bs = collision.prepare_boxes(_inflate(p.boxes, p.mover_half), p.box_mask)
     pos, heading = jax.vmap(_move_one, in_axes=(None, None, 0, 0, 0))(
         p, bs, state.mover_pos, heading, state.mover_speed)
