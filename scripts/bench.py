@@ -4,6 +4,7 @@
     python scripts/bench.py episodes [--scenario S] [--planner P] [--batches 16 64] [--single 8]
     python scripts/bench.py memory [--trials 1000]            # peak RSS of a 1,000-trial batch
     python scripts/bench.py profile [--planners ...] [--batch 16] [--baseline-src DIR]
+    python scripts/bench.py thunks [--planners ...] [--ticks 200]   # XLA thunks per tick
     python scripts/bench.py all [--write-docs] [--rrt-json FILE] [--reproduce-json FILE]
 
 ``--write-docs`` writes ``docs/benchmarks.md``: the machine (CPU model, cores, jax/jaxlib,
@@ -45,6 +46,7 @@ from benchmarks.profile import (
     profile_compare,
     profile_section,
 )
+from benchmarks.thunks import count_thunks, thunks_section
 
 
 def parser() -> argparse.ArgumentParser:
@@ -82,6 +84,11 @@ def parser() -> argparse.ArgumentParser:
                    "compare (default: the one this Python imports)")
     p.add_argument("--rounds", type=int, default=2, help="with --baseline-src: alternations")
     p.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    t = sub.add_parser("thunks", help="XLA thunks per tick by stage and function")
+    t.add_argument("--scenario", default="office-dynamic")
+    t.add_argument("--planners", nargs="+", default=["multistage", "mprrt-noadv"])
+    t.add_argument("--ticks", type=int, default=200)
+    t.add_argument("--top", type=int, default=15, help="rows per planner")
     a = sub.add_parser("all", help="every benchmark (26 min at load 10 on 2 cores)")
     a.add_argument("--write-docs", action="store_true", help=f"write {DOCS.relative_to(ROOT)}")
     a.add_argument("--rrt-json", help="add scripts/bench_rrt.py --json output as a section")
@@ -98,6 +105,9 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+THUNK_PLANNERS = ("multistage", "rrt-epn", "drrt-noadv", "mprrt-noadv")
+
+
 def run_all(args) -> list[dict]:
     """The sections of ``all``: every benchmark, then the ``--rrt-json`` and
     ``--lengths-json`` sections where given; each printed as soon as it is made."""
@@ -109,7 +119,11 @@ def run_all(args) -> list[dict]:
                           modes=("vmap(1)", "vmap(B)"), stages=ALL_STAGES),
                   None, "python scripts/bench.py profile --planners multistage "
                   "mprrt-adv --repeats 3 --modes 'vmap(1)' 'vmap(B)' --stages "
-                  "'planner.step (whole)' 'whole tick'")]
+                  "'planner.step (whole)' 'whole tick'"),
+              lambda: thunks_section(
+                  [count_thunks("office-dynamic", p, 200) for p in THUNK_PLANNERS], 10,
+                  "python scripts/bench.py thunks --planners " + " ".join(THUNK_PLANNERS)
+                  + " --top 10")]
     if args.rrt_json:
         makers.append(lambda: rrt_section(args.rrt_json))
     if args.lengths_json:
@@ -159,6 +173,10 @@ def main(argv=None) -> None:
             print_section(profile_section(
                 profile(args.scenario, args.planners, args.batch, args.repeats, **kw), None,
                 cmd))
+    elif args.cmd == "thunks":
+        print_section(thunks_section(
+            [count_thunks(args.scenario, p, args.ticks) for p in args.planners], args.top,
+            command_line(argv)))
     elif args.cmd == "all":
         sections = run_all(args)
         wall = time.perf_counter() - t0

@@ -135,6 +135,23 @@ def test_reproduce_section_sums_cells_by_planner_and_judges_the_targets(tmp_path
         assert want in sec["notes"], want
 
 
+def test_thunk_profile_names_the_stage_and_function_chain_and_restores_functions(bench):
+    thunks = bench("thunks")
+    assert thunks.chain("jit(run)/while/body/S_grow/F_grow/while/body/F_extend/F_nearest/min"
+                        ) == "grow: grow > extend > nearest"
+    assert thunks.chain("jit(run)/while/body/S_observe/add") == "observe: -"
+    assert thunks.chain("jit(run)/while/body/add") == "-: -"
+    from jaxplan.trees import rrt
+
+    before = rrt.nearest
+    tree = rrt.tree_init(jnp.zeros(2), 4)
+    with thunks.scoped((("jaxplan.trees.rrt", ("nearest", "no_such_function")),)):
+        assert rrt.nearest is not before and rrt.nearest.__wrapped__ is before
+        hlo = jax.jit(lambda q: rrt.nearest(tree, q)).lower(jnp.ones(2)).compile().as_text()
+    assert rrt.nearest is before  # restored
+    assert "/F_nearest/" in hlo  # the compiled instructions carry the function's scope
+
+
 def test_vmap_trials_runs_one_trial_unbatched_with_the_same_results():
     from jaxplan.runtime import vmap_trials
 
