@@ -24,9 +24,10 @@ Where it is not, although it runs faster there: the unrolled hash makes programs
 compile. Measured with every remaining ``jax.random`` draw of the world step, the tick's keys,
 the replanning sampler, the paper's RRT and RRT-EP/N's operators switched to these functions
 (records equal, same-process A/B, one trial at a time): episodes 1.05-1.38x faster, but the
-RRT-EP/N episode program took 53.9 s to compile against 28.0 s (the world step alone: +3-4 s
-on every planner's program), and a cold ``jaxplan reproduce --trials 100`` compiled for 248 s
-against 139 s and took 610 s against 471 s in all. So the draws stay ``jax.random`` wherever
+RRT-EP/N episode program took 53.9 s to compile against 28.0 s (same process, machine loaded;
+the world step alone: +3-4 s on every planner's program), and a cold ``jaxplan reproduce
+--trials 100`` compiled for 248 s against 139 s and took 610 s against 471 s in all (two runs
+an hour apart). So the draws stay ``jax.random`` wherever
 the compile costs more than the run saves; :func:`randint`, :func:`normal`, :func:`gumbel` and
 :func:`categorical` are here, tested, for programs that run long enough to pay for it.
 
