@@ -65,17 +65,17 @@ def select(forest: Forest, up: chex.Array, in_use: chex.Array, now: chex.Array,
     return table, keep
 
 
-SMALL_KEYS = 64  # largest_keys' gathered buffer: most prunes have far fewer candidates
+SMALL_KEYS = 64  # largest_keys' gathered buffer (more candidates take the full rounds)
 
 
 def largest_keys(key: chex.Array, k: int, small: int = SMALL_KEYS) -> chex.Array:
     """``(k,)``: the ``k`` largest of the distinct-or-negative int32 ``key (M,)``, descending
-    (-1 where fewer than ``k`` are >= 0): ``lax.top_k``'s values, by ``k`` rounds of a max
-    reduction (XLA's CPU top_k sorts all ``M``: 0.5 ms at M = 2048, k = 25).
+    (-1 where fewer than ``k`` are >= 0): ``lax.top_k``'s values (XLA's CPU top_k sorts all
+    ``M``: 0.5 ms at M = 2048, k = 25).
 
-    The keys >= 0 (a prune's candidate subtrees, usually a handful) are first gathered into
-    ``small`` slots when they fit (a ``cond``), and those are sorted (one small sort instead
-    of ``k`` rounds over ``M``); the answer is the same either way.
+    The keys >= 0 (a prune's candidate subtrees) are gathered into ``small`` slots when they
+    fit (a ``cond``) and those are sorted; otherwise ``k`` rounds of a max reduction run over
+    all ``M``. The answer is the same either way.
     """
     m = key.shape[0]
     if m <= small or k > small:

@@ -18,6 +18,8 @@ TARGETS = {
     "batched_vs_single": 50.0,
     "memory_bytes": 2 * 1024 ** 3,
     "rrt_vs_ompl": 10.0,  # plans/s at batch 1024 against OMPL with the exact Python validator
+    "reproduce_wall_s": 180.0,  # cold `jaxplan reproduce --trials 100`, compilation included
+    "reproduce_compile_s": 20.0,  # its compilation
 }
 
 

@@ -82,9 +82,6 @@ def lengths_section(path: str) -> dict:
     return section(got["title"], got["command"], got["table"], got["notes"], got)
 
 
-REPRODUCE_TARGETS = {"wall_s": 180.0, "compile_s": 20.0}  # issue 17, cold, 100 trials
-
-
 def reproduce_section(path: str) -> dict:
     """A section from ``jaxplan reproduce``'s ``timing.json``: the run's wall time, its
     compilation and peak memory against the targets, and the time per planner (summed over
@@ -102,11 +99,11 @@ def reproduce_section(path: str) -> dict:
     table = md_table(["planner", "cells", "wall s", "compile s", "run s", "share of wall"],
                      rows)
     wall, comp, rss = got["wall_s"], got["compile_s"], got.get("peak_rss_mib")
-    verdicts = [f"wall {wall:.1f} s of at most {REPRODUCE_TARGETS['wall_s']:.0f} s "
-                f"({met(wall <= REPRODUCE_TARGETS['wall_s'])})",
+    verdicts = [f"wall {wall:.1f} s of at most {TARGETS['reproduce_wall_s']:.0f} s "
+                f"({met(wall <= TARGETS['reproduce_wall_s'])})",
                 f"compilation {comp:.1f} s ({comp / wall:.0%}) of at most "
-                f"{REPRODUCE_TARGETS['compile_s']:.0f} s "
-                f"({met(comp <= REPRODUCE_TARGETS['compile_s'])})"]
+                f"{TARGETS['reproduce_compile_s']:.0f} s "
+                f"({met(comp <= TARGETS['reproduce_compile_s'])})"]
     if rss:
         verdicts.append(f"peak RSS {rss:.0f} MiB of at most 2 GB "
                         f"({met(rss * 2 ** 20 <= TARGETS['memory_bytes'])})")
