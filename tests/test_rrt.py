@@ -238,6 +238,47 @@ def test_extend_on_a_full_tree_is_trapped():
     jax.tree_util.tree_map(np.testing.assert_array_equal, t2, t)
 
 
+@jax.jit
+def _pair_and_singles(pair, view, q, mask):
+    cfg = rrt.RRTConfig(capacity=8, max_step=30.0)
+    both = rrt.extend_pair(pair, view, q, cfg, mask)
+    one = [rrt.extend(jax.tree.map(lambda x, k=k: x[k], pair), view, q, cfg, mask[k])
+           for k in (0, 1)]
+    return both, jax.tree.map(lambda a, b: jnp.stack([a, b]), *one)
+
+
+def test_extend_pair_is_two_extends_bit_for_bit():
+    """Both trees' EXTEND as one vmapped call: every output equals the two calls', compiled,
+    over free, blocked, degenerate, short and full-tree cases and masked nearest searches."""
+    rng = np.random.default_rng(3)
+    trees = [_tree([10, 50], [30, 60], [40, 20]),
+             _tree([90, 50], *[[60 + 3 * k, 10 * k + 5] for k in range(7)])]  # full
+    pair = jax.tree.map(lambda a, b: jnp.stack([a, b]), *trees)
+    view = _view(*GAP)
+    qs = [[30, 60], [90, 50], [70, 50], [46, 10], [50, 80]] + rng.uniform(0, 100, (20, 2)).tolist()
+    for i, q in enumerate(qs):
+        mask = jnp.asarray(rng.random((2, 8)) < 0.6).at[:, 0].set(True)
+        if i % 3 == 0:
+            mask = jnp.ones((2, 8), bool)
+        both, singles = _pair_and_singles(pair, view, jnp.asarray(q, jnp.float32), mask)
+        for a, b in zip(jax.tree.leaves(both), jax.tree.leaves(singles), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        pair = both[0]  # grow on: later cases start from bigger trees
+    assert int(pair.count[0]) > 3 and int(pair.count[1]) == 8
+
+
+def test_extend_pair_reports_two_lookups_to_the_audit():
+    from jaxplan import audit
+
+    notes = []
+    pair = jax.tree.map(lambda a, b: jnp.stack([a, b]), _tree([10, 50]), _tree([90, 50]))
+    with audit.observing(lambda tag, amount: notes.append((tag, amount))):
+        _, _, _, c = rrt.extend_pair(pair, _view(*GAP), jnp.array([30.0, 60.0]),
+                                     rrt.RRTConfig(capacity=8), jnp.ones((2, 8), bool))
+    assert [t for t, _ in notes] == ["nn", "segment_contact"]
+    assert int(notes[0][1]) == 2 and int(notes[1][1]) == int(c.checks[0] + c.checks[1]) == 2
+
+
 def test_branch_to_root():
     t = _tree([0, 0], [1, 0], [2, 0], [1, 5], [3, 0], parents=[0, 1, 0, 2])
     pts, n = _branch(t, jnp.int32(4), 6)

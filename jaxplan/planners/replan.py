@@ -327,11 +327,12 @@ def _cache_trimmed(cfg, state, trees, removed):
                           cache_n=jnp.where(some, jnp.minimum(total, w), state.cache_n))
 
 
-def _sample(cfg, params, state, view, key, start, gtree, forest):
-    """``(q (2,), slot ())``: the next sample and, for a forest root, its slot (else -1)."""
+def _sample(cfg, params, state, view, key, pair, forest):
+    """``(q (2,), slot ())``: the next sample and, for a forest root, its slot (else -1).
+    ``pair``: the robot and goal trees, stacked (:func:`_stack`)."""
     ku, kq, kw, kj, kf = fastrng.split(key, 5)
     u = fastrng.uniform(ku, ())
-    q = validity.sample_free_space(kq, view).astype(start.nodes.dtype)
+    q = validity.sample_free_space(kq, view).astype(pair.nodes.dtype)
     gb = params.goal_bias
     wb = params.waypoint_bias * (state.cache_n > 0) if cfg.waypoints else 0.0
     q = jnp.where(u < gb, state.goal, q)
@@ -344,39 +345,59 @@ def _sample(cfg, params, state, view, key, start, gtree, forest):
         used = forest.tree >= 0
         s = jnp.argmax(jnp.where(used, fastrng.uniform(kf, used.shape), -1.0))
         r = jnp.clip(forest.root[s], 0)
-        root = jnp.where(forest.tree[s] == 0, start.nodes[r], gtree.nodes[r])
+        root = pair.nodes[jnp.where(forest.tree[s] == 0, 0, 1), r]
         pick = (u >= gb + wb) & (u < gb + wb + params.forest_bias) & jnp.any(used)
         q = jnp.where(pick, root, q)
         slot = jnp.where(pick, s, -1).astype(jnp.int32)
     return q, slot
 
 
-def _merge(tree, up, status, index, count_before, ours, root):
-    """Re-attach the forest subtree ``root`` when this tree's EXTEND reached it (``ours``:
-    the subtree lies in this tree). The EXTEND appended a node at the root's position; the
-    root takes its parent instead and the duplicate is dropped. Returns
-    ``(tree, up, bridge index, merged)``.
+def _stack(a: rrt.Tree, b: rrt.Tree) -> rrt.Tree:
+    """The robot tree and the goal tree as one pair: every leaf with a leading axis of 2."""
+    return jax.tree.map(lambda x, y: jnp.stack([x, y]), a, b)
+
+
+def _pick(pair: rrt.Tree, k) -> rrt.Tree:
+    """Tree ``k`` (traced ``()`` int: 0 the robot's, 1 the goal's) of a stacked pair."""
+    return rrt.Tree(pair.nodes[k], pair.parent[k], pair.count[k])
+
+
+def _put(pair: rrt.Tree, k, tree: rrt.Tree) -> rrt.Tree:
+    return rrt.Tree(pair.nodes.at[k].set(tree.nodes), pair.parent.at[k].set(tree.parent),
+                    pair.count.at[k].set(tree.count))
+
+
+def _merge(pair, ups, status, index, count_before, owner, root):
+    """Re-attach the forest subtree ``root`` when the EXTEND of the tree it lies in (``owner``,
+    -1 none) reached it. That EXTEND appended a node at the root's position; the root takes
+    its parent instead and the duplicate is dropped. ``pair``, ``ups (2, N)``, ``status``,
+    ``index`` and ``count_before`` ``(2,)`` hold both trees. Returns ``(pair, ups, index,
+    merged)``, ``index`` with the owner's bridge (the root) when merged.
 
     A ``cond``: a trial run alone skips the bookkeeping in the iterations that merge nothing
     (most of them); under ``vmap`` both branches run and the result is selected."""
-    do = ours & (status == rrt.REACHED)
+    k = jnp.clip(owner, 0, 1)
+    do = (owner >= 0) & (status[k] == rrt.REACHED)
 
-    def merged(tree, up, index):
+    def merged(pair, ups, index):
         # One-row writes, not selects over the whole tree: XLA updates the buffers in place.
-        n = tree.nodes.shape[0]
-        appended = index >= count_before
-        near = jnp.where(appended, tree.parent[jnp.clip(index, 0)], index)
-        parent = tree.parent.at[root].set(near.astype(jnp.int32), mode="drop")
-        last = jnp.where(appended, tree.count - 1, n)
-        nodes = tree.nodes.at[last].set(tree.nodes[0], mode="drop")
-        parent = parent.at[last].set(-1, mode="drop")
-        tree = rrt.Tree(nodes, parent, tree.count - appended.astype(jnp.int32))
-        return tree, jnp.where(up == root, 0, up), jnp.asarray(root, jnp.int32), jnp.ones((), bool)
+        n = pair.nodes.shape[1]
+        i = index[k]
+        appended = i >= count_before[k]
+        near = jnp.where(appended, pair.parent[k, jnp.clip(i, 0)], i)
+        parent = pair.parent.at[k, root].set(near.astype(jnp.int32), mode="drop")
+        last = jnp.where(appended, pair.count[k] - 1, n)
+        nodes = pair.nodes.at[k, last].set(pair.nodes[k, 0], mode="drop")
+        parent = parent.at[k, last].set(-1, mode="drop")
+        count = pair.count.at[k].add(-appended.astype(jnp.int32))
+        up = ups[k]
+        return (rrt.Tree(nodes, parent, count), ups.at[k].set(jnp.where(up == root, 0, up)),
+                index.at[k].set(jnp.asarray(root, jnp.int32)), jnp.ones((), bool))
 
-    def unchanged(tree, up, index):
-        return tree, up, jnp.asarray(index, jnp.int32), jnp.zeros((), bool)
+    def unchanged(pair, ups, index):
+        return pair, ups, index, jnp.zeros((), bool)
 
-    return jax.lax.cond(do, merged, unchanged, tree, up, index)
+    return jax.lax.cond(do, merged, unchanged, pair, ups, index)
 
 
 def connect_steps(tree, view, q, cfg, up, status, index, counters, do, left, w):
@@ -404,56 +425,70 @@ def _linked(goal_at, up_s):
     return (goal_at >= 0) & (up_s[jnp.clip(goal_at, 0)] == 0)
 
 
+def _connect_owner(cfg, view, q, pair, ups, st, idx, c1, c2, owner, left, w):
+    """MP-RRT's CONNECT (:func:`connect_steps`) of the tree that owns the sampled forest
+    subtree (``owner``, -1 none), when its first EXTEND advanced. Returns ``(pair, st, idx,
+    c1, c2)`` with that tree's status, index and counters (``c1`` robot tree, ``c2`` goal
+    tree) after it; a ``cond``, so a trial run alone skips it in most iterations."""
+    k = jnp.clip(owner, 0, 1)
+    ck = _where(k == 0, c1, c2)
+
+    def run(args):
+        pair, st, idx, ck = args
+        t, s_k, i_k, ck = connect_steps(_pick(pair, k), view, q, cfg, ups[k], st[k], idx[k],
+                                        ck, jnp.ones((), bool), left, w)
+        return _put(pair, k, t), st.at[k].set(s_k), idx.at[k].set(i_k), ck
+
+    go = (owner >= 0) & (st[k] == rrt.ADVANCED)
+    pair, st, idx, ck = jax.lax.cond(go, run, lambda a: a, (pair, st, idx, ck))
+    return pair, st, idx, _where(owner == 0, ck, c1), _where(owner == 1, ck, c2)
+
+
 def grow(cfg, params, state, view, key, allowance, nn_weight):
     """Regrow both trees while the solution is broken, within ``allowance`` time units (at
-    least one iteration)."""
+    least one iteration). The loop carries the two trees stacked (:func:`_stack`): both
+    EXTENDs toward a sample are one call (:func:`jaxplan.trees.rrt.extend_pair`)."""
     n = cfg.rrt.capacity
     w = jnp.asarray(nn_weight, jnp.float32)
 
     def cond(c):
-        start, up_s, gtree, _, _, met, _, cnt, i = c
-        full = (start.count >= n) | (gtree.count >= n)
-        nxt = cost.iteration_bound(start.count, gtree.count, w)
+        pair, ups, _, met, _, cnt, i = c
+        full = (pair.count[0] >= n) | (pair.count[1] >= n)
+        nxt = cost.iteration_bound(pair.count[0], pair.count[1], w)
         # The first iteration always runs: a planner whose validation ate the tick's budget
         # still grows once and pays for it with busy ticks (jaxplan.episode.plan_step), as a
         # real-time loop would take longer per iteration.
-        return (~met & ~_linked(state.goal_at, up_s) & ~full
+        return (~met & ~_linked(state.goal_at, ups[0]) & ~full
                 & ((i == 0) | (cost.units(cnt, w) + nxt <= allowance))
                 & (i < jnp.maximum(allowance, 1.0)))
 
     def body(c):
-        start, up_s, gtree, up_g, forest, met, bridge, cnt, i = c
-        q, slot = _sample(cfg, params, state, view, fastrng.fold_in(key, i), start, gtree,
-                          forest)
-        cs, cg = start.count, gtree.count
-        start, st_s, i_s, c1 = rrt.extend(start, view, q, cfg.rrt, up_s == 0)
-        gtree, st_g, i_g, c2 = rrt.extend(gtree, view, q, cfg.rrt, up_g == 0)
-        b_s, b_g = i_s, i_g
+        pair, ups, forest, met, bridge, cnt, i = c
+        q, slot = _sample(cfg, params, state, view, fastrng.fold_in(key, i), pair, forest)
+        before = pair.count
+        pair, st, idx, cs = rrt.extend_pair(pair, view, q, cfg.rrt, ups == 0)
+        c1, c2 = (jax.tree.map(lambda x, k=k: x[k], cs) for k in (0, 1))
         if cfg.forest_size:
             owner = jnp.where(slot >= 0, forest.tree[jnp.clip(slot, 0)], -1)
             if cfg.connect_steps:
                 left = allowance - cost.units(cnt.plus(c1).plus(c2), w)
-                start, st_s, i_s, c1 = connect_steps(start, view, q, cfg, up_s, st_s, i_s, c1,
-                                                owner == 0, left, w)
-                left = allowance - cost.units(cnt.plus(c1).plus(c2), w)
-                gtree, st_g, i_g, c2 = connect_steps(gtree, view, q, cfg, up_g, st_g, i_g, c2,
-                                                owner == 1, left, w)
-                b_s, b_g = i_s, i_g
+                pair, st, idx, c1, c2 = _connect_owner(cfg, view, q, pair, ups, st, idx, c1,
+                                                       c2, owner, left, w)
             root = forest.root[jnp.clip(slot, 0)]
-            start, up_s, b_s, m_s = _merge(start, up_s, st_s, i_s, cs, owner == 0, root)
-            gtree, up_g, b_g, m_g = _merge(gtree, up_g, st_g, i_g, cg, owner == 1, root)
-            gone = (m_s | m_g) & (jnp.arange(forest.tree.shape[0]) == slot)
+            pair, ups, idx, merged = _merge(pair, ups, st, idx, before, owner, root)
+            gone = merged & (jnp.arange(forest.tree.shape[0]) == slot)
             forest = forest._replace(tree=jnp.where(gone, -1, forest.tree))
-        now = (st_s == rrt.REACHED) & (st_g == rrt.REACHED)
-        bridge = jnp.where(now, jnp.stack([b_s, b_g]), bridge)
+        now = (st[0] == rrt.REACHED) & (st[1] == rrt.REACHED)
+        bridge = jnp.where(now, idx, bridge)
         cnt = cnt.plus(c1).plus(c2)
-        return start, up_s, gtree, up_g, forest, met | now, bridge, cnt, i + 1
+        return pair, ups, forest, met | now, bridge, cnt, i + 1
 
-    init = (state.start, state.ups[0], state.goal_tree, state.ups[1], state.forest,
+    init = (_stack(state.start, state.goal_tree), state.ups, state.forest,
             jnp.zeros((), bool), jnp.full((2,), -1, jnp.int32), Counters.zero(),
             jnp.zeros((), jnp.int32))
-    start, up_s, gtree, up_g, forest, met, bridge, cnt, _ = jax.lax.while_loop(cond, body,
-                                                                               init)
+    pair, ups, forest, met, bridge, cnt, _ = jax.lax.while_loop(cond, body, init)
+    start, gtree = _pick(pair, 0), _pick(pair, 1)
+    up_s = ups[0]
 
     # Merged: hang the goal tree's branch from the bridge below the bridge in the robot tree.
     pts, length = rrt.branch_to_root(gtree, bridge[1], cfg.rrt.path_capacity)
@@ -464,7 +499,7 @@ def grow(cfg, params, state, view, key, allowance, nn_weight):
     stuck = ~_linked(goal_at, up_s) & (
         (start.count >= n) | (gtree.count >= n) | (met & ~ok))
     state = state._replace(start=start, goal_tree=gtree, forest=forest, goal_at=goal_at,
-                           ups=jnp.stack([up_s, up_g]))
+                           ups=ups)
     # A tree that filled up without a solution (or a merge too long to keep): start over.
     s0, g0, ga0, p0 = _fresh_trees(cfg, state.start.nodes[0], state.goal)
     fresh = state._replace(start=s0, goal_tree=g0, goal_at=ga0, pair=p0,

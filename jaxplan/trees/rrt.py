@@ -186,6 +186,25 @@ def _extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig, mask: chex.Ar
     return tree, status, new_index, counters
 
 
+def extend_pair(pair: Tree, view: View, q: chex.Array, cfg: RRTConfig,
+                mask: chex.Array) -> tuple[Tree, chex.Array, chex.Array, Counters]:
+    """:func:`extend` of both trees of a stacked ``pair`` (every leaf with a leading axis of
+    2; ``mask (2, N)``) toward the same sample ``q (2,)``, as one vmapped call.
+
+    Returns ``(pair, status (2,), new_index (2,), counters)`` with ``counters`` leaves
+    ``(2,)``: each tree's :func:`extend`, bit for bit. One call instead of two halves the
+    scalar kernels a trial run alone executes (most of an EXTEND is scalar work). The
+    audit sees two lookups and the non-degenerate segment checks, as from two calls.
+    """
+    chex.assert_shape(pair.nodes, (2, None, 2))
+    chex.assert_shape(mask, pair.parent.shape)
+    with audit.muted():  # one trace stands for both calls: report for them below
+        out = jax.vmap(lambda t, m: extend(t, view, q, cfg, m))(pair, mask)
+    audit.note("nn", 2)
+    audit.note("segment_contact", lambda: out[3].checks[0] + out[3].checks[1])
+    return out
+
+
 def lookup_size(tree: Tree, mask: chex.Array) -> chex.Array:
     """``() int32``: the nodes a linear nearest-neighbour scan of the masked tree visits."""
     live = (jnp.arange(tree.nodes.shape[0]) < tree.count) & mask
