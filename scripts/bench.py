@@ -5,6 +5,7 @@
     python scripts/bench.py memory [--trials 1000]            # peak RSS of a 1,000-trial batch
     python scripts/bench.py profile [--planners ...] [--batch 16] [--baseline-src DIR]
     python scripts/bench.py thunks [--planners ...] [--ticks 200]   # XLA thunks per tick
+    python scripts/bench.py floors [--planners ...] [--repeats 3]  # the no-planner program
     python scripts/bench.py all [--write-docs] [--rrt-json FILE] [--reproduce-json FILE]
 
 ``--write-docs`` writes ``docs/benchmarks.md``: the machine (CPU model, cores, jax/jaxlib,
@@ -36,6 +37,8 @@ import time
 from benchmarks.collision import bench_collision
 from benchmarks.common import DOCS, ROOT, machine, machine_line, print_section
 from benchmarks.episodes import bench_episodes
+from benchmarks.floors import PLANNERS as FLOOR_PLANNERS
+from benchmarks.floors import bench_floors
 from benchmarks.memory import bench_memory, memory_child
 from benchmarks.page import lengths_section, reproduce_section, rrt_section, write_docs
 from benchmarks.profile import (
@@ -89,6 +92,10 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--planners", nargs="+", default=["multistage", "mprrt-noadv"])
     t.add_argument("--ticks", type=int, default=200)
     t.add_argument("--top", type=int, default=15, help="rows per planner")
+    f = sub.add_parser("floors", help="compile time and batched tick with no planner")
+    f.add_argument("--scenarios", nargs="+", default=["office-dynamic", "800-dynamic"])
+    f.add_argument("--planners", nargs="+", default=list(FLOOR_PLANNERS))
+    f.add_argument("--repeats", type=int, default=3)
     a = sub.add_parser("all", help="every benchmark (26 min at load 10 on 2 cores)")
     a.add_argument("--write-docs", action="store_true", help=f"write {DOCS.relative_to(ROOT)}")
     a.add_argument("--rrt-json", help="add scripts/bench_rrt.py --json output as a section")
@@ -123,7 +130,8 @@ def run_all(args) -> list[dict]:
               lambda: thunks_section(
                   [count_thunks("office-dynamic", p, 200) for p in THUNK_PLANNERS], 10,
                   "python scripts/bench.py thunks --planners " + " ".join(THUNK_PLANNERS)
-                  + " --top 10")]
+                  + " --top 10"),
+              lambda: bench_floors()]
     if args.rrt_json:
         makers.append(lambda: rrt_section(args.rrt_json))
     if args.lengths_json:
@@ -177,6 +185,10 @@ def main(argv=None) -> None:
         print_section(thunks_section(
             [count_thunks(args.scenario, p, args.ticks) for p in args.planners], args.top,
             command_line(argv)))
+    elif args.cmd == "floors":
+        s = bench_floors(tuple(args.scenarios), tuple(args.planners), repeats=args.repeats)
+        s["command"] = command_line(argv)
+        print_section(s)
     elif args.cmd == "all":
         sections = run_all(args)
         wall = time.perf_counter() - t0

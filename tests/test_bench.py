@@ -152,6 +152,44 @@ def test_thunk_profile_names_the_stage_and_function_chain_and_restores_functions
     assert "/F_nearest/" in hlo  # the compiled instructions carry the function's scope
 
 
+def test_floors_bound_compilation_and_the_batched_ratio(bench):
+    floors = bench("floors")
+    sec = floors.floors_section({"office-dynamic": [2.0, 1.0, 3.0], "800-dynamic": [3.0] * 3},
+                                {1: [50.0] * 3, 32: [12.0, 10.0, 14.0], 128: [20.0] * 3},
+                                {"multistage": [150.0] * 3, "mprrt-noadv": [90.0, 80.0, 99.0]},
+                                "office-dynamic", 3)
+    t = sec["table"]
+    assert "| office-dynamic | 2.00 (1.00-3.00) |" in t
+    assert "| 32 | 12.0 (10.0-14.0) |" in t
+    # best batch 32 (12 us): multistage 150 / 12 = 12.5x < 20x, mprrt-noadv 90 / 12 = 7.5x
+    assert "| multistage | 150.0 (150.0-150.0) | 12.5x | 20x | out of reach |" in t
+    assert "| mprrt-noadv | 90.0 (80.0-99.0) | 7.5x | 10x | out of reach |" in t
+    assert "at least 30 s of null-planner programs" in sec["notes"]  # 12 x mean(2, 3) / 1
+    assert "(missed before any planner code)" in sec["notes"]
+    sec = floors.floors_section({"m": [1.0]}, {8: [5.0]}, {"drrt-adv": [60.0]}, "m", 1)
+    assert "| drrt-adv | 60.0 (60.0-60.0) | 12.0x | 10x | reachable |" in sec["table"]
+    assert "(met before any planner code)" in sec["notes"]  # 12 x 1 s
+
+
+def test_the_null_planner_is_a_planner_that_never_plans(bench):
+    """Traced, not compiled: one tick of its episode has the shapes of the state it starts
+    from, and its plan is the segment from the robot to the goal."""
+    from jaxplan import episode, experiment, world
+    from jaxplan.scenario import load_scenario
+
+    null = bench("floors").null_planner()
+    sc = load_scenario("office-dynamic")
+    wp, cfg = world.make_params(sc), experiment.episode_config(sc)
+    params, key = null.default_params(), jax.random.key(0)
+    s0 = jax.eval_shape(lambda k: episode.init(null, wp, params, k), key)
+    s1 = jax.eval_shape(lambda s, k: episode.tick(null, cfg, wp, params, s, k), s0, key)
+    assert jax.tree.structure(s1) == jax.tree.structure(s0)
+    assert [a.shape for a in jax.tree.leaves(s1)] == [a.shape for a in jax.tree.leaves(s0)]
+    path, has = null.plan(jnp.asarray([sc.start, sc.goal], jnp.float32))
+    np.testing.assert_array_equal(np.asarray(path.points[:2]), [sc.start, sc.goal])
+    assert int(path.length) == 2 and bool(has)
+
+
 def test_vmap_trials_runs_one_trial_unbatched_with_the_same_results():
     from jaxplan.runtime import vmap_trials
 
@@ -195,7 +233,8 @@ def test_entry_point_finds_its_package_and_lists_every_subcommand(bench):
                               capture_output=True, text=True, check=True).stdout
 
     top = usage()
-    for cmd in ("collision", "episodes", "memory", "profile", "all", "_memory-child"):
+    for cmd in ("collision", "episodes", "memory", "profile", "thunks", "floors", "all",
+                "_memory-child"):
         assert cmd in top, cmd
     assert "--baseline-src" in usage("profile")
     assert "scenario planner trials ticks" in usage("_memory-child")
