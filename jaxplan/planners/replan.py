@@ -41,7 +41,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, cost, fastrng, validity
+from jaxplan import collision, compact, cost, fastrng, validity
 from jaxplan.path import Path
 from jaxplan.planners.base import Carry, Planner, PlannerStats, Stage, step_of
 from jaxplan.trees import forest as F
@@ -72,6 +72,9 @@ class ReplanConfig:
     connect_steps: int = 0
     # Greedy smoothing of a newly found solution (Zucker et al.), see treeops.shortcut_route.
     smooth: bool = False
+    # Under vmap the growth stage runs only on the trials without a solution, in compacted
+    # groups of this many lanes (jaxplan.compact; results do not depend on it).
+    group: int = 8
 
     def __post_init__(self):
         if self.validation not in ("near", "all", "path", "tree"):
@@ -79,6 +82,8 @@ class ReplanConfig:
                              f"got {self.validation!r}")
         if self.edge_block < 1:
             raise ValueError(f"edge_block must be >= 1, got {self.edge_block}")
+        if self.group < 1:
+            raise ValueError(f"group must be >= 1, got {self.group}")
 
 
 class ReplanParams(NamedTuple):
@@ -213,14 +218,27 @@ def stages(cfg: ReplanConfig) -> tuple[Stage, ...]:
                              lambda s: prune(cfg, s, cut_s, cut_g), lambda s: s, carry.state)
         return Carry(state, carry.used)
 
+    def regrow(c, consts):
+        state, _, _ = c
+        params, view, key, allowance, w = consts
+        linked = _linked(state.goal_at, state.ups[0])
+        state, grown = grow(cfg, params, state, view, key, allowance, w)
+        smoothed = jnp.zeros((), jnp.int32)
+        if cfg.smooth:
+            state, smoothed = _smooth_new(cfg, state, view, ~linked)
+        return state, grown, smoothed
+
+    # A trial whose solution is intact grows nothing (grow's loop does not start, nothing is
+    # smoothed): the stage is the identity there, so only the others run it.
+    on_broken = compact.on_active(regrow, cfg.group)
+
     def grow_(carry, t):
         state = carry.state
         allowance = jnp.maximum(t.budget.units - carry.used, 0.0)
-        linked = _linked(state.goal_at, state.ups[0])
-        state, grown = grow(cfg, t.params, state, t.view, t.key, allowance, t.budget.nn_weight)
-        smoothed = jnp.zeros((), jnp.int32)
-        if cfg.smooth:
-            state, smoothed = _smooth_new(cfg, state, t.view, ~linked)
+        broken = ~_linked(state.goal_at, state.ups[0])
+        state, grown, smoothed = on_broken(
+            broken, (state, Counters.zero(), jnp.zeros((), jnp.int32)),
+            (t.params, t.view, t.key, allowance, t.budget.nn_weight))
         return Carry(state, carry.used, (grown, smoothed))
 
     def plan_(carry, t):
