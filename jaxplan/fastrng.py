@@ -13,7 +13,13 @@ fuses with its neighbours:
 * :func:`randint` equals ``jax.random.randint(key, shape, minval, maxval, int32)``;
 * :func:`normal` equals ``jax.random.normal(key, shape, float32)``;
 * :func:`gumbel` equals ``jax.random.gumbel(key, shape, float32)`` (the default "low" mode);
-* :func:`categorical` equals ``jax.random.categorical(key, logits)`` for a 1-D ``logits``.
+* :func:`categorical` equals ``jax.random.categorical(key, logits)`` for a 1-D ``logits``;
+* :func:`draw_rows` is a different trade: several keys' ``jax.random.bits`` as one (rolled)
+  threefry call, converted by :func:`uniform_of_bits` and :func:`normal_of_bits` into what
+  ``jax.random.uniform`` and ``normal`` return. The world step draws its three per-mover
+  arrays this way: 84 -> 41 thunks per tick, multistage 1.19x per episode one at a time,
+  compile time unchanged (same-process A/B, 32 calibrated office-dynamic trials, 6 rounds,
+  records equal).
 
 Where it is used (same-run A/B, office-dynamic or the query benchmark, records and results
 equal in every case): RRT-Connect's iteration (:mod:`jaxplan.trees.connect`, 1.07-1.15x
@@ -112,13 +118,36 @@ def uniform(key: chex.Array, shape: tuple[int, ...] = (), dtype=jnp.float32,
     shape = tuple(shape)
     if not _supported(key) or jnp.dtype(dtype) != jnp.float32:
         return jax.random.uniform(key, shape, dtype, minval, maxval)
-    k1, k2 = _words(key)
-    b1, b2 = threefry2x32(k1, k2, jnp.uint32(0), _counters(math.prod(shape)))
-    bits = (b1 ^ b2) >> jnp.uint32(32 - 23) | jnp.uint32(0x3F800000)
-    floats = jax.lax.bitcast_convert_type(bits, jnp.float32) - jnp.float32(1.0)
+    return uniform_of_bits(_bits(key, math.prod(shape)), minval, maxval).reshape(shape)
+
+
+def uniform_of_bits(bits: chex.Array, minval: float | chex.Array = 0.0,
+                    maxval: float | chex.Array = 1.0) -> chex.Array:
+    """The float32 uniforms ``jax.random.uniform`` makes of its 32-bit words ``bits``
+    (elementwise): :func:`uniform` and :func:`draw_rows` share it."""
+    mant = bits >> jnp.uint32(32 - 23) | jnp.uint32(0x3F800000)
+    floats = jax.lax.bitcast_convert_type(mant, jnp.float32) - jnp.float32(1.0)
     lo = jnp.asarray(minval, jnp.float32)
     hi = jnp.asarray(maxval, jnp.float32)
-    return jnp.maximum(lo, (floats * (hi - lo) + lo).reshape(shape))
+    return jnp.maximum(lo, floats * (hi - lo) + lo)
+
+
+def normal_of_bits(bits: chex.Array) -> chex.Array:
+    """The float32 normals ``jax.random.normal`` makes of its 32-bit words ``bits``
+    (elementwise): ``sqrt(2) erfinv(u)`` of a uniform ``u`` on ``(-1, 1)``."""
+    lo = np.nextafter(np.float32(-1.0), np.float32(0.0), dtype=np.float32)
+    return jax.lax.mul(np.float32(np.sqrt(2)), jax.lax.erf_inv(uniform_of_bits(bits, lo, 1.0)))
+
+
+def draw_rows(keys: chex.Array, n: int) -> chex.Array:
+    """``(K, n) uint32``: row ``i`` is ``jax.random.bits(keys[i], (n,), uint32)``, the words
+    ``jax.random.uniform(keys[i], (n,))`` and ``normal`` are made of, for ``K`` typed keys.
+
+    One threefry call for all rows, lowered by JAX as usual (its rolled loop: compiles like
+    one draw), where ``K`` separate draws are ``K`` loops in a row. Convert the rows with
+    :func:`uniform_of_bits` and :func:`normal_of_bits`. Unlike the unrolled functions here
+    it works under any threefry configuration (it is ``jax.random.bits`` itself, vmapped)."""
+    return jax.vmap(lambda k: jax.random.bits(k, (n,), jnp.uint32))(keys)
 
 
 def _bits(key: chex.Array, n: int) -> chex.Array:
@@ -153,9 +182,7 @@ def normal(key: chex.Array, shape: tuple[int, ...] = (), dtype=jnp.float32) -> c
     shape = tuple(shape)
     if not _supported(key) or jnp.dtype(dtype) != jnp.float32:
         return jax.random.normal(key, shape, dtype)
-    lo = np.nextafter(np.float32(-1.0), np.float32(0.0), dtype=np.float32)
-    u = uniform(key, shape, jnp.float32, lo, 1.0)
-    return jax.lax.mul(np.float32(np.sqrt(2)), jax.lax.erf_inv(u))
+    return normal_of_bits(_bits(key, math.prod(shape))).reshape(shape)
 
 
 def gumbel(key: chex.Array, shape: tuple[int, ...] = (), dtype=jnp.float32) -> chex.Array:

@@ -69,6 +69,26 @@ def test_normal_equals_jax_random(shape):
     assert got.shape == (64, *shape) and got.dtype == jnp.float32
 
 
+def test_draw_rows_give_each_keys_uniform_and_normal_draws():
+    """The world step's draws: three keys' uniforms and normals out of one threefry call,
+    unbatched and vmapped over trials (each trial its own three keys)."""
+    def rows(key):
+        u0, u1, u2 = fastrng.draw_rows(jax.random.split(key, 3), 30)
+        return (fastrng.uniform_of_bits(u0), fastrng.uniform_of_bits(u1, maxval=2 * jnp.pi),
+                fastrng.normal_of_bits(u2))
+
+    def direct(key):
+        k0, k1, k2 = jax.random.split(key, 3)
+        return (jax.random.uniform(k0, (30,)), jax.random.uniform(k1, (30,), maxval=2 * jnp.pi),
+                jax.random.normal(k2, (30,)))
+
+    for got, want in ((jax.jit(jax.vmap(rows))(KEYS), jax.jit(jax.vmap(direct))(KEYS)),
+                      (jax.jit(rows)(KEYS[3]), jax.jit(direct)(KEYS[3]))):
+        for a, b in zip(got, want, strict=True):
+            _same(a, b)
+    assert fastrng.draw_rows(KEYS[:5], 7).shape == (5, 7)
+
+
 @pytest.mark.parametrize("shape", [(), (7,), (128,)])
 def test_gumbel_equals_jax_random(shape):
     _same(jax.jit(jax.vmap(lambda k: fastrng.gumbel(k, shape)))(KEYS),

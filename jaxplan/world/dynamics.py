@@ -20,7 +20,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision
+from jaxplan import collision, fastrng
 from jaxplan.world.types import WorldParams, WorldState
 
 _PLACEMENT_TRIES = 64
@@ -131,12 +131,14 @@ def _move_one(p: WorldParams, bs: collision.BoxSet, pos: chex.Array, heading: ch
 
 def step(p: WorldParams, state: WorldState, key: chex.Array) -> WorldState:
     """Advance the world by one tick of ``p.dt``: turn, move and bounce the movers, sense."""
-    k_turn, k_new, k_noise = jax.random.split(key, 3)
     m = state.mover_heading.shape[0]
-    turn = jax.random.uniform(k_turn, (m,)) < 1.0 - jnp.exp(-p.turn_rate * p.dt)
-    heading = jnp.where(turn, jax.random.uniform(k_new, (m,), maxval=2 * jnp.pi),
+    # The draws of jax.random.uniform(k_turn, (m,)), uniform(k_new, (m,), maxval=2 pi) and
+    # normal(k_noise, (m,)) for (k_turn, k_new, k_noise) = split(key, 3), as one threefry call.
+    u_turn, u_new, u_noise = fastrng.draw_rows(jax.random.split(key, 3), m)
+    turn = fastrng.uniform_of_bits(u_turn) < 1.0 - jnp.exp(-p.turn_rate * p.dt)
+    heading = jnp.where(turn, fastrng.uniform_of_bits(u_new, maxval=2 * jnp.pi),
                         state.mover_heading)
-    heading = heading + p.heading_noise * jnp.sqrt(p.dt) * jax.random.normal(k_noise, (m,))
+    heading = heading + p.heading_noise * jnp.sqrt(p.dt) * fastrng.normal_of_bits(u_noise)
     bs = collision.prepare_boxes(_inflate(p.boxes, p.mover_half), p.box_mask)
     pos, heading = jax.vmap(_move_one, in_axes=(None, None, 0, 0, 0))(
         p, bs, state.mover_pos, heading, state.mover_speed)
