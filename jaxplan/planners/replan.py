@@ -199,7 +199,9 @@ def stages(cfg: ReplanConfig) -> tuple[Stage, ...]:
     * ``prune``: cut those edges, keep the main trees (and MP-RRT's forest), compact
       (:func:`prune`; skipped by a ``cond`` when it could change nothing);
     * ``grow``: regrow while the solution is broken, within what is left of the budget
-      (:func:`grow`), then smooth a new solution (DRRT);
+      (:func:`grow`), then smooth a new solution; only on the trials whose solution is broken
+      (:func:`jaxplan.compact.on_active`: a ``cond`` for one trial, compacted groups of
+      ``cfg.group`` lanes under ``vmap``; the others would grow nothing);
     * ``plan``: the route the robot follows (:func:`plan_route`); the tick's counters.
     """
     def invalidate(carry, t):
