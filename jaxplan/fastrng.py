@@ -17,9 +17,9 @@ fuses with its neighbours:
 * :func:`draw_rows` is a different trade: several keys' ``jax.random.bits`` as one (rolled)
   threefry call, converted by :func:`uniform_of_bits` and :func:`normal_of_bits` into what
   ``jax.random.uniform`` and ``normal`` return. The world step draws its three per-mover
-  arrays this way: 84 -> 41 thunks per tick, multistage 1.19x per episode one at a time,
-  compile time unchanged (same-process A/B, 32 calibrated office-dynamic trials, 6 rounds,
-  records equal).
+  arrays this way: 84 -> 41 thunks per tick, multistage 1.19x per episode one at a time
+  (same-process A/B, 32 calibrated office-dynamic trials, 6 rounds, records equal), compile
+  time within noise (RRT-EP/N's episode program 13.5 -> 13.9 s, 4 alternating rounds).
 
 Where it is used (same-run A/B, office-dynamic or the query benchmark, records and results
 equal in every case): RRT-Connect's iteration (:mod:`jaxplan.trees.connect`, 1.07-1.15x

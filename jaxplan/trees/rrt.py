@@ -192,9 +192,10 @@ def extend_pair(pair: Tree, view: View, q: chex.Array, cfg: RRTConfig,
     2; ``mask (2, N)``) toward the same sample ``q (2,)``, as one vmapped call.
 
     Returns ``(pair, status (2,), new_index (2,), counters)`` with ``counters`` leaves
-    ``(2,)``: each tree's :func:`extend`, bit for bit. One call instead of two halves the
-    scalar kernels a trial run alone executes (most of an EXTEND is scalar work). The
-    audit sees two lookups and the non-degenerate segment checks, as from two calls.
+    ``(2,)``: each tree's :func:`extend`, bit for bit. One call instead of two about halves
+    the scalar kernels a trial run alone executes (most of an EXTEND is scalar work; the
+    replanning baselines' growth: MP-RRT-noadv 922 -> 755 thunks per tick). The audit sees
+    two lookups and the non-degenerate segment checks, as from two calls.
     """
     chex.assert_shape(pair.nodes, (2, None, 2))
     chex.assert_shape(mask, pair.parent.shape)
