@@ -16,6 +16,15 @@ returned unchanged (callers pass an ``active`` under which ``fn`` would be the i
 the results are the same bit for bit with or without compaction; tests check it). Lanes are
 independent, so the group a lane runs in does not change its result.
 
+:func:`while_lanes` is the same idea for a loop: a ``while_loop`` whose carry holds trees
+(1,024-node RRTs). Under ``vmap``, JAX runs a loop with a batched condition as one loop over
+the batch that *selects the whole carry* between the old and the new value in every
+iteration, for every lane; :func:`while_lanes` instead runs one batch-level loop while any
+lane's condition holds and gives the body each lane's condition as ``live``, so a body that
+writes by index (rows dropped when not ``live``) costs a lane that is done nothing but its
+masked arithmetic. :func:`when` is a ``cond`` for one trial and, under ``vmap``, the branch
+run on every lane with its predicate as a mask (again no select of the carry).
+
 Not differentiable (``custom_vmap`` has no autodiff rule); nothing differentiates through the
 planners' stages.
 """
@@ -88,3 +97,70 @@ def _grouped(fn, k: int, active, carry, consts, consts_b):
         return jax.tree.map(put, carry, new)
 
     return jax.lax.fori_loop(0, (n + k - 1) // k, body, carry)
+
+
+def while_lanes(cond: Callable[[Carry, Consts], jax.Array],
+                body: Callable[[Carry, Consts, jax.Array], Carry],
+                carry: Carry, consts: Consts) -> Carry:
+    """``while cond(carry, consts): carry = body(carry, consts, True)`` for one trial.
+
+    Under ``vmap`` (a custom batching rule): one loop while *any* lane's ``cond`` holds, whose
+    iteration is ``vmap(body)(carry, consts, live)`` with ``live`` (per lane) that lane's
+    ``cond``. Contract: ``body(carry, consts, False)`` returns ``carry`` unchanged, bit for bit
+    (write rows by index with ``mode="drop"``, add masked counts), and ``body(c, k, True)``
+    is the loop's body. A lane whose condition fails stays failed (its carry no longer
+    changes), so each lane runs exactly its own iterations: its result is the one-trial loop's,
+    and no iteration selects the whole carry (what ``vmap(lax.while_loop)`` does).
+    """
+    @jax.custom_batching.custom_vmap
+    def loop(carry, consts):
+        true = jnp.ones((), bool)
+        return jax.lax.while_loop(lambda c: cond(c, consts),
+                                  lambda c: body(c, consts, true), carry)
+
+    @loop.def_vmap
+    def rule(axis_size, in_batched, carry, consts):
+        carry_b, consts_b = in_batched
+        carry = jax.tree.map(
+            lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *x.shape)),
+            carry, carry_b)
+        axes = jax.tree.map(lambda bt: 0 if bt else None, consts_b)
+        lanes = jax.vmap(cond, in_axes=(0, axes))
+        step = jax.vmap(body, in_axes=(0, axes, 0))
+
+        def body_b(c):
+            return step(c, consts, lanes(c, consts))
+
+        out = jax.lax.while_loop(lambda c: jnp.any(lanes(c, consts)), body_b, carry)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return loop(carry, consts)
+
+
+def when(pred: jax.Array, fn: Callable[[Carry, Consts, jax.Array], Carry], carry: Carry,
+         consts: Consts) -> Carry:
+    """``fn(carry, consts, True)`` if ``pred`` (``()`` bool) else ``carry``.
+
+    One trial: a ``lax.cond`` (skips ``fn``). Under ``vmap`` (a custom batching rule):
+    ``vmap(fn)(carry, consts, pred)``, no ``cond``, whose batching would compute both branches
+    and select every leaf of the carry (whole trees). Contract: ``fn(c, k, False)`` returns
+    ``c`` unchanged, bit for bit (writes by index, dropped when not ``pred``).
+    """
+    @jax.custom_batching.custom_vmap
+    def apply(pred, carry, consts):
+        true = jnp.ones((), bool)
+        return jax.lax.cond(pred, lambda c, k: fn(c, k, true), lambda c, _: c, carry, consts)
+
+    @apply.def_vmap
+    def rule(axis_size, in_batched, pred, carry, consts):
+        pred_b, carry_b, consts_b = in_batched
+        if not pred_b:
+            pred = jnp.broadcast_to(pred, (axis_size,))
+        carry = jax.tree.map(
+            lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *x.shape)),
+            carry, carry_b)
+        axes = jax.tree.map(lambda bt: 0 if bt else None, consts_b)
+        out = jax.vmap(fn, in_axes=(0, axes, 0))(carry, consts, pred)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return apply(pred, carry, consts)

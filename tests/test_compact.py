@@ -1,4 +1,5 @@
-"""``jaxplan.compact.on_active``: a per-trial stage run only where it is needed.
+"""``jaxplan.compact``: a per-trial stage run only where it is needed (``on_active``), and a
+lane's loop and branch batched without selecting its carry (``while_lanes``, ``when``).
 
 The reference is the plain per-lane semantics ``where(active, fn(carry), carry)``; the stage
 below has a data-dependent loop (as the planner's stages do), so a lane's result depends on
@@ -8,6 +9,7 @@ its own inputs only if compaction keeps lanes apart.
 from __future__ import annotations
 
 import collections
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -115,3 +117,107 @@ def test_inside_a_vmapped_loop():
 def test_group_must_be_positive():
     with pytest.raises(ValueError, match="group"):
         compact.on_active(_stage, 0)
+
+
+# ``while_lanes`` and ``when``: the loop and the branch of a lane, batched without selecting
+# the carry. The test body writes one row of a table by index per iteration (as an RRT adds
+# a node), masked by ``live`` as the contract asks.
+
+N_ROWS = 32
+
+
+def _cond(c, consts):
+    table, count, x = c
+    step, limit = consts
+    return (x <= limit) & (count < N_ROWS)
+
+
+def _body(c, consts, live):
+    table, count, x = c
+    step, _ = consts
+    at = jnp.where(live, count, N_ROWS)  # out of range: dropped
+    table = table.at[at].set(x, mode="drop")
+    return table, count + live.astype(jnp.int32), x + jnp.where(live, step, 0.0)
+
+
+def _plain_loop(c, consts):
+    return jax.lax.while_loop(lambda c: _cond(c, consts),
+                              lambda c: _body(c, consts, jnp.ones((), bool)), c)
+
+
+def _loop_inputs(seed, b):
+    rng = np.random.default_rng(seed)
+    table = jnp.zeros((b, N_ROWS), jnp.float32)
+    count = jnp.asarray(rng.integers(0, 4, b), jnp.int32)
+    x = jnp.asarray(rng.uniform(-5, 5, b), jnp.float32)
+    step = jnp.asarray(rng.uniform(0.3, 3.0, b), jnp.float32)
+    return (table, count, x), (step, jnp.float32(20.0))
+
+
+def test_while_lanes_equals_each_lanes_own_loop():
+    carry, consts = _loop_inputs(4, 12)
+    loop = jax.jit(jax.vmap(partial(compact.while_lanes, _cond, _body),
+                            in_axes=((0, 0, 0), (0, None))))
+    got = loop(carry, consts)
+    want = jax.jit(jax.vmap(_plain_loop, in_axes=((0, 0, 0), (0, None))))(carry, consts)
+    one = jax.jit(partial(compact.while_lanes, _cond, _body))
+    counts = set()
+    for i in range(12):
+        row = one(jax.tree.map(lambda a, i=i: a[i], carry), (consts[0][i], consts[1]))
+        for g, w, r in zip(got, want, row, strict=True):
+            np.testing.assert_array_equal(np.asarray(g[i]), np.asarray(w[i]))
+            np.testing.assert_array_equal(np.asarray(r), np.asarray(w[i]))
+        counts.add(int(got[1][i]))
+    assert len(counts) > 3  # the lanes ran different numbers of iterations
+
+
+def test_while_lanes_never_selects_the_carry():
+    """The batched loop's condition is one scalar for the batch. (A vmapped while_loop with a
+    batched condition, a ``bool[B]``, is lowered with a select of every carry leaf in every
+    iteration.)"""
+    carry, consts = _loop_inputs(5, 8)
+
+    def predicate_shapes(f):
+        jaxpr = jax.make_jaxpr(f)(carry, consts)
+        found = []
+
+        def walk(j):
+            for e in j.eqns:
+                if e.primitive.name == "while":
+                    found.append(e.params["cond_jaxpr"].jaxpr.outvars[0].aval.shape)
+                for sub in jax.core.jaxprs_in_params(e.params):
+                    walk(sub)
+
+        walk(jaxpr.jaxpr)
+        return found
+
+    axes = ((0, 0, 0), (0, None))
+    assert predicate_shapes(jax.vmap(_plain_loop, in_axes=axes)) == [(8,)]  # the reference
+    assert predicate_shapes(jax.vmap(partial(compact.while_lanes, _cond, _body),
+                                     in_axes=axes)) == [()]
+
+
+def _put(c, consts, do):
+    table, count = c
+    (value,) = consts
+    at = jnp.where(do, count, N_ROWS)
+    return table.at[at].set(value, mode="drop"), count + do.astype(jnp.int32)
+
+
+def test_when_equals_a_cond_per_lane():
+    rng = np.random.default_rng(6)
+    b = 10
+    pred = jnp.asarray(rng.random(b) < 0.5)
+    carry = (jnp.zeros((b, N_ROWS), jnp.float32), jnp.asarray(rng.integers(0, 9, b), jnp.int32))
+    consts = (jnp.asarray(rng.uniform(1, 2, b), jnp.float32),)
+    got = jax.jit(jax.vmap(lambda p, c, k: compact.when(p, _put, c, k)))(pred, carry, consts)
+    for i in range(b):
+        c_i = jax.tree.map(lambda a, i=i: a[i], carry)
+        k_i = (consts[0][i],)
+        want = jax.lax.cond(pred[i], lambda c, k: _put(c, k, jnp.ones((), bool)),
+                            lambda c, _: c, c_i, k_i)
+        one = jax.jit(lambda p, c, k: compact.when(p, _put, c, k))(pred[i], c_i, k_i)
+        for g, w, o in zip(got, want, one, strict=True):
+            np.testing.assert_array_equal(np.asarray(g[i]), np.asarray(w))
+            np.testing.assert_array_equal(np.asarray(o), np.asarray(w))
+    assert np.asarray(pred).any() and not np.asarray(pred).all()

@@ -214,10 +214,13 @@ def stages(cfg: ReplanConfig) -> tuple[Stage, ...]:
         used = validation_checks(cfg, state, changed, near_s, near_g)
         return Carry(state, used, (cut_s, cut_g))
 
+    # Only the trials whose prune could change something run it (a cond for one trial).
+    on_prune = compact.on_active(lambda s, cuts: prune(cfg, s, *cuts), cfg.group)
+
     def prune_(carry, t):
         cut_s, cut_g = carry.aux
-        state = jax.lax.cond(prune_needed(cfg, carry.state, cut_s, cut_g),
-                             lambda s: prune(cfg, s, cut_s, cut_g), lambda s: s, carry.state)
+        state = on_prune(prune_needed(cfg, carry.state, cut_s, cut_g), carry.state,
+                         (cut_s, cut_g))
         return Carry(state, carry.used)
 
     def regrow(c, consts):
@@ -383,8 +386,10 @@ def _pick(pair: rrt.Tree, k) -> rrt.Tree:
 
 
 def _put(pair: rrt.Tree, k, tree: rrt.Tree) -> rrt.Tree:
-    return rrt.Tree(pair.nodes.at[k].set(tree.nodes), pair.parent.at[k].set(tree.parent),
-                    pair.count.at[k].set(tree.count))
+    """``pair`` with tree ``k`` replaced by ``tree`` (``k`` out of range: unchanged)."""
+    return rrt.Tree(pair.nodes.at[k].set(tree.nodes, mode="drop"),
+                    pair.parent.at[k].set(tree.parent, mode="drop"),
+                    pair.count.at[k].set(tree.count, mode="drop"))
 
 
 def _merge(pair, ups, status, index, count_before, owner, root):
@@ -394,30 +399,32 @@ def _merge(pair, ups, status, index, count_before, owner, root):
     ``index`` and ``count_before`` ``(2,)`` hold both trees. Returns ``(pair, ups, index,
     merged)``, ``index`` with the owner's bridge (the root) when merged.
 
-    A ``cond``: a trial run alone skips the bookkeeping in the iterations that merge nothing
-    (most of them); under ``vmap`` both branches run and the result is selected."""
+    :func:`jaxplan.compact.when`: a trial run alone skips the bookkeeping in the iterations
+    that merge nothing (most of them); under ``vmap`` every lane writes its rows by index,
+    dropped where it merges nothing (no select of the trees)."""
     k = jnp.clip(owner, 0, 1)
     do = (owner >= 0) & (status[k] == rrt.REACHED)
 
-    def merged(pair, ups, index):
+    def merged(c, consts, do):
         # One-row writes, not selects over the whole tree: XLA updates the buffers in place.
+        pair, ups, index, _ = c
+        k, root, count_before = consts
         n = pair.nodes.shape[1]
         i = index[k]
         appended = i >= count_before[k]
         near = jnp.where(appended, pair.parent[k, jnp.clip(i, 0)], i)
-        parent = pair.parent.at[k, root].set(near.astype(jnp.int32), mode="drop")
-        last = jnp.where(appended, pair.count[k] - 1, n)
+        parent = pair.parent.at[k, jnp.where(do, root, n)].set(near.astype(jnp.int32),
+                                                              mode="drop")
+        last = jnp.where(appended & do, pair.count[k] - 1, n)
         nodes = pair.nodes.at[k, last].set(pair.nodes[k, 0], mode="drop")
         parent = parent.at[k, last].set(-1, mode="drop")
-        count = pair.count.at[k].add(-appended.astype(jnp.int32))
+        count = pair.count.at[k].add(-(appended & do).astype(jnp.int32))
         up = ups[k]
-        return (rrt.Tree(nodes, parent, count), ups.at[k].set(jnp.where(up == root, 0, up)),
-                index.at[k].set(jnp.asarray(root, jnp.int32)), jnp.ones((), bool))
+        return (rrt.Tree(nodes, parent, count), ups.at[k].set(jnp.where(do & (up == root), 0, up)),
+                index.at[k].set(jnp.where(do, jnp.asarray(root, jnp.int32), index[k])), do)
 
-    def unchanged(pair, ups, index):
-        return pair, ups, index, jnp.zeros((), bool)
-
-    return jax.lax.cond(do, merged, unchanged, pair, ups, index)
+    return compact.when(do, merged, (pair, ups, index, jnp.zeros((), bool)),
+                        (k, root, count_before))
 
 
 def connect_steps(tree, view, q, cfg, up, status, index, counters, do, left, w):
@@ -425,19 +432,24 @@ def connect_steps(tree, view, q, cfg, up, status, index, counters, do, left, w):
     EXTEND again while it advances (at most ``cfg.connect_steps`` times and within ``left``
     time units). ``do``: this tree owns the sampled subtree. Returns the last EXTEND's
     ``(tree, status, index)`` and the counters of all of them."""
-    def cond(c):
+    def cond(c, consts):
         t, st, _, cnt, k = c
+        do, left, w, counters, _, _, _ = consts
         nxt = 1.0 + w * t.count.astype(jnp.float32)
         return (do & (st == rrt.ADVANCED) & (k < cfg.connect_steps)
                 & (cost.units(cnt, w) - cost.units(counters, w) + nxt <= left))
 
-    def body(c):
-        t, _, _, cnt, k = c
-        t, st, i, d = rrt.extend(t, view, q, cfg.rrt, up == 0)
-        return t, st, i, cnt.plus(d), k + 1
+    def body(c, consts, live):
+        t, st, i, cnt, k = c
+        view, q, up = consts[4:]
+        t, st_new, i_new, d = rrt._extend(t, view, q, cfg.rrt, up == 0, live)
+        d = jax.tree.map(lambda x: jnp.where(live, x, 0), d)
+        return (t, jnp.where(live, st_new, st), jnp.where(live, i_new, i), cnt.plus(d),
+                k + live.astype(jnp.int32))
 
-    tree, status, index, counters, _ = jax.lax.while_loop(
-        cond, body, (tree, status, index, counters, jnp.zeros((), jnp.int32)))
+    tree, status, index, counters, _ = compact.while_lanes(
+        cond, body, (tree, status, index, counters, jnp.zeros((), jnp.int32)),
+        (do, left, w, counters, view, q, up))
     return tree, status, index, counters
 
 
@@ -449,18 +461,21 @@ def _connect_owner(cfg, view, q, pair, ups, st, idx, c1, c2, owner, left, w):
     """MP-RRT's CONNECT (:func:`connect_steps`) of the tree that owns the sampled forest
     subtree (``owner``, -1 none), when its first EXTEND advanced. Returns ``(pair, st, idx,
     c1, c2)`` with that tree's status, index and counters (``c1`` robot tree, ``c2`` goal
-    tree) after it; a ``cond``, so a trial run alone skips it in most iterations."""
+    tree) after it; :func:`jaxplan.compact.when`, so a trial run alone skips it in most
+    iterations."""
     k = jnp.clip(owner, 0, 1)
     ck = _where(k == 0, c1, c2)
 
-    def run(args):
+    def run(args, consts, go):
         pair, st, idx, ck = args
+        k, left, view, q, ups, w = consts
         t, s_k, i_k, ck = connect_steps(_pick(pair, k), view, q, cfg, ups[k], st[k], idx[k],
-                                        ck, jnp.ones((), bool), left, w)
-        return _put(pair, k, t), st.at[k].set(s_k), idx.at[k].set(i_k), ck
+                                        ck, go, left, w)
+        return (_put(pair, jnp.where(go, k, 2), t), st.at[k].set(s_k), idx.at[k].set(i_k),
+                ck)
 
     go = (owner >= 0) & (st[k] == rrt.ADVANCED)
-    pair, st, idx, ck = jax.lax.cond(go, run, lambda a: a, (pair, st, idx, ck))
+    pair, st, idx, ck = compact.when(go, run, (pair, st, idx, ck), (k, left, view, q, ups, w))
     return pair, st, idx, _where(owner == 0, ck, c1), _where(owner == 1, ck, c2)
 
 
@@ -471,25 +486,29 @@ def grow(cfg, params, state, view, key, allowance, nn_weight):
     n = cfg.rrt.capacity
     w = jnp.asarray(nn_weight, jnp.float32)
 
-    def cond(c):
+    def cond(c, consts):
         pair, ups, _, met, _, cnt, i = c
+        allowance, w, goal_at = consts[:3]
         full = (pair.count[0] >= n) | (pair.count[1] >= n)
         nxt = cost.iteration_bound(pair.count[0], pair.count[1], w)
         # The first iteration always runs: a planner whose validation ate the tick's budget
         # still grows once and pays for it with busy ticks (jaxplan.episode.plan_step), as a
         # real-time loop would take longer per iteration.
-        return (~met & ~_linked(state.goal_at, ups[0]) & ~full
+        return (~met & ~_linked(goal_at, ups[0]) & ~full
                 & ((i == 0) | (cost.units(cnt, w) + nxt <= allowance))
                 & (i < jnp.maximum(allowance, 1.0)))
 
-    def body(c):
+    def body(c, consts, live):
+        # ``live`` False (a vmapped lane that is done): nothing is written, nothing counted.
         pair, ups, forest, met, bridge, cnt, i = c
+        allowance, w, _, params, state, view, key = consts
         q, slot = _sample(cfg, params, state, view, fastrng.fold_in(key, i), pair, forest)
         before = pair.count
-        pair, st, idx, cs = rrt.extend_pair(pair, view, q, cfg.rrt, ups == 0)
+        pair, st, idx, cs = rrt.extend_pair(pair, view, q, cfg.rrt, ups == 0, live)
+        cs = jax.tree.map(lambda x: jnp.where(live, x, 0), cs)
         c1, c2 = (jax.tree.map(lambda x, k=k: x[k], cs) for k in (0, 1))
         if cfg.forest_size:
-            owner = jnp.where(slot >= 0, forest.tree[jnp.clip(slot, 0)], -1)
+            owner = jnp.where((slot >= 0) & live, forest.tree[jnp.clip(slot, 0)], -1)
             if cfg.connect_steps:
                 left = allowance - cost.units(cnt.plus(c1).plus(c2), w)
                 pair, st, idx, c1, c2 = _connect_owner(cfg, view, q, pair, ups, st, idx, c1,
@@ -498,15 +517,18 @@ def grow(cfg, params, state, view, key, allowance, nn_weight):
             pair, ups, idx, merged = _merge(pair, ups, st, idx, before, owner, root)
             gone = merged & (jnp.arange(forest.tree.shape[0]) == slot)
             forest = forest._replace(tree=jnp.where(gone, -1, forest.tree))
-        now = (st[0] == rrt.REACHED) & (st[1] == rrt.REACHED)
+        now = (st[0] == rrt.REACHED) & (st[1] == rrt.REACHED) & live
         bridge = jnp.where(now, idx, bridge)
         cnt = cnt.plus(c1).plus(c2)
-        return pair, ups, forest, met | now, bridge, cnt, i + 1
+        return pair, ups, forest, met | now, bridge, cnt, i + live.astype(jnp.int32)
 
     init = (_stack(state.start, state.goal_tree), state.ups, state.forest,
             jnp.zeros((), bool), jnp.full((2,), -1, jnp.int32), Counters.zero(),
             jnp.zeros((), jnp.int32))
-    pair, ups, forest, met, bridge, cnt, _ = jax.lax.while_loop(cond, body, init)
+    # compact.while_lanes: under vmap one loop while any lane grows, without selecting every
+    # lane's trees in every iteration (what a vmapped while_loop does).
+    pair, ups, forest, met, bridge, cnt, _ = compact.while_lanes(
+        cond, body, init, (allowance, w, state.goal_at, params, state, view, key))
     start, gtree = _pick(pair, 0), _pick(pair, 1)
     up_s = ups[0]
 

@@ -20,7 +20,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import audit, cost, validity
+from jaxplan import audit, compact, cost, validity
 from jaxplan.path import Path
 from jaxplan.validity import Counters, View
 
@@ -187,7 +187,8 @@ def _extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig, mask: chex.Ar
 
 
 def extend_pair(pair: Tree, view: View, q: chex.Array, cfg: RRTConfig,
-                mask: chex.Array) -> tuple[Tree, chex.Array, chex.Array, Counters]:
+                mask: chex.Array, live: chex.Array | None = None
+                ) -> tuple[Tree, chex.Array, chex.Array, Counters]:
     """:func:`extend` of both trees of a stacked ``pair`` (every leaf with a leading axis of
     2; ``mask (2, N)``) toward the same sample ``q (2,)``, as one vmapped call.
 
@@ -195,12 +196,15 @@ def extend_pair(pair: Tree, view: View, q: chex.Array, cfg: RRTConfig,
     ``(2,)``: each tree's :func:`extend`, bit for bit. One call instead of two about halves
     the scalar kernels a trial run alone executes (most of an EXTEND is scalar work; the
     replanning baselines' growth: MP-RRT-noadv 922 -> 755 thunks per tick). The audit sees
-    two lookups and the non-degenerate segment checks, as from two calls.
+    two lookups and the non-degenerate segment checks, as from two calls. ``live`` (traced
+    bool, default True): False adds nothing to either tree (the counters are still those of
+    the lookups made: callers mask them).
     """
     chex.assert_shape(pair.nodes, (2, None, 2))
     chex.assert_shape(mask, pair.parent.shape)
     with audit.muted():  # one trace stands for both calls: report for them below
-        out = jax.vmap(lambda t, m: extend(t, view, q, cfg, m))(pair, mask)
+        live = jnp.ones((), bool) if live is None else jnp.asarray(live, bool)
+        out = jax.vmap(lambda t, m: _extend(t, view, q, cfg, m, live))(pair, mask)
     audit.note("nn", 2)
     audit.note("segment_contact", lambda: out[3].checks[0] + out[3].checks[1])
     return out
@@ -322,19 +326,25 @@ def grow(state: BiRRT, view: View, key: chex.Array, max_checks: chex.Array, cfg:
     chex.assert_shape(max_checks, ())
     w = jnp.zeros((), jnp.float32) if nn_weight is None else nn_weight
 
-    def cond(c):
+    def cond(c, consts):
         st, cnt, i = c
+        _, _, limit, w = consts
         nxt = cost.iteration_bound(st.start.count, st.goal.count, w)
-        within = cost.units(cnt, w) + nxt <= max_checks
-        return ~st.connected & ~exhausted(st) & within & (i < max_checks)
+        within = cost.units(cnt, w) + nxt <= limit
+        return ~st.connected & ~exhausted(st) & within & (i < limit)
 
-    def body(c):
+    def body(c, consts, live):
+        # ``live`` False: birrt_iteration adds nothing and counts nothing (index writes only).
         st, cnt, i = c
-        st, d = birrt_iteration(st, view, jax.random.fold_in(key, i), cfg)
-        return st, cnt.plus(d), i + 1
+        view, key, _, _ = consts
+        st, d = birrt_iteration(st, view, jax.random.fold_in(key, i), cfg, live)
+        return st, cnt.plus(d), i + live.astype(jnp.int32)
 
-    state, counters, _ = jax.lax.while_loop(
-        cond, body, (state, Counters.zero(), jnp.zeros((), jnp.int32)))
+    # compact.while_lanes: under vmap one loop while any lane grows, without selecting the
+    # trees of every lane in every iteration (what a vmapped while_loop does).
+    state, counters, _ = compact.while_lanes(
+        cond, body, (state, Counters.zero(), jnp.zeros((), jnp.int32)),
+        (view, key, max_checks, w))
     return state, counters
 
 
