@@ -2,6 +2,7 @@
 
     python scripts/bench.py collision [--repeats 3] [--big]   # kernel vs NumPy slab, shapely
     python scripts/bench.py episodes [--scenario S] [--planner P] [--batches 16 64] [--single 8]
+    python scripts/bench.py engine [--baseline-src DIR] [--planners P:N ...] [--batch 64]
     python scripts/bench.py memory [--trials 1000]            # peak RSS of a 1,000-trial batch
     python scripts/bench.py profile [--planners ...] [--batch 16] [--baseline-src DIR]
     python scripts/bench.py thunks [--planners ...] [--ticks 200]   # XLA thunks per tick
@@ -36,6 +37,7 @@ import time
 
 from benchmarks.collision import bench_collision
 from benchmarks.common import DOCS, ROOT, machine, machine_line, print_section
+from benchmarks.engine import engine_runs, engine_section
 from benchmarks.episodes import bench_episodes
 from benchmarks.floors import PLANNERS as FLOOR_PLANNERS
 from benchmarks.floors import bench_floors, compare_section, floor_compare
@@ -67,6 +69,14 @@ def parser() -> argparse.ArgumentParser:
                    help="trials per mode (default: 64 multistage, 32 rrt-epn, 16 the others)")
     e.add_argument("--batch", type=int, default=32, help="slots per thread, batched mode")
     e.add_argument("--repeats", type=int, default=3)
+    g = sub.add_parser("engine", help="default mode and batches vs a baseline tree")
+    g.add_argument("--baseline-src", help="folder holding an older jaxplan package (for "
+                   "example a `git worktree` of 02ec810)")
+    g.add_argument("--scenarios", nargs="+", default=["office-dynamic", "800-dynamic"])
+    g.add_argument("--planners", nargs="+", default=ENGINE_PLANNERS,
+                   help="NAME:TRIALS pairs (default: %(default)s)")
+    g.add_argument("--batch", type=int, default=64, help="slots per core, batched mode")
+    g.add_argument("--rounds", type=int, default=2)
     m = sub.add_parser("memory", help="peak RSS of a large batch (subprocess)")
     m.add_argument("--trials", type=int, default=1000)
     m.add_argument("--ticks", type=int, default=20)
@@ -154,6 +164,17 @@ def command_line(argv) -> str:
     return "python scripts/bench.py " + " ".join(sys.argv[1:] if argv is None else argv)
 
 
+ENGINE_PLANNERS = ["multistage:64", "rrt-epn:32", "drrt-noadv:16", "drrt-adv:16",
+                   "mprrt-noadv:16", "mprrt-adv:16"]
+
+
+def _planner_trials(text: str) -> tuple[str, int]:
+    name, _, n = text.partition(":")
+    if not n.isdigit() or int(n) < 1:
+        raise SystemExit(f"bench.py: error: --planners: {text!r}: expected NAME:TRIALS")
+    return name, int(n)
+
+
 def main(argv=None) -> None:
     args = parser().parse_args(argv)
     if args.cmd == "_memory-child":
@@ -168,6 +189,12 @@ def main(argv=None) -> None:
     elif args.cmd == "episodes":
         print_section(bench_episodes(args.scenario, args.planners, args.trials, args.batch,
                                      args.repeats))
+    elif args.cmd == "engine":
+        planners = [_planner_trials(x) for x in args.planners]
+        runs = engine_runs(args.baseline_src, args.scenarios, planners, args.batch,
+                           args.rounds)
+        print_section(engine_section(runs, args.baseline_src, args.batch,
+                                     command_line(argv)))
     elif args.cmd == "memory":
         print_section(bench_memory(args.trials, args.ticks, args.planners))
     elif args.cmd == "profile":
