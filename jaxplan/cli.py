@@ -604,14 +604,14 @@ def _write_plot(spec, rows: list[dict], best: dict, png: Path, out: Path) -> int
 
 def _info(args) -> int:
     from jaxplan import configs
-    from jaxplan.planners import PLANNERS
+    from jaxplan.planners import planner_names
     from jaxplan.scenario import load_scenario
 
     names = [args.scenario] if args.scenario else configs.available("scenarios")
     for n in names:
         print(load_scenario(n).summary())
     if not args.scenario:
-        print(f"planners: {', '.join(PLANNERS)}")
+        print(f"planners: {', '.join(planner_names())}")
     return 0
 
 

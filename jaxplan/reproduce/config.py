@@ -24,6 +24,7 @@ from jaxplan import configs
 from jaxplan.errors import ConfigError, Fields
 from jaxplan.limits import MAX_MOVERS, MAX_SEED, MAX_TRIALS
 from jaxplan.planners import PLANNERS
+from jaxplan.planners.registry import is_planner, unknown
 
 ENVIRONMENTS = ("dynamic", "partial", "unknown")
 
@@ -217,9 +218,8 @@ def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
     if not isinstance(planners, list) or not planners:
         raise ex.error("planners", "expected a non-empty list of planner names")
     for i, p in enumerate(planners):
-        if p not in PLANNERS:
-            raise ConfigError(file, f"experiment.planners[{i}]",
-                              f"unknown planner {p!r} (available: {', '.join(PLANNERS)})")
+        if not isinstance(p, str) or not is_planner(p):
+            raise ConfigError(file, f"experiment.planners[{i}]", f"{p!r}: {unknown(p)}")
     exp = dict(name=ex.string("name", path.stem), trials=trials or exp_trials,
                seed=ex.integer("seed", 0, min=0, max=MAX_SEED), planners=tuple(planners))
     ex.done()
@@ -258,8 +258,8 @@ def _table(t: Fields, file: str, planners: tuple[str, ...]) -> Table:
     if t.has("published"):
         p = t.table_of("published")
         for planner in list(p.table):
-            if planner not in PLANNERS:
-                raise p.error(planner, f"unknown planner (available: {', '.join(PLANNERS)})")
+            if not is_planner(planner):
+                raise p.error(planner, unknown(planner))
             q = p.table_of(planner)
             pub.append((planner, Published(
                 success=q.number("success", min=0, max=100), checks=q.number("checks", min=0),
@@ -283,8 +283,8 @@ def _params(p: Fields, planners: tuple[str, ...]) -> PlannerSettings:
 
     out = []
     for planner in list(p.table):
-        if planner not in PLANNERS:
-            raise p.error(planner, f"unknown planner (available: {', '.join(PLANNERS)})")
+        if not is_planner(planner):
+            raise p.error(planner, unknown(planner))
         if planner not in planners:
             raise p.error(planner, f"{planner!r} is not one of experiment.planners "
                           f"({', '.join(planners)})")
