@@ -219,7 +219,8 @@ def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
         raise ex.error("planners", "expected a non-empty list of planner names")
     for i, p in enumerate(planners):
         if not isinstance(p, str) or not is_planner(p):
-            raise ConfigError(file, f"experiment.planners[{i}]", f"{p!r}: {unknown(p)}")
+            raise ConfigError(file, f"experiment.planners[{i}]",
+                              unknown(p).replace("unknown planner", f"unknown planner {p!r}"))
     exp = dict(name=ex.string("name", path.stem), trials=trials or exp_trials,
                seed=ex.integer("seed", 0, min=0, max=MAX_SEED), planners=tuple(planners))
     ex.done()
