@@ -19,20 +19,28 @@ and then at most every this many seconds, so a long run never looks hung."""
 
 @contextlib.contextmanager
 def plain_progress(label: str, unit: str = "trials"):
-    """Plain progress lines on stderr; yields ``line(done, total, extra="")``."""
+    """Plain progress lines on stderr; yields ``line(done, total, extra="")``.
+
+    Lines come at most every :data:`PLAIN_INTERVAL_S`; when the work ends normally, the last
+    state is printed too if it was not (so a log always ends with the final count)."""
     import sys
     import time
 
     t0, last = time.perf_counter(), [-PLAIN_INTERVAL_S]
+    latest: list = [None, False]  # the last call's arguments, and whether it was printed
 
     def line(done: int, total: int, extra: str = "", force: bool = False) -> None:
         now = time.perf_counter() - t0
-        if force or now - last[0] >= PLAIN_INTERVAL_S:
+        latest[0] = (done, total, extra)
+        latest[1] = force or now - last[0] >= PLAIN_INTERVAL_S
+        if latest[1]:
             last[0] = now
             print(f"{label}: {done}/{total} {unit}{extra}, {now:.0f} s", file=sys.stderr,
                   flush=True)
 
     yield line
+    if latest[0] is not None and not latest[1]:
+        line(*latest[0], force=True)
 
 
 @contextlib.contextmanager

@@ -165,3 +165,17 @@ def test_module_entry_point_error_is_one_line(tmp_path):
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith("jaxplan: error: office-dynamc: unknown scenario")
     assert "Traceback" not in proc.stderr
+
+
+def test_plain_progress_ends_with_the_final_count(capsys):
+    """Off a terminal, progress lines come at most every PLAIN_INTERVAL_S; the final state is
+    printed when the work ends, even inside the interval (issue 29, item 7)."""
+    from jaxplan import report
+
+    with report.progress_bar(5, "job") as advance:
+        for done in range(1, 6):
+            advance(done, 0.5 * done)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith("job: 0/5 trials")
+    assert lines[-1].startswith("job: 5/5 trials · simulated 2.5 s")
+    assert len(lines) == 2  # the start and the end; the rest fell inside the interval
