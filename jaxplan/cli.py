@@ -166,6 +166,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     tune_command.add_arguments(tv)
 
+    ex = sub.add_parser("export", help="results as one row per trial: csv, sqlite (OMPL's "
+                        "benchmark database, for Planner Arena) or parquet")
+    ex.add_argument("results", type=Path,
+                    help="a `jaxplan run --out` file or a `jaxplan reproduce --out` folder")
+    ex.add_argument("--format", choices=("csv", "sqlite", "parquet"), default="csv")
+    ex.add_argument("-o", "--out", type=Path, required=True, help="the file to write")
+    ex.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+
     i = sub.add_parser("info", help="list the built-in maps and scenarios with box counts")
     i.add_argument("--scenario", default=None, help="only this scenario")
     return parser
@@ -198,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
             return _render(args)
         if args.command == "info":
             return _info(args)
+        if args.command == "export":
+            return _export(args)
         if args.command == "run":
             return _run(args)
         if args.command == "animate":
@@ -328,9 +338,15 @@ def _run_locked(args, scenario) -> int:
 
     compile_options.enable_cache()
     t0 = time.perf_counter()
+    from jaxplan.reproduce.run import machine
+
     meta = dict(scenario=scenario.name, planner=args.planner, seed=args.seed)
     if args.set:
         meta["params"] = list(args.set)
+    # What produced the records (jaxplan export carries it to every row).
+    meta["provenance"] = dict(machine(), calibration=args.calibration,
+                              checks_per_second=args.checks_per_second,
+                              nn_weight=args.nn_weight)
     try:
         with report.progress_bar(args.trials, f"{args.planner} on {scenario.name}") as advance:
             records = run_trials(scenario, args.planner, args.trials, seed=args.seed,
@@ -599,6 +615,21 @@ def _write_plot(spec, rows: list[dict], best: dict, png: Path, out: Path) -> int
         print(f"jaxplan: error: {e} (the results are in {out})", file=sys.stderr)
         return 1
     print(f"wrote {png}")
+    return 0
+
+
+def _export(args) -> int:
+    from jaxplan import export
+
+    out = outputs.check_file(args.out)
+    with outputs.lock_file(out):
+        if out.exists() and not args.overwrite:
+            raise ConfigError(str(out), "", "exists; replace it with --overwrite, or choose "
+                              "another --out")
+        if out.resolve() == args.results.resolve():
+            raise ConfigError(str(out), "", "is the results file itself")
+        n = export.export(args.results, args.format, out)
+    print(f"wrote {n} rows to {out}")
     return 0
 
 

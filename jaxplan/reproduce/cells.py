@@ -95,6 +95,25 @@ def read_cell(path: Path, exp: Experiment, cell: Cell) -> list[dict]:
     cut-off or edited line, a wrong trial count, trial index or seed) and
     :class:`ConfigError` for a whole file made by another experiment (another fingerprint).
     """
+    end, records = read_closed(path)
+    if end["cell"] != cell.key:
+        raise BadCell(f"it is the file of cell {end['cell']!r}")
+    if end["fingerprint"] != exp.fingerprint():
+        raise ConfigError(str(path), "fingerprint", f"this cell was made by a different "
+                          f"experiment ({end['trials']} trials, seed {end['seed']}, fingerprint "
+                          f"{end['fingerprint']}); use another --out, or run without --resume")
+    if end["trials"] != exp.trials:
+        raise BadCell(f"{len(records)} records, expected {exp.trials}")
+    if end["seed"] != exp.seed:
+        raise BadCell(f"its trials are of seed {end['seed']}, expected seed {exp.seed}")
+    return records
+
+
+def read_closed(path: Path) -> tuple[dict, list[dict]]:
+    """``(end, records)`` of a cell file that is whole: its closing record (``cell``,
+    ``fingerprint``, ``trials``, ``seed``, ``sha256``) matches its lines, and they are
+    ``trials`` trial records, trial ``i`` on line ``i + 1``, all of ``seed``. Raises
+    :class:`BadCell` saying what is wrong otherwise (checks nothing about the experiment)."""
     try:
         text = Path(path).read_bytes().decode("utf-8")
     except OSError as e:
@@ -114,26 +133,20 @@ def read_cell(path: Path, exp: Experiment, cell: Cell) -> list[dict]:
         raise BadCell("no closing record (incomplete)") from None
     if hashlib.sha256(body.encode()).hexdigest() != claims[4]:
         raise BadCell("its lines do not match the closing record's checksum")
-    if claims[0] != cell.key:
-        raise BadCell(f"it is the file of cell {claims[0]!r}")
-    if claims[1] != exp.fingerprint():
-        raise ConfigError(str(path), "fingerprint", f"this cell was made by a different "
-                          f"experiment ({claims[2]} trials, seed {claims[3]}, fingerprint "
-                          f"{claims[1]}); use another --out, or run without --resume")
     try:
         records = [json.loads(line) for line in body.splitlines()]
     except ValueError:
         raise BadCell("a line is not JSON") from None
-    if claims[2] != exp.trials or len(records) != exp.trials:
-        raise BadCell(f"{len(records)} records, expected {exp.trials}")
+    if len(records) != claims[2]:
+        raise BadCell(f"{len(records)} records, expected {claims[2]}")
     for i, r in enumerate(records):
         why = runtime.record_problem(r)
         if why is not None:
             raise BadCell(f"line {i + 1} is not a trial record: {why}")
-        if r["trial"] != i or r["seed"] != exp.seed:
+        if r["trial"] != i or r["seed"] != claims[3]:
             raise BadCell(f"line {i + 1} is trial {r['trial']} of seed {r['seed']}, expected "
-                          f"trial {i} of seed {exp.seed}")
-    return records
+                          f"trial {i} of seed {claims[3]}")
+    return end, records
 
 
 def cell_problem(path: Path, exp: Experiment, cell: Cell) -> str | None:
