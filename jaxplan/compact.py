@@ -58,11 +58,7 @@ def on_active(fn: Callable[[Carry, Consts], Carry], group: int
         @apply.def_vmap
         def rule(axis_size, in_batched, active, carry, consts):
             active_b, carry_b, consts_b = in_batched
-            if not active_b:
-                active = jnp.broadcast_to(active, (axis_size,))
-            carry = jax.tree.map(
-                lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *x.shape)),
-                carry, carry_b)
+            active, carry = _batched(axis_size, (active, carry), (active_b, carry_b))
             out = _grouped(lambda c, k: fn(c, k), min(group, axis_size), active, carry,
                            consts, consts_b)
             return out, jax.tree.map(lambda _: True, out)
@@ -70,6 +66,13 @@ def on_active(fn: Callable[[Carry, Consts], Carry], group: int
         return apply(active, carry, consts)
 
     return call
+
+
+def _batched(axis_size: int, tree, batched):
+    """``tree`` with every leaf batched: the unbatched ones (``batched`` False, the
+    custom_vmap rule's ``in_batched`` for them) broadcast to ``axis_size`` rows."""
+    return jax.tree.map(
+        lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))), tree, batched)
 
 
 def _grouped(fn, k: int, active, carry, consts, consts_b):
@@ -121,9 +124,7 @@ def while_lanes(cond: Callable[[Carry, Consts], jax.Array],
     @loop.def_vmap
     def rule(axis_size, in_batched, carry, consts):
         carry_b, consts_b = in_batched
-        carry = jax.tree.map(
-            lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *x.shape)),
-            carry, carry_b)
+        carry = _batched(axis_size, carry, carry_b)
         axes = jax.tree.map(lambda bt: 0 if bt else None, consts_b)
         lanes = jax.vmap(cond, in_axes=(0, axes))
         step = jax.vmap(body, in_axes=(0, axes, 0))
@@ -154,11 +155,7 @@ def when(pred: jax.Array, fn: Callable[[Carry, Consts, jax.Array], Carry], carry
     @apply.def_vmap
     def rule(axis_size, in_batched, pred, carry, consts):
         pred_b, carry_b, consts_b = in_batched
-        if not pred_b:
-            pred = jnp.broadcast_to(pred, (axis_size,))
-        carry = jax.tree.map(
-            lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *x.shape)),
-            carry, carry_b)
+        pred, carry = _batched(axis_size, (pred, carry), (pred_b, carry_b))
         axes = jax.tree.map(lambda bt: 0 if bt else None, consts_b)
         out = jax.vmap(fn, in_axes=(0, axes, 0))(carry, consts, pred)
         return out, jax.tree.map(lambda _: True, out)

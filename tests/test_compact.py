@@ -12,6 +12,7 @@ import collections
 from functools import partial
 
 import jax
+import jax.extend.core as jax_core
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -185,7 +186,7 @@ def test_while_lanes_never_selects_the_carry():
             for e in j.eqns:
                 if e.primitive.name == "while":
                     found.append(e.params["cond_jaxpr"].jaxpr.outvars[0].aval.shape)
-                for sub in jax.core.jaxprs_in_params(e.params):
+                for sub in jax_core.jaxprs_in_params(e.params):
                     walk(sub)
 
         walk(jaxpr.jaxpr)
