@@ -88,11 +88,13 @@ def engine_section(runs: dict, src: str | None, batch: int, command: str) -> dic
 
     for sc, p in cells:
         a_def, a_bat = _times(after, sc, p, "default"), _times(after, sc, p, "batch")
-        digests = _digests(after, sc, p, "default") | _digests(after, sc, p, "batch")
+        modes_equal = _digests(after, sc, p, "default") == _digests(after, sc, p, "batch")
+        trees_equal = all(len(_digests(after, sc, p, m)) == 1 for m in ("default", "batch"))
         row = [sc, p, next(r["trials"] for r in after if (r["scenario"], r["planner"]) == (sc, p))]
         if before:
             b_def = _times(before, sc, p, "default")
-            digests |= _digests(before, sc, p, "default") | _digests(before, sc, p, "batch")
+            trees_equal = all(len(_digests(before, sc, p, m) | _digests(after, sc, p, m)) == 1
+                              for m in ("default", "batch"))
             base = median_spread(b_def)[0]
             r_def = base / median_spread(a_def)[0]
             r_bat = base / median_spread(a_bat)[0]
@@ -103,25 +105,26 @@ def engine_section(runs: dict, src: str | None, batch: int, command: str) -> dic
         else:
             row += [fmt(a_def), fmt(a_bat),
                     f"{median_spread(a_def)[0] / median_spread(a_bat)[0]:.2f}x"]
-        row.append("yes" if len(digests) == 1 else "NO")
+        row.append(("yes" if trees_equal else "NO") + " / " + ("yes" if modes_equal else "NO"))
         rows.append(row)
     if before:
         head = ["scenario", "planner", "trials", "before: default ms", f"before: batch {batch}",
                 "after: default ms", f"after: batch {batch}", "default vs before",
-                "batch vs before", "records equal"]
+                "batch vs before", "records: trees / modes"]
         verdict = (f" Target: the default mode at least {TARGET_VS_BASELINE:g}x the "
                    f"baseline's default mode, every cell: {sum(verdicts)} of {len(verdicts)} "
                    f"cells reach it with the better of the two modes "
                    f"({met(all(verdicts))}).")
     else:
         head = ["scenario", "planner", "trials", "default ms", f"batch {batch} ms",
-                "batch vs default", "records equal"]
+                "batch vs default", "records: runs / modes"]
         verdict = ""
     notes = (f"Wall milliseconds per episode after compilation (each mode warmed on other "
              f"trials first), median (min-max) over alternating subprocesses, `--calibration "
              f"paper` (its cost fields), seed 0, trials 0..n-1. *default*: `run_trials` with no "
              f"`batch` or `workers` (what `jaxplan run` does); *batch {batch}*: one vmapped "
-             f"program of {batch} refilled slots per core. *records equal*: one digest of the "
-             f"records over every mode, tree and round." + verdict)
+             f"program of {batch} refilled slots per core. *records*: whether each mode's records "
+             f"(a digest) are the same in both trees and every round, and whether the two "
+             f"modes agree (RRT-EP/N's do not: its known rounding exception, README)." + verdict)
     return section("Batch engine: default mode and batches against a baseline"
                    + (f" ({src})" if src else ""), command, md_table(head, rows), notes, runs)
