@@ -338,13 +338,13 @@ def _run_locked(args, scenario) -> int:
 
     compile_options.enable_cache()
     t0 = time.perf_counter()
-    from jaxplan.reproduce.run import machine
+    from jaxplan.reproduce.run import provenance
 
     meta = dict(scenario=scenario.name, planner=args.planner, seed=args.seed)
     if args.set:
         meta["params"] = list(args.set)
     # What produced the records (jaxplan export carries it to every row).
-    meta["provenance"] = dict(machine(), calibration=args.calibration,
+    meta["provenance"] = dict(provenance(), calibration=args.calibration,
                               checks_per_second=args.checks_per_second,
                               nn_weight=args.nn_weight)
     try:
@@ -572,6 +572,8 @@ def _sweep_locked(args, spec, scenario, out: Path, png: Path, done: dict) -> int
         print(f"resuming: {len(done)} of {total} items already in {out}")
     compile_options.enable_cache()
     t0 = time.perf_counter()
+    from jaxplan.reproduce.run import provenance
+
     journal = sweep_report.Journal(out, spec, done)  # every finished item, fsynced
     try:
         with report.progress_bar(total, f"{spec.param} sweep, {len(spec.values)} values",
@@ -580,7 +582,8 @@ def _sweep_locked(args, spec, scenario, out: Path, png: Path, done: dict) -> int
                             done=journal, progress=lambda n: bar(n, 0.0))
     except KeyboardInterrupt:
         journal.close()
-        sweep_report.write(out, spec, dict(journal), complete=False)
+        sweep_report.write(out, spec, dict(journal), complete=False,
+                           extra=dict(provenance=provenance()))
         print(f"interrupted: {len(journal)} of {total} items are in {out}; continue with "
               "--resume", file=sys.stderr)
         raise
@@ -592,7 +595,8 @@ def _sweep_locked(args, spec, scenario, out: Path, png: Path, done: dict) -> int
     best = sweep.best_value(spec, recs)
     sweep_report.print_table(spec, rows, best)
     # No wall time in the file: a resumed sweep's file is byte-identical to an uninterrupted one.
-    sweep_report.write(out, spec, done, complete=True, extra=dict(summary=rows, best=best))
+    sweep_report.write(out, spec, done, complete=True,
+                       extra=dict(summary=rows, best=best, provenance=provenance()))
     journal.remove()
     print(f"wall time {wall:.1f} s; wrote {out}")
     return _write_plot(spec, rows, best, png, out)

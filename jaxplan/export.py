@@ -1,8 +1,10 @@
 """``jaxplan export``: results as one row per trial, for pandas, spreadsheets and Planner Arena.
 
-A result is a ``jaxplan run --out`` file or a ``jaxplan reproduce --out`` folder (every cell
-file whole: closing record, checksum, trial count, and the folder's fingerprint). Each row is
-one trial: where it comes from (``source``, ``table``, ``scenario``, ``movers``), ``planner``,
+A result is a ``jaxplan run --out`` file, a ``jaxplan sweep --out`` file (complete, every
+item's checksum) or a ``jaxplan reproduce --out`` folder (every cell file whole: closing
+record, checksum, trial count, and the folder's fingerprint). Each row is one trial: where it
+comes from (``source``, ``table``, ``scenario``, ``movers``), ``planner``, a sweep's ``param``
+and ``value``,
 ``trial``, ``seed``, every record field (:data:`jaxplan.runtime.RECORD_FIELDS` and
 :data:`~jaxplan.runtime.records.EXTRA_FIELDS`) and the provenance the result carries (the
 machine record of a reproduction's ``timing.json``, the ``provenance`` of a run file; empty
@@ -31,7 +33,7 @@ from jaxplan.runtime.records import EXTRA_FIELDS, FLOAT_FIELDS, RECORD_FIELDS
 FORMATS = ("csv", "sqlite", "parquet")
 PROVENANCE = ("jaxplan", "commit", "python", "jax", "jaxlib", "numpy", "platform", "cpu",
               "backend")
-HEAD = ("source", "table", "scenario", "movers", "planner")
+HEAD = ("source", "table", "scenario", "movers", "planner", "param", "value")
 METRICS = tuple(f for f in RECORD_FIELDS + EXTRA_FIELDS if f not in ("trial", "seed"))
 COLUMNS = HEAD + ("trial", "seed") + METRICS + tuple(f"prov_{k}" for k in PROVENANCE)
 BOOL_FIELDS = ("success",)
@@ -42,17 +44,60 @@ def _prov(d: dict | None) -> dict:
     return {f"prov_{k}": (None if d.get(k) is None else str(d.get(k))) for k in PROVENANCE}
 
 
-def _row(source, table, scenario, movers, planner, rec, prov) -> dict:
+def _row(source, table, scenario, movers, planner, rec, prov, param=None, value=None
+         ) -> dict:
     row = dict(source=source, table=table, scenario=scenario, movers=movers, planner=planner,
-               trial=rec["trial"], seed=rec["seed"])
+               param=param, value=value, trial=rec["trial"], seed=rec["seed"])
     row.update({f: rec.get(f) for f in METRICS})
     row.update(prov)
     return row
 
 
+def _sweep_rows(path: Path, data: dict) -> tuple[list[dict], list[dict]]:
+    """A ``jaxplan sweep --out`` file: every item checked (its checksum, a trial record),
+    item ``i`` is value ``i // trials``, trial ``i % trials`` (value-major)."""
+    from jaxplan.runtime.records import record_problem
+    from jaxplan.sweep.report import _record_sha
+
+    try:
+        spec, items, sums = data["spec"], data["items"], data["item_sha256"]
+        values, trials = list(spec["values"]), int(spec["trials"])
+        scenario, planner, param = spec["scenario"], spec["planner"], spec["param"]
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError(str(path), "spec", "not the output of jaxplan sweep") from None
+    if not data.get("complete", False):
+        raise ConfigError(str(path), "complete", "an interrupted sweep (complete: false): not "
+                          "a complete result (finish it with jaxplan sweep --resume)")
+    if len(items) != len(values) * trials:
+        raise ConfigError(str(path), "items", f"{len(items)} items, expected "
+                          f"{len(values) * trials}: not a complete result")
+    prov = _prov(data.get("provenance"))
+    rows = []
+    for i in range(len(values) * trials):
+        rec = items.get(str(i))
+        why = "missing" if rec is None else record_problem(rec)
+        if why is None and sums.get(str(i)) != _record_sha(rec):
+            why = "its checksum does not match"
+        if why is not None:
+            raise ConfigError(str(path), f"items.{i}", why)
+        rows.append(_row("sweep", f"{param}={values[i // trials]:g}", scenario, None, planner,
+                         rec, prov, param, values[i // trials]))
+    exps = [dict(name=f"{scenario} {param} sweep", totaltime=None, runcount=len(rows),
+                 seed=spec.get("seed", 0), setup=json.dumps(spec, sort_keys=True),
+                 planners={planner: json.dumps([])}, prov=data.get("provenance") or {},
+                 rows=rows)]
+    return rows, exps
+
+
 def _run_rows(path: Path) -> tuple[list[dict], list[dict]]:
     from jaxplan.report import read_run
 
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        data = None  # read_run says what is wrong
+    if isinstance(data, dict) and "spec" in data and "items" in data:
+        return _sweep_rows(path, data)
     data = read_run(path)
     if not data.get("complete", False):
         raise ConfigError(str(path), "complete", "an interrupted run (complete: false): not "

@@ -156,3 +156,23 @@ def test_parquet_without_its_extra_is_one_line(run_file, tmp_path, capsys):
                    + " and ".join(m for m in ("pandas", "pyarrow")
                                   if importlib.util.find_spec(m) is None)
                    + ": pip install 'jaxplan[export]'"]
+
+
+def test_sweep_file_rows(tmp_path):
+    out = tmp_path / "s.json"
+    assert cli.main(["sweep", "--values", "30,50", "--trials", "2", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["provenance"]["jax"] == jax.__version__
+    rows, _ = export.load(out)
+    assert [(r["value"], r["trial"]) for r in rows] == [(30.0, 0), (30.0, 1), (50.0, 0),
+                                                         (50.0, 1)]
+    assert {r["param"] for r in rows} == {"vicinity"} and rows[2]["table"] == "vicinity=50"
+    for r in rows:
+        item = data["items"][str([(30.0, 0), (30.0, 1), (50.0, 0), (50.0, 1)].index(
+            (r["value"], r["trial"])))]
+        assert r["time_s"] == item["time_s"] and r["collision_checks"] == item[
+            "collision_checks"]
+    data["items"]["1"]["time_s"] += 1.0  # an edited item
+    out.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match="items.1: its checksum does not match"):
+        export.load(out)

@@ -199,6 +199,14 @@ def machine() -> dict:
                 platform=platform.platform())
 
 
+def provenance() -> dict:
+    """:func:`machine` without the load: what made a result, the same on every run on this
+    machine (outputs that must be byte-identical when resumed can carry it)."""
+    out = machine()
+    del out["load"]
+    return out
+
+
 def timing_path(out: Path, shard: tuple[int, int] = (0, 1)) -> Path:
     """``timing.json``, or for shard ``I/N`` ``timing-shard-I-of-N.json`` (what it ran)."""
     name = "timing.json" if shard[1] == 1 else f"timing-shard-{shard[0]}-of-{shard[1]}.json"
