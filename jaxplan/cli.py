@@ -169,7 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("export", help="results as one row per trial: csv, sqlite (OMPL's "
                         "benchmark database, for Planner Arena) or parquet")
     ex.add_argument("results", type=Path,
-                    help="a `jaxplan run --out` file or a `jaxplan reproduce --out` folder")
+                    help="a `jaxplan run --out` or `jaxplan sweep --out` file, or a `jaxplan "
+                         "reproduce --out` folder")
     ex.add_argument("--format", choices=("csv", "sqlite", "parquet"), default="csv")
     ex.add_argument("-o", "--out", type=Path, required=True, help="the file to write")
     ex.add_argument("--overwrite", action="store_true", help="replace an existing --out")
@@ -574,6 +575,7 @@ def _sweep_locked(args, spec, scenario, out: Path, png: Path, done: dict) -> int
     t0 = time.perf_counter()
     from jaxplan.reproduce.run import provenance
 
+    prov = provenance()  # once, before the run (not in the Ctrl-C path)
     journal = sweep_report.Journal(out, spec, done)  # every finished item, fsynced
     try:
         with report.progress_bar(total, f"{spec.param} sweep, {len(spec.values)} values",
@@ -583,7 +585,7 @@ def _sweep_locked(args, spec, scenario, out: Path, png: Path, done: dict) -> int
     except KeyboardInterrupt:
         journal.close()
         sweep_report.write(out, spec, dict(journal), complete=False,
-                           extra=dict(provenance=provenance()))
+                           extra=dict(provenance=prov))
         print(f"interrupted: {len(journal)} of {total} items are in {out}; continue with "
               "--resume", file=sys.stderr)
         raise
@@ -596,7 +598,7 @@ def _sweep_locked(args, spec, scenario, out: Path, png: Path, done: dict) -> int
     sweep_report.print_table(spec, rows, best)
     # No wall time in the file: a resumed sweep's file is byte-identical to an uninterrupted one.
     sweep_report.write(out, spec, done, complete=True,
-                       extra=dict(summary=rows, best=best, provenance=provenance()))
+                       extra=dict(summary=rows, best=best, provenance=prov))
     journal.remove()
     print(f"wall time {wall:.1f} s; wrote {out}")
     return _write_plot(spec, rows, best, png, out)

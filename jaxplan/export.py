@@ -57,7 +57,7 @@ def _sweep_rows(path: Path, data: dict) -> tuple[list[dict], list[dict]]:
     """A ``jaxplan sweep --out`` file: every item checked (its checksum, a trial record),
     item ``i`` is value ``i // trials``, trial ``i % trials`` (value-major)."""
     from jaxplan.runtime.records import record_problem
-    from jaxplan.sweep.report import _record_sha
+    from jaxplan.sweep.report import record_sha
 
     try:
         spec, items, sums = data["spec"], data["items"], data["item_sha256"]
@@ -76,7 +76,7 @@ def _sweep_rows(path: Path, data: dict) -> tuple[list[dict], list[dict]]:
     for i in range(len(values) * trials):
         rec = items.get(str(i))
         why = "missing" if rec is None else record_problem(rec)
-        if why is None and sums.get(str(i)) != _record_sha(rec):
+        if why is None and sums.get(str(i)) != record_sha(rec):
             why = "its checksum does not match"
         if why is not None:
             raise ConfigError(str(path), f"items.{i}", why)

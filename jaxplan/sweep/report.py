@@ -118,7 +118,8 @@ def fingerprint(spec: SweepSpec) -> str:
                           ).hexdigest()[:16]
 
 
-def _record_sha(rec: dict) -> str:
+def record_sha(rec: dict) -> str:
+    """A trial record's checksum, as a sweep file keeps it per item (``item_sha256``)."""
     return hashlib.sha256(json.dumps(rec, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -140,7 +141,7 @@ def write(path: Path, spec: SweepSpec, done: dict[int, dict], complete: bool,
     items = {str(k): _canonical(v) for k, v in sorted(dict(done).items())}
     data = dict(spec=spec_dict(spec), fingerprint=fingerprint(spec),
                 complete=complete, items=items,
-                item_sha256={k: _record_sha(v) for k, v in items.items()})
+                item_sha256={k: record_sha(v) for k, v in items.items()})
     report.write_json(path, dict(data, **(extra or {})))
 
 
@@ -155,7 +156,7 @@ def journal_path(path: Path) -> Path:
 def _keep(out: dict, bad: list, i, rec, why: str | None, sha) -> None:
     """Item ``i``'s record into ``out`` if it is valid (``why`` None) and matches its
     checksum ``sha``; else the reason into ``bad``."""
-    if why is None and sha != _record_sha(rec):
+    if why is None and sha != record_sha(rec):
         why = f"item {i} does not match its checksum"
     if why is None:
         out[i] = rec
@@ -207,7 +208,7 @@ class Journal(dict):
     def _line(self, i: int, rec: dict) -> dict:
         v, t = self._items[i]
         return dict(item=i, value=self.spec.values[v], trial=t, seed=self.spec.seed,
-                    fingerprint=self.fp, record=rec, sha256=_record_sha(rec))
+                    fingerprint=self.fp, record=rec, sha256=record_sha(rec))
 
     def _append(self, obj: dict) -> None:
         self._f.write(json.dumps(obj, sort_keys=True) + "\n")
