@@ -143,6 +143,7 @@ def _folder_rows(path: Path) -> tuple[list[dict], list[dict]]:
     files = sorted((path / "cells").glob("*/*.jsonl"))
     if not files:
         raise ConfigError(str(path), "cells", "no finished cells: not a complete result")
+    _check_present(path, {(f.parent.name, f.stem) for f in files}, exp)
     rows, exps = [], {}
     for f in files:
         try:
@@ -173,6 +174,23 @@ def _folder_rows(path: Path) -> tuple[list[dict], list[dict]]:
         e["planners"][planner] = json.dumps(dict(exp.get("params") or {}).get(planner) or [])
         e["rows"] += these
     return rows, list(exps.values())
+
+
+def _check_present(path: Path, have: set, exp: dict) -> None:
+    """Every table's cell of every planner is there, and each sweep point's cells are all
+    there or all absent (absent: the point reuses a table's cell); else one line."""
+    planners = list(exp["planners"])
+    want = [(t["name"], p) for t in exp["tables"] for p in planners]
+    sweep = exp.get("sweep") or {}
+    for m in sweep.get("movers") or ():
+        point = [(f"{sweep['name']}-{m}", p) for p in planners]
+        if any(c in have for c in point):
+            want += point
+    missing = [f"{t}/{p}" for t, p in want if (t, p) not in have]
+    if missing:
+        raise ConfigError(str(path), "cells", f"{len(missing)} cells missing (first: "
+                          f"{missing[0]}): not a complete result (finish it with jaxplan "
+                          "reproduce --resume)")
 
 
 def load(results: str | os.PathLike) -> tuple[list[dict], list[dict]]:

@@ -121,6 +121,9 @@ def test_incomplete_results_are_refused(folder, run_file, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not a complete result" in err[0] and str(p) in err[0]
     assert not (tmp_path / "x.csv").exists()
+    p.unlink()  # a cell never run
+    with pytest.raises(ConfigError, match="1 cells missing .first: t-office/multistage."):
+        export.load(out)
     partial = tmp_path / "partial.json"
     partial.write_text(json.dumps(dict(json.loads(run_file.read_text()), complete=False)))
     with pytest.raises(ConfigError, match="interrupted run"):
