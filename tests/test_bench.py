@@ -141,6 +141,9 @@ def test_thunk_profile_names_the_stage_and_function_chain_and_restores_functions
                         ) == "grow: grow > extend > nearest"
     assert thunks.chain("jit(run)/while/body/S_observe/add") == "observe: -"
     assert thunks.chain("jit(run)/while/body/add") == "-: -"
+    # scopes traced under vmap (the pair's EXTENDs, compacted groups, batched programs)
+    assert thunks.chain("jit(run)/while/body/vmap(S_grow)/while/body/vmap(vmap(F_extend))/"
+                        "vmap(vmap(F_nearest))/min") == "grow: extend > nearest"
     from jaxplan.trees import rrt
 
     before = rrt.nearest
@@ -238,3 +241,19 @@ def test_entry_point_finds_its_package_and_lists_every_subcommand(bench):
         assert cmd in top, cmd
     assert "--baseline-src" in usage("profile")
     assert "scenario planner trials ticks" in usage("_memory-child")
+
+
+def test_lane_use_replays_the_runners_slot_policy(monkeypatch):
+    """scripts/lane_use.py's replay of Runner's slots on trial lengths (hand-counted cases)."""
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    lane_use = importlib.import_module("lane_use")
+    # Two slots, nothing pending: both run until the long trial ends (5 chunks of 200 ticks).
+    assert lane_use.replay(np.array([10, 1000]), 2) == (2000, 1010)
+    # Compacted: the survivor moves to a one-slot batch once the short trial is done.
+    assert lane_use.replay(np.array([10, 1000]), 2, compact=True) == (20 + 990, 1010)
+    # Refilled: a finished slot takes the next trial at once (stop after 1 done while pending).
+    assert lane_use.replay(np.array([5, 5, 5, 5]), 2) == (20, 20)
+    # Trial 2 takes trial 0's slot after 3 ticks; nothing is pending then, so the program
+    # runs until all are done: 6 more ticks, one slot idle for the last 2: 3*2 + 6*2.
+    assert lane_use.replay(np.array([3, 9, 4]), 2) == (18, 16)
+    assert [len(g) for g in lane_use.shares(5, 2)] == [3, 2]

@@ -36,7 +36,7 @@ SCOPED = (
     ("jaxplan.world", ("step", "move_robot", "all_obstacles")),
     ("jaxplan.path", ("advance", "arc", "mutate", "first_collision", "post_process")),
     ("jaxplan.validity", ("segment_contact", "segment_free", "segments_free")),
-    ("jaxplan.trees.rrt", ("extend", "nearest", "branch_to_root", "grow")),
+    ("jaxplan.trees.rrt", ("extend", "extend_pair", "nearest", "branch_to_root", "grow")),
     ("jaxplan.trees.treeops", ("near_changed", "component_roots", "compact_order", "reroot",
                                "route", "shortcut_route", "append_chain")),
     ("jaxplan.trees.forest", ("select", "largest_keys", "remap")),
@@ -83,8 +83,12 @@ def _stage_hook(name, fn):
 
 
 def chain(op_name: str) -> str:
-    """``"stage: f > g"`` from an ``op_name`` (``"-"`` for outside any stage or function)."""
-    parts = op_name.split("/")
+    """``"stage: f > g"`` from an ``op_name`` (``"-"`` for outside any stage or function).
+
+    A scope traced under ``vmap`` appears as ``vmap(S_grow)`` (nested: ``vmap(vmap(F_x))``):
+    ``rrt.extend_pair``'s vmapped EXTENDs, the compacted stages' groups, every batched
+    program's stages."""
+    parts = [re.sub(r"^(?:vmap\()+(.*?)\)*$", r"\1", p) for p in op_name.split("/")]
     stages = [p[2:] for p in parts if p.startswith("S_")]
     funcs = [p[2:] for p in parts if p.startswith("F_")]
     return f"{stages[-1] if stages else '-'}: {' > '.join(funcs) if funcs else '-'}"
