@@ -127,6 +127,32 @@ def test_resume_after_an_interruption_is_byte_identical(exp_file, make_runner, t
                                    exp.cells()[0])
 
 
+def test_the_tables_say_what_made_them(exp_file, make_runner, tmp_path):
+    """Issue 29 item 3: the tables carry the provenance of the cells they are made of (versions,
+    commit, platform), the sha256 of each scenario's files and the calibration."""
+    import json
+
+    import jaxplan
+    from jaxplan.scenario import contents_sha256
+
+    exp = load_experiment(str(exp_file))
+    out = tmp_path / "out"
+    reproduce.reproduce(exp, out, progress=False, make_runner=make_runner, log=lambda s: None)
+    reproduce.write_outputs(exp, out)
+    prov = json.loads((out / "tables" / "provenance.json").read_text())
+    assert prov["fingerprint"] == exp.fingerprint() and prov["experiment"] == exp.name
+    keys = sorted(c.key for c in exp.cells())
+    assert sorted(k for m in prov["made_by"] for k in m["cells"]) == keys
+    assert len(prov["made_by"]) == 1  # one process made every cell
+    made = prov["made_by"][0]["provenance"]
+    assert made["jaxplan"] == jaxplan.__version__ and made["jax"] and made["python"]
+    assert prov["scenario_sha256"] == {c.scenario: contents_sha256(c.scenario)
+                                       for c in exp.cells()}
+    text = (out / "reproduction.md").read_text()
+    assert "## Provenance" in text and exp.fingerprint() in text
+    assert all(h in text for h in prov["scenario_sha256"].values())
+
+
 def test_resume_refuses_a_folder_of_another_experiment(exp_file, make_runner, tmp_path,
                                                        capsys, monkeypatch):
     exp = load_experiment(str(exp_file))

@@ -7,18 +7,24 @@ outputs are byte-identical for identical results.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from jaxplan.outputs import write_bytes, write_text
+from jaxplan.report import write_json
 from jaxplan.reproduce import analysis
-from jaxplan.reproduce.cells import BadCell, cell_path, read_cell
+from jaxplan.reproduce.cells import BadCell, cell_path, read_cell, read_closed
 from jaxplan.reproduce.config import Experiment
 
 CELLS_CSV = "reproduction-cells.csv"
+PROVENANCE_JSON = "provenance.json"  # under tables/: what made them
 """The per-cell figures with their intervals, beside ``reproduction.md``."""
 
 
-def _results(exp: Experiment, out: Path) -> tuple[dict, dict, list[str]]:
+def _results(exp: Experiment, out: Path, ends: dict | None = None
+             ) -> tuple[dict, dict, list[str]]:
+    """``(tables, sweep, missing)``: the records of every cell; ``ends`` (if given) receives
+    each complete cell's closing record by cell key."""
     tables, sweep, missing = {}, {}, []
 
     def load(cell):
@@ -27,10 +33,13 @@ def _results(exp: Experiment, out: Path) -> tuple[dict, dict, list[str]]:
             missing.append(cell.key)
             return []
         try:
-            return read_cell(p, exp, cell)
+            records = read_cell(p, exp, cell)
         except BadCell as e:
             missing.append(f"{cell.key} ({e})")
             return []
+        if ends is not None:
+            ends[cell.key] = (cell, read_closed(p)[0])
+        return records
 
     for t in exp.tables:
         tables[t.name] = {p: load(exp.table_cell(t, p)) for p in exp.planners}
@@ -50,7 +59,8 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
     figures also go there.
     """
     out = Path(out)
-    tables, sweep, missing = _results(exp, out)
+    ends: dict = {}
+    tables, sweep, missing = _results(exp, out, ends)
     if missing:
         raise FileNotFoundError(f"{len(missing)} cells have no complete results yet (first: "
                                 f"{missing[0]}); run with --resume to finish them")
@@ -72,8 +82,12 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
     cost_md = analysis.cost_markdown(analysis.cost_rows(exp, tables),
                                      cal.value("checks_per_second") if cal else None)
     cells_csv = analysis.cells_csv(analysis.cell_rows([(t, rows) for t, _, rows in md_tables]))
+    prov = provenance_of(exp, ends)
+    write_json(tdir / PROVENANCE_JSON, prov)
+    written.append(tdir / PROVENANCE_JSON)
+    prov_md = provenance_markdown(prov)
     write_text(out / "reproduction.md",
-               _report(exp, md_tables, summaries, verdicts, "plots", cost_md))
+               _report(exp, md_tables, summaries, verdicts, "plots", cost_md, prov_md))
     write_text(out / CELLS_CSV, cells_csv)
     written += [out / "reproduction.md", out / CELLS_CSV]
     if docs is not None:
@@ -84,7 +98,7 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
             write_bytes(fig_dir / name, (fdir / name).read_bytes())
         write_text(docs / "reproduction.md",
                    _report(exp, md_tables, summaries, verdicts, "figures/reproduction",
-                           cost_md))
+                           cost_md, prov_md))
         write_text(docs / CELLS_CSV, cells_csv)
         written += [docs / "reproduction.md", docs / CELLS_CSV]
     return written
@@ -169,7 +183,44 @@ def _verdict(ok: bool) -> str:
     return "holds" if ok else "does not hold"
 
 
-def _report(exp, md_tables, summaries, claims, figdir, cost_md="") -> str:
+def provenance_of(exp: Experiment, ends: dict) -> dict:
+    """What made the tables, from the cells' closing records: each distinct provenance
+    (versions, commit, platform: :func:`jaxplan.reproduce.run.provenance`) with the cells it
+    made, the sha256 of each scenario's files, and the calibration and cost values applied."""
+    made: dict[str, dict] = {}
+    scenarios: dict[str, str] = {}
+    for key in sorted(ends):
+        cell, end = ends[key]
+        p = end.get("provenance")  # older cells: none
+        tag = json.dumps(p, sort_keys=True)
+        made.setdefault(tag, {"provenance": p, "cells": []})["cells"].append(key)
+        if "contents" in end:
+            scenarios[cell.scenario] = end["contents"]
+    cal = exp.calibration
+    return {"experiment": exp.name, "fingerprint": exp.fingerprint(),
+            "calibration": None if cal is None else {
+                "table": cal.table, "parameters": dict(cal.parameters)},
+            "scenario_sha256": dict(sorted(scenarios.items())),
+            "made_by": [made[t] for t in sorted(made)]}
+
+
+def provenance_markdown(prov: dict) -> str:
+    """The provenance as a short section (``tables/provenance.json`` holds it whole)."""
+    fields = ("jaxplan", "commit", "python", "jax", "jaxlib", "numpy", "backend", "platform",
+              "cpu")
+    lines = [f"Experiment fingerprint `{prov['fingerprint']}`. Written whole to "
+             f"`tables/{PROVENANCE_JSON}`.\n\n", "| made | " + " | ".join(fields) + " |\n",
+             "|---|" + "---|" * len(fields) + "\n"]
+    for m in prov["made_by"]:
+        p = m["provenance"] or {}
+        lines.append(f"| {len(m['cells'])} cells | "
+                     + " | ".join(str(p.get(f, "-")) for f in fields) + " |\n")
+    lines.append("\n| scenario | sha256 of its files |\n|---|---|\n")
+    lines += [f"| {name} | `{h}` |\n" for name, h in prov["scenario_sha256"].items()]
+    return "".join(lines)
+
+
+def _report(exp, md_tables, summaries, claims, figdir, cost_md="", prov_md="") -> str:
     out = [f"# Reproduction: {exp.name}\n\n",
            "Made by `jaxplan reproduce` from the cell files alone (trial records under "
            "`cells/`); rerun it to check. ", f"{exp.trials} trials per cell, seed {exp.seed}. "
@@ -216,6 +267,8 @@ def _report(exp, md_tables, summaries, claims, figdir, cost_md="") -> str:
                 "was busy paying for an overrun, seconds the robot waited, and the path length "
                 "driven (means over all trials).\n\n", cost_md, "\n"]
     out += ["## Where we differ, and why\n\n", DIFFERENCES]
+    if prov_md:
+        out += ["\n## Provenance\n\n", prov_md]
     return "".join(out)
 
 
