@@ -25,6 +25,7 @@ import jax.numpy as jnp
 
 from jaxplan import compact, cost, fastrng, navigate, shortcut
 from jaxplan import path as P
+from jaxplan.planners import first_path
 from jaxplan.planners.base import Carry, Planner, PlannerStats, Stage, step_of
 from jaxplan.trees import rrt
 from jaxplan.validity import Counters
@@ -253,33 +254,23 @@ def rrt_stage(cfg, state, view, key, budget, used, first):
     older edges may now be cut by movers) so the local search knows where to start; both are
     charged to the planner (this tick's budget may overrun by those checks, once per RRT).
     """
-    allowance = jnp.where(state.has_path, 0.0, budget.units - used)
-    tree, c = rrt.grow(state.tree, view, key, allowance, cfg.rrt, budget.nn_weight)
-    need = ~state.has_path & tree.connected
-    # Only trials that just connected walk their branches (others ask for none: bridge -1).
-    asked = tree._replace(connected=need, bridge=jnp.where(need, tree.bridge, -1))
-    raw, ok = rrt.extract_path(asked, cfg.rrt)
-    short, c_post = shorten(cfg, raw, view, key)
-    fits = short.length <= cfg.path_capacity
-    got = P.Path(short.points[: cfg.path_capacity], jnp.minimum(short.length,
-                                                                cfg.path_capacity))
-    take = need & ok & fits
-    # A merged tree whose path cannot be used, or a full tree that cannot grow: start the RRT
-    # over (counted as a restart).
-    full = (tree.start.count >= cfg.rrt.capacity) | (tree.goal.count >= cfg.rrt.capacity)
-    over = ~state.has_path & ((need & ~take) | (~tree.connected & full))
-    fresh = rrt.birrt_init(state.path.points[0], state.goal, cfg.rrt)
-    tree = jax.tree.map(lambda a, b: jnp.where(over, a, b), fresh, tree)
-    new_first, _, c_first = P.first_collision(got, view)
-    c_extra = jnp.where(take, c_first, 0) + jnp.where(need & ok, c_post, 0)
+    fp = first_path.grow_first_path(
+        state.tree, view, growing=~state.has_path,
+        allowance=jnp.where(state.has_path, 0.0, budget.units - used), grow_key=key,
+        shorten_key=jax.random.fold_in(key, shortcut.KEY_TAG), restart_at=state.path.points[0],
+        goal=state.goal, rrt_cfg=cfg.rrt, capacity=cfg.path_capacity, shorten=cfg.shorten,
+        shortcut_cfg=cfg.shortcut, nn_weight=budget.nn_weight)
+    take = fp.take
+    new_first, _, c_first = P.first_collision(fp.path, view)
+    c_extra = jnp.where(take, c_first, 0) + jnp.where(fp.need & fp.extracted, fp.shorten_checks, 0)
     state = state._replace(
-        tree=tree,
-        path=jax.tree.map(lambda a, b: jnp.where(take, a, b), got, state.path),
+        tree=fp.tree,
+        path=jax.tree.map(lambda a, b: jnp.where(take, a, b), fp.path, state.path),
         has_path=state.has_path | take,
-        counters=state.counters.plus(c).add(checks=c_extra),
-        restarts=state.restarts + over.astype(jnp.int32),
+        counters=state.counters.plus(fp.grown).add(checks=c_extra),
+        restarts=state.restarts + fp.restart.astype(jnp.int32),
     )
-    used = used + cost.units(c, budget.nn_weight) + c_extra
+    used = used + cost.units(fp.grown, budget.nn_weight) + c_extra
     return state, used, jnp.where(take, new_first, first)
 
 
@@ -363,11 +354,14 @@ def local_search(cfg, params, state, view, key, budget, used, first):
 
 
 def shorten(cfg, path, view, key):
-    """postProcess as ``cfg.shorten`` says (``cfg`` None: greedy); ``(path, checks)``."""
-    if cfg is None or cfg.shorten == "greedy":
+    """postProcess as ``cfg.shorten`` says (``cfg`` None: greedy); ``(path, checks)``.
+
+    :func:`jaxplan.shortcut.shorten` with the key folded by ``shortcut.KEY_TAG`` (the
+    randomised modes' draws) and ``cfg.shortcut``."""
+    if cfg is None:
         return P.post_process(path, view)
-    return shortcut.converge(path, view, jax.random.fold_in(key, shortcut.KEY_TAG),
-                             cfg.shortcut)
+    return shortcut.shorten(path, view, jax.random.fold_in(key, shortcut.KEY_TAG), cfg.shorten,
+                            cfg.shortcut)
 
 
 def post_process(state, view, cfg=None, key=None):

@@ -36,6 +36,7 @@ import jax.numpy as jnp
 from jaxplan import compact, cost, shortcut
 from jaxplan import path as P
 from jaxplan.planners import epn_ops as E
+from jaxplan.planners import first_path
 from jaxplan.planners.base import Carry, Planner, PlannerStats, Stage, step_of
 from jaxplan.trees import rrt
 from jaxplan.validity import Counters
@@ -188,29 +189,23 @@ def rrt_stage(cfg, params, state, view, key, budget, used):
     """Grow the RRT with what is left of the budget (while ``growing``); seed from its path."""
     k_grow, k_seed = jax.random.split(key)
     k_short = jax.random.fold_in(k_seed, shortcut.KEY_TAG)  # used by "converge" only
-    allowance = jnp.where(state.growing, budget.units - used, 0.0)
-    tree, c = rrt.grow(state.tree, view, k_grow, allowance, cfg.rrt, budget.nn_weight)
-    need = state.growing & tree.connected
-    asked = tree._replace(connected=need, bridge=jnp.where(need, tree.bridge, -1))
-    raw, ok = rrt.extract_path(asked, cfg.rrt)
-    short, c_post = shortcut.shorten(raw, view, k_short, cfg.shorten)
-    fits = short.length <= cfg.capacity
-    first = P.Path(short.points[: cfg.capacity], jnp.minimum(short.length, cfg.capacity))
-    take = need & ok & fits
-    seeded, c_seed = _seed(cfg, params, state, view, k_seed, first)
-    full = (tree.start.count >= cfg.rrt.capacity) | (tree.goal.count >= cfg.rrt.capacity)
-    over = state.growing & ((need & ~take) | (~tree.connected & full))
-    fresh = rrt.birrt_init(state.pop.points[state.best, 0], state.goal, cfg.rrt)
-    tree = jax.tree.map(lambda a, b: jnp.where(over, a, b), fresh, tree)
+    fp = first_path.grow_first_path(
+        state.tree, view, growing=state.growing,
+        allowance=jnp.where(state.growing, budget.units - used, 0.0), grow_key=k_grow,
+        shorten_key=k_short, restart_at=state.pop.points[state.best, 0], goal=state.goal,
+        rrt_cfg=cfg.rrt, capacity=cfg.capacity, shorten=cfg.shorten,
+        shortcut_cfg=shortcut.ShortcutConfig(), nn_weight=budget.nn_weight)
+    take = fp.take
+    seeded, c_seed = _seed(cfg, params, state, view, k_seed, fp.path)
     extra = jax.tree.map(lambda x: jnp.where(take, x, 0), c_seed).add(
-        checks=jnp.where(need & ok, c_post, 0))
+        checks=jnp.where(fp.need & fp.extracted, fp.shorten_checks, 0))
     state = jax.tree.map(lambda a, b: jnp.where(take, a, b), seeded, state)
     state = state._replace(
-        tree=tree, growing=state.growing & ~take,
-        counters=state.counters.plus(c).plus(extra),
-        restarts=state.restarts + over.astype(jnp.int32),
+        tree=fp.tree, growing=state.growing & ~take,
+        counters=state.counters.plus(fp.grown).plus(extra),
+        restarts=state.restarts + fp.restart.astype(jnp.int32),
         infeasible_for=jnp.where(take, 0.0, state.infeasible_for))
-    return state, used + cost.units(c.plus(extra), budget.nn_weight)
+    return state, used + cost.units(fp.grown.plus(extra), budget.nn_weight)
 
 
 @functools.cache
