@@ -100,3 +100,17 @@ def iteration_bound(count_a: chex.Array, count_b: chex.Array, nn_weight: chex.Ar
     """``() float32``: the most one bidirectional RRT iteration costs: 2 checks and 2 lookups
     that scan at most the two trees' ``count_a`` and ``count_b`` nodes."""
     return 2.0 + jnp.asarray(nn_weight, jnp.float32) * (count_a + count_b).astype(jnp.float32)
+
+
+FITTED = ("checks_per_second", "nn_weight")
+"""The cost model's quantities a calibration may fit (with the robot's speed)."""
+
+
+def fitted(checks_per_second: float | None = None, nn_weight: float | None = None
+           ) -> dict[str, float]:
+    """The fitted cost-model values that are set, as keywords of
+    :func:`jaxplan.experiment.with_cost` and ``run_trials``: the one rule reproductions,
+    sweeps and the API share."""
+    return {k: v for k, v in zip(FITTED, (checks_per_second, nn_weight), strict=True)
+            if v is not None}
+

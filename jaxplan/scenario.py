@@ -74,6 +74,13 @@ class Scenario:
     def max_ticks(self) -> int:
         return int(round(self.clock.cutoff / self.clock.dt))
 
+    def with_robot_speed(self, speed: float | None) -> Scenario:
+        """This scenario with the robot's speed replaced (itself when ``speed`` is None): the
+        one place a calibration's fitted speed is applied (reproductions, sweeps, the API)."""
+        if speed is None:
+            return self
+        return dataclasses.replace(self, robot=dataclasses.replace(self.robot, speed=speed))
+
     def summary(self) -> str:
         env = []
         if self.movers.count:

@@ -21,6 +21,7 @@ import hashlib
 import json
 
 from jaxplan import configs
+from jaxplan import cost as cost_model
 from jaxplan.errors import ConfigError, Fields
 from jaxplan.limits import MAX_MOVERS, MAX_SEED, MAX_TRIALS
 from jaxplan.planners import PLANNERS
@@ -77,7 +78,7 @@ class Sweep:
 
 # The quantities a calibration may fit, and what they set: the scenario's robot speed, the
 # cost model's budget and lookup price (jaxplan.cost).
-CALIBRATED = ("robot_speed", "checks_per_second", "nn_weight")
+CALIBRATED = ("robot_speed", *cost_model.FITTED)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,15 +103,11 @@ class Calibration:
 
     def scenario(self, sc):
         """``sc`` with the fitted robot speed (unchanged when none was fitted)."""
-        speed = self.value("robot_speed")
-        if speed is None:
-            return sc
-        return dataclasses.replace(sc, robot=dataclasses.replace(sc.robot, speed=speed))
+        return sc.with_robot_speed(self.value("robot_speed"))
 
     def cost(self) -> dict[str, float]:
         """The fitted cost-model values, as ``run_trials`` keywords (those fitted)."""
-        return {k: v for k in ("checks_per_second", "nn_weight")
-                if (v := self.value(k)) is not None}
+        return cost_model.fitted(*(self.value(k) for k in cost_model.FITTED))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -25,6 +25,7 @@ from collections.abc import Callable
 import jax.numpy as jnp
 import numpy as np
 
+from jaxplan import cost as cost_model
 from jaxplan import experiment, runtime, world
 from jaxplan.errors import ConfigError
 from jaxplan.limits import MAX_GRID_VALUES
@@ -63,15 +64,12 @@ class SweepSpec:
 
     def cost(self) -> dict[str, float]:
         """The calibrated cost-model fields (those set), as ``experiment.with_cost`` keywords."""
-        return {k: v for k in ("checks_per_second", "nn_weight")
-                if (v := getattr(self, k)) is not None}
+        return cost_model.fitted(self.checks_per_second, self.nn_weight)
 
     def scenario_of(self, scenario: Scenario) -> Scenario:
         """``scenario`` with the calibrated robot speed (unchanged when none is set)."""
-        if self.robot_speed is None:
-            return scenario
-        return dataclasses.replace(scenario, robot=dataclasses.replace(
-            scenario.robot, speed=float(self.robot_speed)))
+        return scenario.with_robot_speed(
+            None if self.robot_speed is None else float(self.robot_speed))
 
 
 def calibrated_spec(spec: SweepSpec, name: str, cal) -> SweepSpec:
