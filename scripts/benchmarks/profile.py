@@ -12,7 +12,7 @@ import time
 from .common import BENCH, child_env, md_table, median_time, section
 
 
-def _stages(planner, ecfg, wp, params):
+def stage_functions(planner, ecfg, wp, params):
     """``{stage: f(state, key) -> outputs}`` for one trial's tick, each stage fed with the
     inputs the earlier (untimed) stages produce. ``state`` is an EpisodeState. The planner's
     rows run prefixes of its public stages (``planner.stages``, composed by
@@ -126,7 +126,7 @@ def profile(scenario_name: str = "office-dynamic", planners=("multistage", "mprr
         planner = get_planner(name)
         params = planner.default_params()
         snaps = _snapshots(planner, ecfg, wp, params, max(batch, single), chunk, n_chunks)
-        stages = _stages(planner, ecfg, wp, params)
+        stages = stage_functions(planner, ecfg, wp, params)
         if not detail:
             stages = {k: v for k, v in stages.items() if k in stages_wanted}
         ones = [(jax.tree.map(lambda a, i=i: a[i], s), k[i])
