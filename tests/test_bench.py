@@ -257,3 +257,14 @@ def test_lane_use_replays_the_runners_slot_policy(monkeypatch):
     # runs until all are done: 6 more ticks, one slot idle for the last 2: 3*2 + 6*2.
     assert lane_use.replay(np.array([3, 9, 4]), 2) == (18, 16)
     assert [len(g) for g in lane_use.shares(5, 2)] == [3, 2]
+
+
+def test_batch_anatomy_counts_what_compacted_groups_run(monkeypatch):
+    """scripts/batch_anatomy.py: each tick's lanes with work, busiest first, in groups that run
+    to their slowest lane (hand-counted)."""
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    anatomy = importlib.import_module("batch_anatomy")
+    work = np.array([[3, 0, 1, 2], [0, 0, 0, 0], [0, 5, 0, 0]])
+    assert anatomy.grouped_lane_iterations(work, 1) == 3 + 1 + 2 + 5  # what is needed
+    assert anatomy.grouped_lane_iterations(work, 2) == (3 + 3) + (1 + 1) + (5 + 5)
+    assert anatomy.grouped_lane_iterations(work, 4) == 4 * 3 + 4 * 5
