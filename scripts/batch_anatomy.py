@@ -5,7 +5,9 @@
 
 *Growth* (deterministic, no timing): one lockstep batch of ``--lanes`` trials for ``--ticks``
 ticks; per live lane-tick, the nearest-neighbour lookups the planner made (its growth work:
-two per RRT iteration) and the robot tree's size where it grew; and the lane-iterations a
+two per RRT iteration, counted as iterations below; the adv planners' one lookup toward the
+goal per tick and MP-RRT's CONNECT steps count in too, so for them it is an estimate) and
+the robot tree's size where it grew; and the lane-iterations a
 growth stage compacted into groups of G lanes runs (each group runs to its slowest lane)
 against those needed, for each ``--groups`` size. That ratio bounds what per-lane clocks
 can remove from the growth stage.

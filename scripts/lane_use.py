@@ -62,9 +62,12 @@ def replay(lengths: np.ndarray, batch: int, chunk_ticks: int = 200, refill_fract
     return int(slot_ticks), int(lengths.sum())
 
 
-def shares(n: int, workers: int) -> list[np.ndarray]:
-    """The contiguous shares of trials ``0..n-1`` the workers run (``runtime.schedule``)."""
-    return [g for g in np.array_split(np.arange(n), workers) if len(g)]
+def shares(n: int, workers: int, batch: int = 2) -> list[np.ndarray]:
+    """The shares of trials ``0..n-1`` that ``workers`` batched workers run: what
+    :func:`jaxplan.runtime.batching.schedule` gives them."""
+    from jaxplan.runtime.batching import schedule
+
+    return schedule(n, batch=max(batch, 2), workers=workers)[1]
 
 
 def main(argv=None) -> None:
@@ -102,7 +105,7 @@ def main(argv=None) -> None:
         row = []
         for mode in ("none", "refill", "compact"):
             run = useful = 0
-            for g in shares(len(lengths), args.workers):
+            for g in shares(len(lengths), args.workers, b):
                 if mode == "none":  # consecutive batches, each run to its slowest trial
                     for i in range(0, len(g), b):
                         part = lengths[g[i:i + b]]

@@ -110,6 +110,11 @@ def read_cell(path: Path, exp: Experiment, cell: Cell) -> list[dict]:
     cut-off or edited line, a wrong trial count, trial index or seed) and
     :class:`ConfigError` for a whole file made by another experiment (another fingerprint).
     """
+    return read_cell_end(path, exp, cell)[1]
+
+
+def read_cell_end(path: Path, exp: Experiment, cell: Cell) -> tuple[dict, list[dict]]:
+    """:func:`read_cell` with the file's closing record: ``(end, records)``."""
     end, records = read_closed(path)
     if end["cell"] != cell.key:
         raise BadCell(f"it is the file of cell {end['cell']!r}")
@@ -123,7 +128,7 @@ def read_cell(path: Path, exp: Experiment, cell: Cell) -> list[dict]:
         raise BadCell(f"its trials are of seed {end['seed']}, expected seed {exp.seed}")
     if "contents" in end and end["contents"] != contents(cell):  # older cells: no hash
         raise BadCell(f"the files of scenario {cell.scenario!r} changed since it ran")
-    return records
+    return end, records
 
 
 def read_closed(path: Path) -> tuple[dict, list[dict]]:

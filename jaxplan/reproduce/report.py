@@ -13,12 +13,13 @@ from pathlib import Path
 from jaxplan.outputs import write_bytes, write_text
 from jaxplan.report import write_json
 from jaxplan.reproduce import analysis
-from jaxplan.reproduce.cells import BadCell, cell_path, read_cell, read_closed
+from jaxplan.reproduce.cells import BadCell, cell_path, read_cell_end
 from jaxplan.reproduce.config import Experiment
 
 CELLS_CSV = "reproduction-cells.csv"
-PROVENANCE_JSON = "provenance.json"  # under tables/: what made them
 """The per-cell figures with their intervals, beside ``reproduction.md``."""
+PROVENANCE_JSON = "provenance.json"
+"""What made the tables (under ``tables/``): :func:`provenance_of`."""
 
 
 def _results(exp: Experiment, out: Path, ends: dict | None = None
@@ -33,12 +34,12 @@ def _results(exp: Experiment, out: Path, ends: dict | None = None
             missing.append(cell.key)
             return []
         try:
-            records = read_cell(p, exp, cell)
+            end, records = read_cell_end(p, exp, cell)
         except BadCell as e:
             missing.append(f"{cell.key} ({e})")
             return []
         if ends is not None:
-            ends[cell.key] = (cell, read_closed(p)[0])
+            ends[cell.key] = (cell, end)
         return records
 
     for t in exp.tables:
@@ -186,7 +187,7 @@ def _verdict(ok: bool) -> str:
 def provenance_of(exp: Experiment, ends: dict) -> dict:
     """What made the tables, from the cells' closing records: each distinct provenance
     (versions, commit, platform: :func:`jaxplan.reproduce.run.provenance`) with the cells it
-    made, the sha256 of each scenario's files, and the calibration and cost values applied."""
+    made, the sha256 of each scenario's files, and the calibration's table and fitted values."""
     made: dict[str, dict] = {}
     scenarios: dict[str, str] = {}
     for key in sorted(ends):
