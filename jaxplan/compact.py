@@ -25,6 +25,12 @@ writes by index (rows dropped when not ``live``) costs a lane that is done nothi
 masked arithmetic. :func:`when` is a ``cond`` for one trial and, under ``vmap``, the branch
 run on every lane with its predicate as a mask (again no select of the carry).
 
+':func:`by_size` runs a function written for a static working size (the used prefix of a
+1,024-node tree, the live vertices of a path) at the smallest of a few sizes that holds the
+data: one trial switches on its own size, a vmapped batch on its largest lane's, so every lane
+gets the result it would get alone as long as ``fn`` gives the same answer at every size
+that holds the data.
+
 Not differentiable (``custom_vmap`` has no autodiff rule); nothing differentiates through the
 planners' stages.
 """
@@ -161,3 +167,91 @@ def when(pred: jax.Array, fn: Callable[[Carry, Consts, jax.Array], Carry], carry
         return out, jax.tree.map(lambda _: True, out)
 
     return apply(pred, carry, consts)
+
+
+def size_class(size: jax.Array, sizes: tuple[int, ...]) -> jax.Array:
+    """``() int32``: the index of the smallest of ``sizes`` (ascending, static) that is at
+    least ``size``; the last index when none is."""
+    bounds = jnp.asarray(sizes[:-1], jnp.int32)
+    return jnp.sum((jnp.asarray(size, jnp.int32) > bounds).astype(jnp.int32))
+
+
+def by_size(size: jax.Array, sizes: tuple[int, ...],
+            fn: Callable[[Carry, Consts, int], Any], carry: Carry, consts: Consts,
+            group: int | None = None) -> Any:
+    """``fn(carry, consts, s)`` with ``s`` (static) the smallest of ``sizes`` holding ``size``
+    (``() int32``; the largest size when none does).
+
+    One trial: a ``lax.switch`` on the trial's own class. Under ``vmap`` (a custom batching
+    rule), with ``group`` None: the class of the *largest* lane's size, computed once for the
+    batch, so one branch runs (a batched ``switch`` runs them all and selects); with
+    ``group``: the lanes sorted by size, in groups of ``group`` lanes, each group at its own
+    largest lane's class (worth it when sizes spread: one long lane no longer sets the size
+    for all). Contract: for ``s`` in ``sizes`` with ``s >= size``, ``fn(carry, consts, s)`` is
+    the same bit for bit (it works on a prefix of length ``s`` of arrays whose rows past
+    ``size`` it does not need), so a lane's result does not depend on its batch. Each size is
+    one copy of ``fn`` in the program: keep ``sizes`` short.
+    """
+    sizes = tuple(int(s) for s in sizes)
+    if not sizes or any(b <= a for a, b in zip(sizes[:-1], sizes[1:], strict=True)) or sizes[0] < 1:
+        raise ValueError(f"by_size: sizes must be positive and ascending, got {sizes}")
+    if group is not None and group < 1:
+        raise ValueError(f"by_size: group must be >= 1, got {group}")
+    branches = [lambda c, k, s=s: fn(c, k, s) for s in sizes]
+
+    @jax.custom_batching.custom_vmap
+    def apply(size, carry, consts):
+        if len(sizes) == 1:
+            return fn(carry, consts, sizes[0])
+        return jax.lax.switch(size_class(size, sizes), branches, carry, consts)
+
+    @apply.def_vmap
+    def rule(axis_size, in_batched, size, carry, consts):
+        size_b, carry_b, consts_b = in_batched
+        carry = _batched(axis_size, carry, carry_b)
+        axes = jax.tree.map(lambda bt: 0 if bt else None, consts_b)
+        run = [jax.vmap(lambda c, k, s=s: fn(c, k, s), in_axes=(0, axes)) for s in sizes]
+
+        def at_class(largest, carry, consts):
+            if len(sizes) == 1:
+                return run[0](carry, consts)
+            return jax.lax.switch(size_class(largest, sizes), run, carry, consts)
+
+        if group is None or group >= axis_size or not size_b:
+            out = at_class(jnp.max(size) if size_b else size, carry, consts)
+        else:
+            out = _by_size_grouped(at_class, group, size, carry, consts, consts_b)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return apply(size, carry, consts)
+
+
+def _by_size_grouped(at_class, k: int, size, carry, consts, consts_b):
+    """:func:`by_size` on the lanes sorted by ``size (B,)``, ``k`` at a time, each group at
+    its largest lane's class; outputs written back to each lane's row."""
+    b = size.shape[0]
+    order = jnp.argsort(size, stable=True)
+    rows = lambda x, lanes: jnp.take(x, lanes, axis=0)  # noqa: E731
+
+    def sub(g):
+        start = jnp.minimum(g * k, b - k)  # the last group may overlap the one before
+        lanes = order[start + jnp.arange(k)]
+        sub_consts = jax.tree.map(lambda x, bt: rows(x, lanes) if bt else x, consts, consts_b)
+        return start, lanes, jax.tree.map(lambda x: rows(x, lanes), carry), sub_consts
+
+    _, lanes0, carry0, consts0 = sub(0)
+    shapes = jax.eval_shape(lambda c, q: at_class(size[0], c, q), carry0, consts0)
+    out = jax.tree.map(lambda s: jnp.zeros((b,) + s.shape[1:], s.dtype), shapes)
+
+    def body(g, out):
+        start, lanes, c, q = sub(g)
+        new = at_class(jnp.max(size[lanes]), c, q)
+        keep = start + jnp.arange(k) >= g * k
+
+        def put(x, y):
+            mask = keep.reshape((k,) + (1,) * (y.ndim - 1))
+            return x.at[lanes].set(jnp.where(mask, y, rows(x, lanes)), unique_indices=True)
+
+        return jax.tree.map(put, out, new)
+
+    return jax.lax.fori_loop(0, (b + k - 1) // k, body, out)

@@ -24,6 +24,7 @@ the input did not was checked free (counted in the checks returned).
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 from typing import NamedTuple
 
 import chex
@@ -31,8 +32,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxplan import compact, validity
 from jaxplan import path as path_ops
-from jaxplan import validity
 from jaxplan.path import Path, as_int32
 
 
@@ -45,11 +46,15 @@ class TautConfig:
     # The moves run on the first ``work_capacity`` points (the rest appended unchanged), as
     # jaxplan.shortcut.converge's phases do: a smaller working array is cheaper.
     work_capacity: int = 32
+    # Under vmap the lanes are sorted by their candidate corners into groups of this many
+    # (jaxplan.compact.by_size; the results do not depend on it).
+    lane_group: int = 64
 
     def __post_init__(self):
-        if self.max_rounds < 1 or not 0 < self.margin < 0.01 or self.work_capacity < 3:
+        if self.max_rounds < 1 or not 0 < self.margin < 0.01 or self.work_capacity < 3 \
+                or self.lane_group < 1:
             raise ValueError("TautConfig: need max_rounds >= 1, 0 < margin < 0.01, "
-                             "work_capacity >= 3")
+                             "work_capacity >= 3, lane_group >= 1")
 
 
 class Corners(NamedTuple):
@@ -115,13 +120,15 @@ def _propose(p, v, q, cs: Corners, near) -> _Move:
     return _Move(as_int32(kind), p + t * (v - p), c, q + t * (v - q))
 
 
-def _round(path: Path, view: validity.View, cs: Corners, parity: int, cfg: TautConfig
-           ) -> tuple[Path, chex.Array, chex.Array]:
+def _round(path: Path, view: validity.View, cs: Corners, parity: int, cfg: TautConfig,
+           size: int | None = None) -> tuple[Path, chex.Array, chex.Array]:
     """One half-round on the interior vertices of ``parity`` (static): ``(path, checks,
-    changed)``. Only those ``M ~ P / 2`` vertices are proposed and checked."""
+    changed)``. Only those ``M ~ P / 2`` vertices are proposed and checked; with ``size``
+    (static), only those among the first ``size`` points: the same result for a path of at
+    most ``size`` points (the others are past its end), for less work."""
     pts, n = path.points, path.length
     cap = pts.shape[0]
-    sel = np.arange(2 - parity, cap - 1, 2)  # 2, 4, ... or 1, 3, ...: never an end
+    sel = np.arange(2 - parity, min(size or cap, cap) - 1, 2)  # 2, 4, ... or 1, 3, ...
     p, v, q = pts[sel - 1], pts[sel], pts[sel + 1]
     mine = jnp.asarray(sel) < n - 1
     near = 2 * cfg.margin * jnp.max(view.bounds)
@@ -152,24 +159,87 @@ def _round(path: Path, view: validity.View, cs: Corners, parity: int, cfg: TautC
     return Path(out, length), as_int32(checks), jnp.any(drop | split)
 
 
+def _sizes(cap: int) -> tuple[int, ...]:
+    """The working sizes of a half-round on a path of capacity ``cap``: 8, 16, ... below it,
+    and ``cap``."""
+    return tuple(s for s in (8, 16) if s < cap) + (cap,)
+
+
+def _corner_sizes(k: int) -> tuple[int, ...]:
+    """The working sizes of a pull's candidate corners out of ``k``: 32, 128, 512 below it,
+    and ``k``."""
+    return tuple(s for s in (32, 128, 512) if s < k) + (k,)
+
+
+def candidates(cs: Corners, path: Path, view: validity.View) -> chex.Array:
+    """``(C,) bool``: the valid corners a pull of ``path`` can bend at, those inside the
+    bounding box of its points (padded by 0.1 % of the map's size against rounding).
+
+    Every triangle a move reads has its corners on the path or inside an earlier triangle,
+    so all of them lie in the input's convex hull: a corner outside its bounding box is never
+    strictly inside one (on the dense 800 map a path's box holds a fraction of the 1,600)."""
+    pts = path.points
+    live = (jnp.arange(pts.shape[0]) < path.length)[:, None]
+    lo = jnp.min(jnp.where(live, pts, jnp.inf), axis=0)
+    hi = jnp.max(jnp.where(live, pts, -jnp.inf), axis=0)
+    pad = 1e-3 * jnp.max(view.bounds)
+    return cs.valid & jnp.all((cs.real >= lo - pad) & (cs.real <= hi + pad), axis=-1)
+
+
 def pull(path: Path, view: validity.View, cfg: TautConfig = TautConfig()
          ) -> tuple[Path, chex.Array]:
     """``path`` (``(P, 2)`` points, its ends fixed) pulled taut among the view's boxes;
-    ``(path, checks)``. Never longer than the input; the capacity is kept."""
+    ``(path, checks)``. Never longer than the input; the capacity is kept.
+
+    The moves read only the :func:`candidates` corners, compacted to the smallest working
+    size that holds them (:func:`jaxplan.compact.by_size`; a batch sorts its lanes by their
+    count into groups of ``cfg.lane_group``), and propose only the vertices a path has (the
+    same by path length): the result is the one over every corner and vertex, for less work.
+    """
     chex.assert_rank(path.points, 2)
     cs = corners(view, cfg)
+    head = path_ops.window(path, cfg.work_capacity)
+    cand = candidates(cs, head, view)
+    n_cand = jnp.sum(cand.astype(jnp.int32))
+    k = cand.shape[0]
+    # Old index of each compacted candidate, in corner order (so ties break as over all).
+    order = jnp.zeros((k,), jnp.int32).at[jnp.where(cand, jnp.cumsum(cand) - 1, k)].set(
+        jnp.arange(k, dtype=jnp.int32), mode="drop")
+    return compact.by_size(n_cand, _corner_sizes(k), partial(_pull_at, cfg=cfg),
+                           (head, path, order, cand, n_cand), (view, cs),
+                           group=cfg.lane_group)
+
+
+def _pull_at(carry, consts, size: int, *, cfg: TautConfig) -> tuple[Path, chex.Array]:
+    """:func:`pull` over the first ``size`` (static) compacted candidate corners."""
+    head, path, order, cand, n_cand = carry
+    view, cs = consts
+    if size < cs.real.shape[0]:
+        idx = order[:size]
+        cs = Corners(cs.real[idx], cs.bend[idx], cand[idx] & (jnp.arange(size) < n_cand))
+    else:
+        cs = cs._replace(valid=cand)
 
     def cond(c):
         _, _, changed, r = c
         return changed & (r < cfg.max_rounds)
 
+    def half(parity):
+        def run(p, consts, size):  # custom_vmap: no closure over traced values
+            return _round(p, *consts, parity, cfg, size)
+
+        # Most paths hold a few points (median 7 of 32 on office): propose only the vertices
+        # a path has, at the smallest of the sizes that holds it (a batch: its longest path).
+        def at(p):
+            return compact.by_size(p.length, _sizes(p.points.shape[0]), run, p, (view, cs))
+        return at
+
     def body(c):
         p, checks, _, r = c
-        p, c0, ch0 = _round(p, view, cs, 0, cfg)
-        p, c1, ch1 = _round(p, view, cs, 1, cfg)
+        p, c0, ch0 = half(0)(p)
+        p, c1, ch1 = half(1)(p)
         return p, checks + c0 + c1, ch0 | ch1, r + 1
 
-    head = path_ops.window(path, cfg.work_capacity)
     init = (head, as_int32(0), jnp.asarray(True), as_int32(0))
     head, checks, _, _ = jax.lax.while_loop(cond, body, init)
     return path_ops.rejoin(head, path), checks

@@ -222,3 +222,92 @@ def test_when_equals_a_cond_per_lane():
             np.testing.assert_array_equal(np.asarray(g[i]), np.asarray(w))
             np.testing.assert_array_equal(np.asarray(o), np.asarray(w))
     assert np.asarray(pred).any() and not np.asarray(pred).all()
+
+
+# ``by_size``: a function written for a static working size, at the smallest size that holds
+# the data (a lane's own under one trial, the largest lane's under vmap).
+
+
+def _prefix_min(carry, consts, s):
+    """The smallest of the first ``count`` values, read from a prefix of length ``s``."""
+    x, count = carry
+    (offset,) = consts
+    head = x[:s]
+    live = jnp.arange(s) < count
+    return jnp.min(jnp.where(live, head + offset, jnp.inf)), count
+
+
+@pytest.mark.parametrize("sizes", [(4, 16, 64), (64,), (8, 64)])
+def test_by_size_gives_each_lane_its_own_result(sizes):
+    rng = np.random.default_rng(len(sizes))
+    x = rng.normal(size=(9, 64)).astype(np.float32)
+    count = np.array([1, 3, 4, 5, 16, 2, 64, 7, 30], np.int32)
+    offset = np.float32(0.5)
+    f = partial(compact.by_size, sizes=sizes, fn=_prefix_min)
+    got = jax.jit(jax.vmap(lambda c, k, n: f(n, carry=(c, k), consts=(offset,))))(x, count,
+                                                                                 count)
+    for i in range(len(x)):
+        want = np.min(x[i, :count[i]]) + offset
+        one = jax.jit(lambda c, k, n: f(n, carry=(c, k), consts=(offset,)))(x[i], count[i],
+                                                                          count[i])
+        assert float(got[0][i]) == float(one[0]) == float(want)
+    # Small batches only of small lanes run the small branch: the results are the same.
+    small = jax.jit(jax.vmap(lambda c, k, n: f(n, carry=(c, k), consts=(offset,))))(
+        x[:4], count[:4], count[:4])
+    np.testing.assert_array_equal(np.asarray(small[0]), np.asarray(got[0][:4]))
+
+
+def _which(carry, consts, s):
+    return jnp.full((), s, jnp.int32)
+
+
+def test_by_size_runs_the_largest_lanes_class_under_vmap():
+    sizes = (4, 16, 64)
+    f = jax.jit(jax.vmap(lambda n: compact.by_size(n, sizes, _which, jnp.zeros(()), ())))
+    np.testing.assert_array_equal(np.asarray(f(jnp.array([1, 2, 3], jnp.int32))), [4] * 3)
+    np.testing.assert_array_equal(np.asarray(f(jnp.array([1, 9, 3], jnp.int32))), [16] * 3)
+    np.testing.assert_array_equal(np.asarray(f(jnp.array([1, 99, 3], jnp.int32))), [64] * 3)
+    one = jax.jit(lambda n: compact.by_size(n, sizes, _which, jnp.zeros(()), ()))
+    assert [int(one(jnp.int32(n))) for n in (0, 4, 5, 16, 17, 64, 65)] == \
+        [4, 4, 16, 16, 64, 64, 64]
+    # vmap of vmap: the inner vmap takes its rows' largest class; the outer axis is batched
+    # as JAX batches any switch (every branch, then a select): still each lane's own result.
+    ff = jax.jit(jax.vmap(jax.vmap(lambda n: compact.by_size(n, sizes, _which, jnp.zeros(()),
+                                                             ()))))
+    np.testing.assert_array_equal(np.asarray(ff(jnp.array([[1, 2], [3, 20]], jnp.int32))),
+                                  [[4, 4], [64, 64]])
+    # Under one vmap: a switch on one scalar index (the batch's class), no select.
+    jaxpr = str(jax.make_jaxpr(jax.vmap(lambda n: compact.by_size(n, sizes, _which,
+                                                                  jnp.zeros(()), ())))(
+        jnp.array([1, 2], jnp.int32)))
+    assert jaxpr.count("cond[") == 1 and "select_n" not in jaxpr
+    assert "reduce_max" in jaxpr
+
+
+@pytest.mark.parametrize("sizes", [(), (4, 4), (8, 4), (0, 4)])
+def test_by_size_refuses_bad_sizes(sizes):
+    with pytest.raises(ValueError, match="by_size"):
+        compact.by_size(jnp.int32(1), sizes, _which, jnp.zeros(()), ())
+
+
+@pytest.mark.parametrize("group", [1, 3, 4, 9, 20])
+def test_by_size_in_groups_gives_each_lane_its_own_result(group):
+    rng = np.random.default_rng(group)
+    x = rng.normal(size=(9, 64)).astype(np.float32)
+    count = np.array([1, 3, 4, 5, 16, 2, 64, 7, 30], np.int32)
+    offset = np.float32(-1.0)
+    f = jax.jit(jax.vmap(lambda c, k, n: compact.by_size(n, (4, 16, 64), _prefix_min, (c, k),
+                                                         (offset,), group=group)))
+    got, back = f(x, count, count)
+    np.testing.assert_array_equal(np.asarray(back), count)
+    want = [np.min(x[i, :count[i]]) + offset for i in range(len(x))]
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want, np.float32))
+
+
+def test_by_size_groups_take_their_own_class():
+    # Sorted by size, groups of 2: (1, 2) -> 4, (3, 9) -> 16, (99) with (9) -> 64 for the
+    # overlapping last group (its first lane written by the group before).
+    f = jax.jit(jax.vmap(lambda n: compact.by_size(n, (4, 16, 64), _which, jnp.zeros(()), (),
+                                                   group=2)))
+    np.testing.assert_array_equal(np.asarray(f(jnp.array([9, 1, 99, 3, 2], jnp.int32))),
+                                  [16, 4, 64, 16, 4])

@@ -127,3 +127,40 @@ def test_random_walls_reach_the_shortest_path(seed):
     assert np.all(near < 1e-2), near  # every bend at a corner (1e-3 of the map's size)
     ref = visibility.Visibility(boxes, 10, 10).shortest(pts[0], pts[-1])
     assert _length(got) == pytest.approx(ref, rel=1e-3)
+
+
+def _everything(monkeypatch):
+    """taut.pull as it was before working sizes: every valid corner, every vertex slot."""
+    monkeypatch.setattr(taut, "_sizes", lambda cap: (cap,))
+    monkeypatch.setattr(taut, "_corner_sizes", lambda k: (k,))
+    monkeypatch.setattr(taut, "candidates", lambda cs, path, view: cs.valid)
+
+
+def test_working_sizes_change_nothing(monkeypatch):
+    """Candidate corners (the path's bounding box) and working sizes, one trial and batched in
+    groups of 3 (lanes of every size class), give what every corner and vertex gives."""
+    cfg = taut.TautConfig(work_capacity=P, lane_group=3)
+    rng = np.random.default_rng(7)
+    boxes = np.concatenate([rng.uniform(0, 9, (K, 2)), np.zeros((K, 2))], axis=1)
+    boxes[:, 2:] = boxes[:, :2] + rng.uniform(0.2, 1.0, (K, 2))
+    view = _view(boxes)
+    paths = []
+    for i in range(8):  # short and long paths, most of them through boxes' corners' reach
+        n = int(rng.integers(2, P + 1))
+        pts = rng.uniform(0, 10, (n, 2))
+        if i % 2:
+            pts = pts[0] + (pts - pts[0]) * 0.3  # a small box of corners
+        paths.append(_path(pts))
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *paths)
+    run = jax.jit(jax.vmap(lambda p: taut.pull(p, view, cfg)))
+    got = run(batch)
+    one = [jax.jit(lambda p: taut.pull(p, view, cfg))(p) for p in paths]
+    _everything(monkeypatch)
+    jax.clear_caches()
+    want = jax.jit(jax.vmap(lambda p: taut.pull(p, view, cfg)))(batch)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for i, o in enumerate(one):
+        for a, b in zip(jax.tree.leaves(o), jax.tree.leaves(want), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[i])
+    assert int(np.sum(np.asarray(got[1]))) > 0  # the pulls did something
