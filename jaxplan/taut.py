@@ -120,15 +120,13 @@ def _propose(p, v, q, cs: Corners, near) -> _Move:
     return _Move(as_int32(kind), p + t * (v - p), c, q + t * (v - q))
 
 
-def _round(path: Path, view: validity.View, cs: Corners, parity: int, cfg: TautConfig,
-           size: int | None = None) -> tuple[Path, chex.Array, chex.Array]:
+def _round(path: Path, view: validity.View, cs: Corners, parity: int, cfg: TautConfig
+           ) -> tuple[Path, chex.Array, chex.Array]:
     """One half-round on the interior vertices of ``parity`` (static): ``(path, checks,
-    changed)``. Only those ``M ~ P / 2`` vertices are proposed and checked; with ``size``
-    (static), only those among the first ``size`` points: the same result for a path of at
-    most ``size`` points (the others are past its end), for less work."""
+    changed)``. Only those ``M ~ P / 2`` vertices are proposed and checked."""
     pts, n = path.points, path.length
     cap = pts.shape[0]
-    sel = np.arange(2 - parity, min(size or cap, cap) - 1, 2)  # 2, 4, ... or 1, 3, ...
+    sel = np.arange(2 - parity, cap - 1, 2)  # 2, 4, ... or 1, 3, ...: never an end
     p, v, q = pts[sel - 1], pts[sel], pts[sel + 1]
     mine = jnp.asarray(sel) < n - 1
     near = 2 * cfg.margin * jnp.max(view.bounds)
@@ -159,16 +157,11 @@ def _round(path: Path, view: validity.View, cs: Corners, parity: int, cfg: TautC
     return Path(out, length), as_int32(checks), jnp.any(drop | split)
 
 
-def _sizes(cap: int) -> tuple[int, ...]:
-    """The working sizes of a half-round on a path of capacity ``cap``: 8, 16, ... below it,
-    and ``cap``."""
-    return tuple(s for s in (8, 16) if s < cap) + (cap,)
-
-
 def _corner_sizes(k: int) -> tuple[int, ...]:
-    """The working sizes of a pull's candidate corners out of ``k``: 32, 128, 512 below it,
-    and ``k``."""
-    return tuple(s for s in (32, 128, 512) if s < k) + (k,)
+    """The working sizes of a pull's candidate corners out of ``k``: 128 and 512 below it,
+    and ``k``. (Each size is a copy of the pull in the program; sizes of the path too, 8 and
+    16 of 32 points, made office queries 1.1x faster again but doubled the compile.)"""
+    return tuple(s for s in (128, 512) if s < k) + (k,)
 
 
 def candidates(cs: Corners, path: Path, view: validity.View) -> chex.Array:
@@ -193,8 +186,8 @@ def pull(path: Path, view: validity.View, cfg: TautConfig = TautConfig()
 
     The moves read only the :func:`candidates` corners, compacted to the smallest working
     size that holds them (:func:`jaxplan.compact.by_size`; a batch sorts its lanes by their
-    count into groups of ``cfg.lane_group``), and propose only the vertices a path has (the
-    same by path length): the result is the one over every corner and vertex, for less work.
+    count into groups of ``cfg.lane_group``): the result is the one over every corner, for
+    less work.
     """
     chex.assert_rank(path.points, 2)
     cs = corners(view, cfg)
@@ -224,20 +217,10 @@ def _pull_at(carry, consts, size: int, *, cfg: TautConfig) -> tuple[Path, chex.A
         _, _, changed, r = c
         return changed & (r < cfg.max_rounds)
 
-    def half(parity):
-        def run(p, consts, size):  # custom_vmap: no closure over traced values
-            return _round(p, *consts, parity, cfg, size)
-
-        # Most paths hold a few points (median 7 of 32 on office): propose only the vertices
-        # a path has, at the smallest of the sizes that holds it (a batch: its longest path).
-        def at(p):
-            return compact.by_size(p.length, _sizes(p.points.shape[0]), run, p, (view, cs))
-        return at
-
     def body(c):
         p, checks, _, r = c
-        p, c0, ch0 = half(0)(p)
-        p, c1, ch1 = half(1)(p)
+        p, c0, ch0 = _round(p, view, cs, 0, cfg)
+        p, c1, ch1 = _round(p, view, cs, 1, cfg)
         return p, checks + c0 + c1, ch0 | ch1, r + 1
 
     init = (head, as_int32(0), jnp.asarray(True), as_int32(0))

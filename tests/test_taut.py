@@ -130,15 +130,14 @@ def test_random_walls_reach_the_shortest_path(seed):
 
 
 def _everything(monkeypatch):
-    """taut.pull as it was before working sizes: every valid corner, every vertex slot."""
-    monkeypatch.setattr(taut, "_sizes", lambda cap: (cap,))
+    """taut.pull as it was before working sizes: every valid corner."""
     monkeypatch.setattr(taut, "_corner_sizes", lambda k: (k,))
     monkeypatch.setattr(taut, "candidates", lambda cs, path, view: cs.valid)
 
 
 def test_working_sizes_change_nothing(monkeypatch):
-    """Candidate corners (the path's bounding box) and working sizes, one trial and batched in
-    groups of 3 (lanes of every size class), give what every corner and vertex gives."""
+    """Candidate corners (the path's bounding box) at working sizes, one trial and batched in
+    groups of 3 (lanes of every size class), give what every corner gives."""
     cfg = taut.TautConfig(work_capacity=P, lane_group=3)
     rng = np.random.default_rng(7)
     boxes = np.concatenate([rng.uniform(0, 9, (K, 2)), np.zeros((K, 2))], axis=1)
@@ -152,6 +151,11 @@ def test_working_sizes_change_nothing(monkeypatch):
             pts = pts[0] + (pts - pts[0]) * 0.3  # a small box of corners
         paths.append(_path(pts))
     batch = jax.tree.map(lambda *x: jnp.stack(x), *paths)
+    # Sizes small enough for these 64 corners (the built-in 128 and 512 are not).
+    monkeypatch.setattr(taut, "_corner_sizes", lambda k: (8, 24, k))
+    counts = jax.vmap(lambda p: jnp.sum(taut.candidates(taut.corners(view, cfg), p, view)))(
+        batch)
+    assert {int(c) <= 8 for c in counts} == {True, False}  # more than one size class
     run = jax.jit(jax.vmap(lambda p: taut.pull(p, view, cfg)))
     got = run(batch)
     one = [jax.jit(lambda p: taut.pull(p, view, cfg))(p) for p in paths]
