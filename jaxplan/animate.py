@@ -41,7 +41,7 @@ def recorder(planner, cfg: episode.EpisodeConfig, wp: world.WorldParams, chunk: 
 
     def advance(params, state, key):
         def body(s, _):
-            s = episode.tick(planner, cfg, wp, params, s, key)
+            s = episode.tick(planner, cfg, wp, params=params, state=s, key=key)
             return s, _frame(planner, s)
         return jax.lax.scan(body, state, None, length=chunk)
 
@@ -61,7 +61,7 @@ def _compile_both(start, advance, params, key):
         return first.result(), second
 
 
-def record(scenario: Scenario, planner_name: str, seed: int, trial: int,
+def record(scenario: Scenario, planner_name: str, seed: int, *, trial: int,
            chunk: int = 200, checks_per_second: float | None = None,
            nn_weight: float | None = None) -> dict:
     """Per-tick frames (NumPy, leading axis = tick) of one trial until it ends, with the
@@ -208,7 +208,7 @@ def _palette(pictures: list, samples: int = 8, exact: int = 96):
     return palette
 
 
-def write_gif(scenario: Scenario, frames: dict, out, fps: int = 20, max_frames: int = 300,
+def write_gif(scenario: Scenario, frames: dict, out, *, fps: int = 20, max_frames: int = 300,
               title: str = "") -> int:
     """Draw the frames (map, movers, robot, path, trees) into a GIF; returns frames drawn.
 

@@ -105,10 +105,10 @@ def run(scenario, planner="multistage", *, trials: int = 100, seed: int = 0,
             else checks_per_second
         nn_weight = cost["nn_weight"] if nn_weight is None else nn_weight
     if checks_per_second is not None:
-        limits.number("checks_per_second", checks_per_second, 0,
-                      limits.MAX_CHECKS_PER_SECOND, strict_lo=True, file=WHERE)
+        limits.number("checks_per_second", checks_per_second, lo=0,
+                      hi=limits.MAX_CHECKS_PER_SECOND, strict_lo=True, file=WHERE)
     if nn_weight is not None:
-        limits.number("nn_weight", nn_weight, 0, limits.MAX_NN_WEIGHT, file=WHERE)
+        limits.number("nn_weight", nn_weight, lo=0, hi=limits.MAX_NN_WEIGHT, file=WHERE)
     if isinstance(planner, str):
         planner = get_planner(planner)
     elif not isinstance(planner, Planner):

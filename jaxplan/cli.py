@@ -317,10 +317,10 @@ def _run(args) -> int:
     _sizes(args)
     limits.seed("--seed", args.seed)
     if args.checks_per_second is not None:
-        limits.number("--checks-per-second", args.checks_per_second, 0,
-                      limits.MAX_CHECKS_PER_SECOND, strict_lo=True)
+        limits.number("--checks-per-second", args.checks_per_second, lo=0,
+                      hi=limits.MAX_CHECKS_PER_SECOND, strict_lo=True)
     if args.nn_weight is not None:
-        limits.number("--nn-weight", args.nn_weight, 0, limits.MAX_NN_WEIGHT)
+        limits.number("--nn-weight", args.nn_weight, lo=0, hi=limits.MAX_NN_WEIGHT)
     out = outputs.check_file(args.out) if args.out else None
     scenario = load_scenario(args.scenario)
     if args.calibration is not None:
@@ -416,7 +416,7 @@ def _animate(args) -> int:
     render.require_matplotlib()
     with outputs.lock_file(out):
         compile_options.enable_cache()
-        frames = animate.record(scenario, args.planner, args.seed, args.trial,
+        frames = animate.record(scenario, args.planner, args.seed, trial=args.trial,
                                 checks_per_second=args.checks_per_second,
                                 nn_weight=args.nn_weight)
         with outputs.atomic_path(out, keep_suffix=True) as tmp:
@@ -591,10 +591,10 @@ def _sweep(args) -> int:
         contents = contents_sha256(scenario.source)
         done = sweep_report.load_done(out, spec, log=print, contents=contents) \
             if args.resume else {}
-        return _sweep_locked(args, spec, scenario, out, png, done, contents)
+        return _sweep_locked(args, spec, scenario, out=out, png=png, done=done, contents=contents)
 
 
-def _sweep_locked(args, spec, scenario, out: Path, png: Path, done: dict, contents: str
+def _sweep_locked(args, spec, scenario, *, out: Path, png: Path, done: dict, contents: str
                   ) -> int:
     import time
 

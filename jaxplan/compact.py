@@ -66,7 +66,7 @@ def on_active(fn: Callable[[Carry, Consts], Carry], group: int
             active_b, carry_b, consts_b = in_batched
             active, carry = _batched(axis_size, (active, carry), (active_b, carry_b))
             out = _grouped(lambda c, k: fn(c, k), min(group, axis_size), active, carry,
-                           consts, consts_b)
+                           consts, consts_b=consts_b)
             return out, jax.tree.map(lambda _: True, out)
 
         return apply(active, carry, consts)
@@ -81,7 +81,7 @@ def _batched(axis_size: int, tree, batched):
         lambda x, b: x if b else jnp.broadcast_to(x, (axis_size, *jnp.shape(x))), tree, batched)
 
 
-def _grouped(fn, k: int, active, carry, consts, consts_b):
+def _grouped(fn, k: int, active, carry, consts, *, consts_b):
     """Batched ``carry`` (leading axis B): ``vmap(fn)`` on the active rows, ``k`` at a time."""
     b = active.shape[0]
     order = jnp.argsort(~active, stable=True)  # active lanes first, in lane order
@@ -178,7 +178,7 @@ def size_class(size: jax.Array, sizes: tuple[int, ...]) -> jax.Array:
 
 def by_size(size: jax.Array, sizes: tuple[int, ...],
             fn: Callable[[Carry, Consts, int], Any], carry: Carry, consts: Consts,
-            group: int | None = None) -> Any:
+            *, group: int | None = None) -> Any:
     """``fn(carry, consts, s)`` with ``s`` (static) the smallest of ``sizes`` holding ``size``
     (``() int32``; the largest size when none does).
 
@@ -220,13 +220,13 @@ def by_size(size: jax.Array, sizes: tuple[int, ...],
         if group is None or group >= axis_size or not size_b:
             out = at_class(jnp.max(size) if size_b else size, carry, consts)
         else:
-            out = _by_size_grouped(at_class, group, size, carry, consts, consts_b)
+            out = _by_size_grouped(at_class, group, size, carry, consts, consts_b=consts_b)
         return out, jax.tree.map(lambda _: True, out)
 
     return apply(size, carry, consts)
 
 
-def _by_size_grouped(at_class, k: int, size, carry, consts, consts_b):
+def _by_size_grouped(at_class, k: int, size, carry, consts, *, consts_b):
     """:func:`by_size` on the lanes sorted by ``size (B,)``, ``k`` at a time, each group at
     its largest lane's class; outputs written back to each lane's row."""
     b = size.shape[0]

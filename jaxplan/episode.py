@@ -143,7 +143,7 @@ def budget(wp: WorldParams, params: Any) -> cost.Budget:
     return cost.tick_budget(cost.of(params), wp.dt)
 
 
-def plan_step(planner: Planner, params: Any, ps: Any, view, key: chex.Array,
+def plan_step(planner: Planner, params: Any, ps: Any, *, view, key: chex.Array,
               tick_budget: cost.Budget, debt: chex.Array, hook: Hook | None = None):
     """The planner's step under the time model: ``(state, debt, busy, spent)``.
 
@@ -160,7 +160,8 @@ def plan_step(planner: Planner, params: Any, ps: Any, view, key: chex.Array,
     if hook is None or not planner.stages:
         stepped = planner.step(params, ps, view, key, allowed)
     else:
-        stepped = run_stages(planner.stages, params, ps, view, key, allowed, hook).state
+        stepped = run_stages(planner.stages, params, ps, view=view, key=key, budget=allowed,
+                             hook=hook).state
     ps = jax.tree.map(lambda a, b: jnp.where(busy, a, b), ps, stepped)
     spent = cost.units(planner.stats(ps).counters, w) - before
     debt = jnp.where(busy, debt - tick_budget.units,
@@ -168,7 +169,7 @@ def plan_step(planner: Planner, params: Any, ps: Any, view, key: chex.Array,
     return ps, debt, busy, spent
 
 
-def tick(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
+def tick(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, *, params: Any,
          state: EpisodeState, key: chex.Array, hook: Hook | None = None,
          stepped: WorldState | None = None) -> EpisodeState:
     """One tick of Algorithm 1 for one trial; a finished trial is returned unchanged.
@@ -181,8 +182,8 @@ def tick(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
     else:
         obs = _hooked(hook, "observe", partial(observe, stepped=stepped))(wp, state, key)
     ws, view = obs.world, obs.view
-    ps, debt, busy, spent = plan_step(planner, params, state.planner, view, obs.key,
-                                      budget(wp, params), state.debt, hook)
+    ps, debt, busy, spent = plan_step(planner, params, state.planner, view=view, key=obs.key,
+                                      tick_budget=budget(wp, params), debt=state.debt, hook=hook)
     path, has_plan = planner.plan(ps)
     motion = _hooked(hook, "move", move)(cfg, wp, ws.robot, path, has_plan, view)
     moved_path, moved, motion_checks = motion.path, motion.moved, motion.checks
@@ -210,7 +211,7 @@ def tick(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
     return jax.tree.map(lambda a, b: jnp.where(state.done, a, b), state, new)
 
 
-def run(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
+def run(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, *, params: Any,
         state: EpisodeState, key: chex.Array, ticks: int) -> EpisodeState:
     """Up to ``ticks`` ticks (stops early when done): a chunk of one trial's episode."""
     def cond(c):
@@ -219,12 +220,12 @@ def run(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
 
     def body(c):
         s, i = c
-        return tick(planner, cfg, wp, params, s, key), i + 1
+        return tick(planner, cfg, wp, params=params, state=s, key=key), i + 1
 
     return jax.lax.while_loop(cond, body, (state, jnp.zeros((), jnp.int32)))[0]
 
 
-def run_lockstep(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: Any,
+def run_lockstep(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, *, params: Any,
                  states: EpisodeState, keys: chex.Array, ticks: int, stop: chex.Array,
                  params_axis: int | None = None) -> EpisodeState:
     """Up to ``ticks`` ticks of a batch of trials (leading axis B), in lockstep.
@@ -241,9 +242,10 @@ def run_lockstep(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, params: 
     if b == 1:
         one = (lambda x: x[0]) if params_axis == 0 else (lambda x: x)
         row = jax.tree.map(lambda x: x[0], (states, keys))
-        out = run(planner, cfg, wp, jax.tree.map(one, params), row[0], row[1], ticks)
+        out = run(planner, cfg, wp, params=jax.tree.map(one, params), state=row[0], key=row[1],
+                  ticks=ticks)
         return jax.tree.map(lambda x: x[None], out)
-    step = jax.vmap(lambda p, s, k, w: tick(planner, cfg, wp, p, s, k, stepped=w),
+    step = jax.vmap(lambda p, s, k, w: tick(planner, cfg, wp, params=p, state=s, key=k, stepped=w),
                     in_axes=(params_axis, 0, 0, 0))
     at_entry = jnp.sum(states.done.astype(jnp.int32))
 

@@ -44,7 +44,7 @@ def with_cost(params, checks_per_second: float | None = None, nn_weight: float |
     return params._replace(**kw) if kw else params
 
 
-def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0,
+def run_trials(scenario: Scenario, planner_name: str, trials: int, *, seed: int = 0,
                first_trial: int = 0, batch: int | None = None, chunk_ticks: int = 200,
                params=None, capacity: world.Capacity | None = None,
                checks_per_second: float | None = None, nn_weight: float | None = None,
@@ -83,7 +83,7 @@ def run_trials(scenario: Scenario, planner_name: str, trials: int, seed: int = 0
                 progress(len(records), t)
 
     def one_group(rows, where=devices):
-        runner.run(wp, params, keys[rows], ids[rows], report, batch=batch, compact=compact,
+        runner.run(wp, params, keys[rows], ids[rows], progress=report, batch=batch, compact=compact,
                    out=records, devices=where)
 
     for size in batch_sizes(batch, groups):

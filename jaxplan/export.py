@@ -45,7 +45,7 @@ def _prov(d: dict | None) -> dict:
     return {f"prov_{k}": (None if d.get(k) is None else str(d.get(k))) for k in PROVENANCE}
 
 
-def _row(source, table, scenario, movers, planner, rec, prov, param=None, value=None
+def _row(source, table, scenario, *, movers, planner, rec, prov, param=None, value=None
          ) -> dict:
     row = dict(source=source, table=table, scenario=scenario, movers=movers, planner=planner,
                param=param, value=value, trial=rec["trial"], seed=rec["seed"])
@@ -81,8 +81,9 @@ def _sweep_rows(path: Path, data: dict) -> tuple[list[dict], list[dict]]:
             why = "its checksum does not match"
         if why is not None:
             raise ConfigError(str(path), f"items.{i}", why)
-        rows.append(_row("sweep", f"{param}={values[i // trials]:g}", scenario, None, planner,
-                         rec, prov, param, values[i // trials]))
+        rows.append(_row("sweep", f"{param}={values[i // trials]:g}", scenario, movers=None,
+                         planner=planner,
+                         rec=rec, prov=prov, param=param, value=values[i // trials]))
     exps = [dict(name=f"{scenario} {param} sweep", totaltime=None, runcount=len(rows),
                  seed=spec.get("seed", 0), setup=json.dumps(spec, sort_keys=True),
                  planners={planner: json.dumps([])}, prov=data.get("provenance") or {},
@@ -107,7 +108,8 @@ def _run_rows(path: Path) -> tuple[list[dict], list[dict]]:
         if key not in data:
             raise ConfigError(str(path), key, "missing: not the output of jaxplan run")
     prov = _prov(data.get("provenance"))
-    rows = [_row("run", data["scenario"], data["scenario"], None, data["planner"], r, prov)
+    rows = [_row("run", data["scenario"], data["scenario"], movers=None, planner=data["planner"],
+                 rec=r, prov=prov)
             for r in data["trials"]]
     exp = dict(name=data["scenario"], totaltime=data.get("wall_s"), runcount=len(rows),
                seed=data["seed"], setup=json.dumps({k: data.get(k) for k in
@@ -165,7 +167,8 @@ def _folder_rows(path: Path) -> tuple[list[dict], list[dict]]:
         # A cell's own record of what made it, where it has one (older cells: timing.json's).
         cell_prov = _prov(dict(end.get("provenance") or machine,
                                scenario_sha256=end.get("contents")))
-        these = [_row("reproduce", table, scenario, movers, planner, r, cell_prov)
+        these = [_row("reproduce", table, scenario, movers=movers, planner=planner, rec=r,
+                      prov=cell_prov)
                  for r in records]
         rows += these
         e = exps.setdefault(table, dict(name=table, totaltime=None, runcount=len(records),

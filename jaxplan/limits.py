@@ -93,7 +93,7 @@ def integer(flag: str, value, lo: int, hi: int, file: str = "command line") -> i
     return value
 
 
-def number(flag: str, value, lo: float | None = None, hi: float | None = None,
+def number(flag: str, value, *, lo: float | None = None, hi: float | None = None,
            strict_lo: bool = False, file: str = "command line") -> float:
     """``value`` as a finite float within its bounds, or a one-line error naming ``flag``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):

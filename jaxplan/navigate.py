@@ -83,7 +83,7 @@ def grad_bound(steps: int) -> float:
     return 2.0 + 2 * steps * cost.CLEARANCE_UNITS
 
 
-def grad_insert(path: P.Path, first_col, view: validity.View, vicinity, steps: int,
+def grad_insert(path: P.Path, first_col, view: validity.View, *, vicinity, steps: int,
                 step_frac: float) -> tuple[P.Path, chex.Array, chex.Array, chex.Array]:
     """Repair the colliding segment ``first_col`` by a point pushed up the clearance gradient.
 

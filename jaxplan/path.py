@@ -214,7 +214,7 @@ def delete_point(path: Path, index) -> Path:
 
 
 @audit.reported("arc")
-def arc(path: Path, first_col, view: validity.View, key: chex.PRNGKey, vicinity,
+def arc(path: Path, first_col, view: validity.View, *, key: chex.PRNGKey, vicinity,
         fail_mode: str = "discard"
         ) -> tuple[Path, chex.Array, chex.Array]:
     """The arc operator (the paper's Algorithm 3) on the colliding segment ``first_col``.

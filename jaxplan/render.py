@@ -131,7 +131,7 @@ class SceneArtists:
                 *self.ax.spines.values(), *title]
         return sorted(arts, key=lambda a: a.get_zorder())
 
-    def update(self, robot=None, movers=None, sensed=None, path=None, traces=None,
+    def update(self, robot=None, movers=None, sensed=None, *, path=None, traces=None,
                title: str | None = None) -> None:
         sc, ax = self.scenario, self.ax
         key = None if sensed is None else np.asarray(sensed, bool)
@@ -163,7 +163,7 @@ class SceneArtists:
             self._title.set_text(title or "")
 
 
-def draw_scene(ax, scenario: Scenario, robot=None, movers=None, sensed=None, traces=None,
+def draw_scene(ax, scenario: Scenario, robot=None, *, movers=None, sensed=None, traces=None,
                path=None, title: str | None = None) -> SceneArtists:
     """Draw one frame: map, hidden obstacles, movers, robot, goal, optional path and traces.
 

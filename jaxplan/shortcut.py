@@ -275,7 +275,7 @@ def converge(path: Path, view: validity.View, key: chex.Array,
     return path_ops.rejoin(head, greedy), c_greedy + c
 
 
-def shorten(path: Path, view: validity.View, key: chex.Array, mode: str,
+def shorten(path: Path, view: validity.View, key: chex.Array, *, mode: str,
             cfg: ShortcutConfig = ShortcutConfig(),
             taut_cfg: taut.TautConfig = taut.TautConfig()) -> tuple[Path, chex.Array]:
     """``mode`` (static): ``"greedy"``, the paper's Algorithm 5 (``key`` unused),

@@ -79,7 +79,7 @@ def main(argv=None) -> None:
         return tree.count
 
     def run(s):
-        step = jax.vmap(lambda s, k: episode.tick(planner, ecfg, wp, params, s, k))
+        step = jax.vmap(lambda s, k: episode.tick(planner, ecfg, wp, params=params, state=s, key=k))
 
         def body(s, _):
             s2 = step(s, keys)
@@ -109,8 +109,9 @@ def main(argv=None) -> None:
 
     if not args.stages_at:
         return
-    advance = jax.jit(lambda s, n: episode.run_lockstep(planner, ecfg, wp, params, s, keys, n,
-                                                        jnp.int32(2 ** 30)),
+    advance = jax.jit(lambda s, n: episode.run_lockstep(planner, ecfg, wp, params=params, states=s,
+                                                        keys=keys, ticks=n,
+                                                        stop=jnp.int32(2 ** 30)),
                       static_argnums=1)
     snaps, t, s = [], 0, start
     for at in sorted(args.stages_at):

@@ -438,8 +438,9 @@ def lengths_jaxplan(pb: dict, starts, goals, seed: int, cfg) -> list[dict]:
                                                  shortcut.KEY_TAG))(jnp.arange(q))
     progs = {"greedy": jax.vmap(lambda p, k: path_ops.post_process(p, view)),
              "converge": jax.vmap(lambda p, k: shortcut.converge(p, view, k, cfg.shortcut)),
-             "taut": jax.vmap(lambda p, k: shortcut.shorten(p, view, k, "taut", cfg.shortcut,
-                                                            cfg.taut))}
+             "taut": jax.vmap(lambda p, k: shortcut.shorten(p, view, k, mode="taut",
+                                                            cfg=cfg.shortcut,
+                                                            taut_cfg=cfg.taut))}
     ok = np.asarray(out.success)
     pts = lambda p: [np.asarray(x[:n], np.float64) for x, n in zip(  # noqa: E731
         np.asarray(p.points), np.asarray(p.length), strict=True)]

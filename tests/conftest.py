@@ -320,7 +320,8 @@ class Recorder:
 
         _Instr.flag = instrument
         with audit.observing(_emit):
-            new = episode.tick(self.planner, self.cfg, wp, params, state, key, hook)
+            new = episode.tick(self.planner, self.cfg, wp, params=params, state=state, key=key,
+                               hook=hook)
         _Instr.flag = None
         ps, m, w = new.planner, new.metrics, new.world
         out = dict(robot_prev=state.world.robot, robot=w.robot, movers=w.mover_pos,

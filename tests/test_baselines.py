@@ -94,7 +94,8 @@ class Recorder:
                 return out
             return wrapped
 
-        new = episode.tick(self.planner, self.cfg, wp, params, state, key, hook)
+        new = episode.tick(self.planner, self.cfg, wp, params=params, state=state, key=key,
+                           hook=hook)
         return new, aux
 
     def trial(self, wp, trial, max_ticks=None):

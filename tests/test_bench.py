@@ -185,7 +185,8 @@ def test_the_null_planner_is_a_planner_that_never_plans(bench):
     wp, cfg = world.make_params(sc), experiment.episode_config(sc)
     params, key = null.default_params(), jax.random.key(0)
     s0 = jax.eval_shape(lambda k: episode.init(null, wp, params, k), key)
-    s1 = jax.eval_shape(lambda s, k: episode.tick(null, cfg, wp, params, s, k), s0, key)
+    s1 = jax.eval_shape(lambda s, k: episode.tick(null, cfg, wp, params=params, state=s, key=k),
+                        s0, key)
     assert jax.tree.structure(s1) == jax.tree.structure(s0)
     assert [a.shape for a in jax.tree.leaves(s1)] == [a.shape for a in jax.tree.leaves(s0)]
     path, has = null.plan(jnp.asarray([sc.start, sc.goal], jnp.float32))

@@ -35,7 +35,8 @@ def test_priced_growth_keeps_within_its_units(w):
     cfg = rrt.RRTConfig(capacity=256, path_capacity=64)
     boxes = jnp.asarray([[30.0, 0.0, 40.0, 90.0], [60.0, 10.0, 70.0, 100.0]])
     view = validity.make_view(boxes, jnp.ones(2, bool), jnp.asarray([100.0, 100.0]))
-    grow = jax.jit(lambda s, k, a: rrt.grow(s, view, k, a, cfg, jnp.float32(w)))
+    grow = jax.jit(lambda s, k, a: rrt.grow(s, view, k, max_checks=a, cfg=cfg,
+                                            nn_weight=jnp.float32(w)))
     for seed in range(6):
         state = rrt.birrt_init(jnp.asarray([5.0, 5.0]), jnp.asarray([95.0, 95.0]), cfg)
         allowance = jnp.float32(60.0)
@@ -48,8 +49,10 @@ def test_priced_growth_keeps_within_its_units(w):
             assert int(c.nn) <= int(c.scanned) <= int(c.nn) * cfg.capacity
     # A positive price buys fewer iterations from the same allowance.
     s0 = rrt.birrt_init(jnp.asarray([5.0, 5.0]), jnp.asarray([95.0, 95.0]), cfg)
-    free = jax.jit(lambda s, k: rrt.grow(s, view, k, jnp.float32(400.0), cfg, jnp.float32(0)))
-    dear = jax.jit(lambda s, k: rrt.grow(s, view, k, jnp.float32(400.0), cfg, jnp.float32(1)))
+    free = jax.jit(lambda s, k: rrt.grow(s, view, k, max_checks=jnp.float32(400.0), cfg=cfg,
+                                         nn_weight=jnp.float32(0)))
+    dear = jax.jit(lambda s, k: rrt.grow(s, view, k, max_checks=jnp.float32(400.0), cfg=cfg,
+                                         nn_weight=jnp.float32(1)))
     assert int(dear(s0, jax.random.key(0))[1].nn) < int(free(s0, jax.random.key(0))[1].nn)
 
 
@@ -80,8 +83,9 @@ def test_an_overrunning_step_keeps_the_planner_busy_until_paid(spend):
     debt, steps = 0.0, 0
     ps, d = state.planner, jnp.float32(0.0)
     for _ in range(40):
-        ps, d, busy, spent = episode.plan_step(planner, params, ps, None, jax.random.key(0),
-                                               budget, d)
+        ps, d, busy, spent = episode.plan_step(planner, params, ps, view=None,
+                                               key=jax.random.key(0),
+                                               tick_budget=budget, debt=d)
         if not bool(busy):
             steps += 1
             assert float(spent) == spend
@@ -165,9 +169,9 @@ def test_connect_extends_toward_the_forest_root_until_it_stops_advancing():
     q = jnp.asarray([90.0, 50.0])
     tree1, st, i, c = rrt.extend(tree, view, q, cfg.rrt, up == 0)
     assert int(st) == rrt.ADVANCED
-    connect = jax.jit(lambda t, s, i, c, do: replan.connect_steps(t, view, q, cfg, up, s, i, c, do,
-                                                              jnp.float32(1e6),
-                                                              jnp.float32(0.0)))
+    connect = jax.jit(lambda t, s, i, c, do: replan.connect_steps(
+        t, view, q, cfg=cfg, up=up, status=s, index=i, counters=c, do=do,
+        left=jnp.float32(1e6), w=jnp.float32(0.0)))
     t2, st2, _, c2 = connect(tree1, st, i, c, jnp.bool_(True))
     assert int(st2) == rrt.TRAPPED
     xs = np.asarray(t2.nodes[:int(t2.count), 0])

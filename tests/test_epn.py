@@ -49,7 +49,7 @@ def _evaluate(path):
 @jax.jit
 def _apply(op, key, parent, mate):
     ev = E.evaluate(parent, VIEW, W)
-    return E.apply(op, key, parent, ev, mate, VIEW, PARAMS)
+    return E.apply(op, key, parent, ev, mate=mate, view=VIEW, prm=PARAMS)
 
 
 def test_feasible_paths_rank_before_infeasible_ones_and_intersections_are_counted():
@@ -191,9 +191,10 @@ def test_a_trial_evolves_bit_for_bit_the_same_alone_and_in_a_batch():
     keys = runtime.trial_keys(0, np.arange(16))
 
     init = jax.jit(lambda k: episode.init(planner, wp, params, k))
-    tick = jax.jit(lambda s, k: episode.tick(planner, cfg, wp, params, s, k))
+    tick = jax.jit(lambda s, k: episode.tick(planner, cfg, wp, params=params, state=s, key=k))
     alone, batch = init(keys[0]), jax.vmap(init)(keys)
-    tick_b = jax.jit(jax.vmap(lambda s, k: episode.tick(planner, cfg, wp, params, s, k)))
+    tick_b = jax.jit(jax.vmap(lambda s, k: episode.tick(planner, cfg, wp, params=params, state=s,
+                                                        key=k)))
     for _ in range(8):
         alone, batch = tick(alone, keys[0]), tick_b(batch, keys)
     for a, b in zip(jax.tree.leaves(alone), jax.tree.leaves(batch), strict=True):

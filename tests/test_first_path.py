@@ -90,6 +90,6 @@ def test_the_multistage_shortening_modes_are_the_shortcut_modules():
         cfg = M.MultiStageConfig(shorten=mode)
         got, c = jax.jit(lambda p, k, cfg=cfg: M.shorten(cfg, p, view, k))(path, key)
         want, c_want = jax.jit(lambda p, k, mode=mode: shortcut.shorten(
-            p, view, jax.random.fold_in(k, shortcut.KEY_TAG), mode))(path, key)
+            p, view, jax.random.fold_in(k, shortcut.KEY_TAG), mode=mode))(path, key)
         np.testing.assert_array_equal(np.asarray(got.points), np.asarray(want.points))
         assert int(got.length) == int(want.length) and int(c) == int(c_want), mode

@@ -252,7 +252,7 @@ def test_slanted_polygon_needs_positive_tolerance():
        st.floats(2.0, 60.0), st.floats(-180.0, 180.0), tolerances)
 def test_ellipse_guarantees(cx, cy, rx, ry, angle, tol):
     inner, sagitta = ellipse_rings((cx, cy), (rx, ry), angle)
-    boxes = decompose_ellipse((cx, cy), (rx, ry), angle, tol)
+    boxes = decompose_ellipse((cx, cy), (rx, ry), angle, tolerance=tol)
     assert_guarantees(inner, boxes, tol, margin=sagitta)
     # points exactly on the true curve are covered
     t = np.linspace(0, 2 * math.pi, 997)
@@ -272,7 +272,7 @@ def test_ellipse_guarantees(cx, cy, rx, ry, angle, tol):
 def test_ellipse_clipped_to_map(cx, cy, rx, ry, angle):
     inner, sagitta = ellipse_rings((cx, cy), (rx, ry), angle)
     assume(inner.intersection(box(*MAP_BOUNDS)).area > 1.0)
-    boxes = decompose_ellipse((cx, cy), (rx, ry), angle, 2.0, MAP_BOUNDS)
+    boxes = decompose_ellipse((cx, cy), (rx, ry), angle, tolerance=2.0, bounds=MAP_BOUNDS)
     assert_guarantees(inner, boxes, 2.0, clip=MAP_BOUNDS, margin=sagitta)
 
 
@@ -297,7 +297,7 @@ def test_each_sweep_orientation_alone(transposed):
 
 
 def test_circle_box_count():
-    boxes = decompose_ellipse((100, 100), (50, 50), 0.0, 3.0)
+    boxes = decompose_ellipse((100, 100), (50, 50), 0.0, tolerance=3.0)
     inner, sagitta = ellipse_rings((100, 100), (50, 50), 0.0)
     assert_guarantees(inner, boxes, 3.0, margin=sagitta)
     assert len(boxes) <= 30
@@ -305,7 +305,7 @@ def test_circle_box_count():
 
 def test_ellipse_needs_positive_tolerance():
     with pytest.raises(ValueError, match="tolerance > 0"):
-        decompose_ellipse((0, 0), (5, 5), 0.0, 0.0)
+        decompose_ellipse((0, 0), (5, 5), 0.0, tolerance=0.0)
 
 
 # --------------------------------------------------------------------------- boxes, merging

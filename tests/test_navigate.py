@@ -46,7 +46,8 @@ def _navigated(seed=3, n=128):
         view = _view(bx, mk)
         path = P.make_path(p, length, CAP)
         first, _, _ = P.first_collision(path, view)
-        out, ok, checks, evals = navigate.grad_insert(path, first, view, v, STEPS, FRAC)
+        out, ok, checks, evals = navigate.grad_insert(path, first, view, vicinity=v, steps=STEPS,
+                                                      step_frac=FRAC)
         return first, out, ok, checks, evals
 
     res = jax.jit(jax.vmap(one))(boxes, mask, pts, lengths, vic)
@@ -118,8 +119,8 @@ def test_local_search_charges_the_navigator_within_the_budget():
 
     def one(key):
         first, _, c0 = P.first_collision(state.path, view)
-        out, used = multistage.local_search(cfg, params, state, view, key, budget,
-                                             c0.astype(jnp.float32), first)
+        out, used = multistage.local_search(cfg, params, state, view=view, key=key, budget=budget,
+                                             used=c0.astype(jnp.float32), first=first)
         post, c_post = P.post_process(out.path, view)
         return out.counters, used, c0, c_post, P.first_collision(out.path, view)[0]
 

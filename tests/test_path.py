@@ -151,7 +151,7 @@ def _repairs(boxes, mask, pts, length, key, vicinity):
     view = _view(boxes, mask)
     path = P.make_path(pts, length, CAP)
     fc, _, _ = P.first_collision(path, view)
-    arcs = {m: P.arc(path, fc, view, key, vicinity, m) for m in P.FAIL_MODES}
+    arcs = {m: P.arc(path, fc, view, key=key, vicinity=vicinity, fail_mode=m) for m in P.FAIL_MODES}
     mutated = P.mutate(path, fc, view, key, vicinity)
     # The draws, by the documented key convention (arc and mutate: one uniform pair each).
     return fc, arcs, mutated, jax.random.uniform(key, (2,), jnp.float32, -1.0, 1.0)
@@ -397,7 +397,7 @@ def test_arc_hand_made(fail_mode):
 def test_arc_rejects_unknown_fail_mode():
     path = P.Path(np.zeros((4, 2), np.float32), np.int32(2))
     with pytest.raises(ValueError, match="fail_mode"):  # raised at trace time, before any work
-        P.arc(path, 0, None, None, 1.0, "drop-second")
+        P.arc(path, 0, None, key=None, vicinity=1.0, fail_mode="drop-second")
 
 
 def test_mutate_accepts_only_feasible_moves():
@@ -458,7 +458,8 @@ def _tracked_rounds(boxes, mask, pts, length, key, vicinity):
     out = []
     for r in range(5):
         k_arc, k_mut = jax.random.split(jax.random.fold_in(key, r))
-        path, ok_arc, _ = P.arc(path, first, view, k_arc, vicinity, "discard")
+        path, ok_arc, _ = P.arc(path, first, view, key=k_arc, vicinity=vicinity,
+                                fail_mode="discard")
         path, ok_mut, _ = P.mutate(path, first, view, k_mut, vicinity)
         hits = P.hits_after_mutate(P.hits_after_arc(hits, first, ok_arc), first, ok_mut)
         first, checks = P.first_hit(hits, path.length)
@@ -569,7 +570,7 @@ def test_gradients_wrt_vicinity_are_the_reparameterised_draws():
         path = P.make_path(pts, 3, 5)
 
         def arc_point(vic):  # newPoint1, inserted after path[1]
-            out, acc, _ = P.arc(path, 1, view, key, vic)
+            out, acc, _ = P.arc(path, 1, view, key=key, vicinity=vic)
             return out.points[2], acc
 
         vic = jnp.float32(5.0)

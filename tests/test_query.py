@@ -273,7 +273,7 @@ def test_connect_restarts_when_a_tree_fills_up():
                                   out[False].counters.checks[both])
     _assert_free_joined_paths(out[True], pb)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(1), i))(jnp.arange(16))
-    st = jax.jit(jax.vmap(lambda k: connect.grow(s[0], g[0], view, k, cfg(True).connect,
-                                                 1024)))(keys)
+    st = jax.jit(jax.vmap(lambda k: connect.grow(s[0], g[0], view, key=k, cfg=cfg(True).connect,
+                                                 max_checks=1024)))(keys)
     np.testing.assert_array_equal(np.asarray(st.connected), out[True].success)
     assert np.any((np.asarray(st.restarts) > 0) & np.asarray(st.connected))

@@ -47,7 +47,7 @@ GOAL = np.array([90.0, 50.0], np.float32)
 def _solve(keys, view, start, goal, budget, cfg):
     def one(key):
         state = rrt.birrt_init(start, goal, cfg)
-        state, counters = rrt.grow(state, view, key, budget, cfg)
+        state, counters = rrt.grow(state, view, key, max_checks=budget, cfg=cfg)
         path, ok = rrt.extract_path(state, cfg)
         return state, counters, path, ok
 
@@ -241,7 +241,7 @@ def test_extend_on_a_full_tree_is_trapped():
 @jax.jit
 def _pair_and_singles(pair, view, q, mask):
     cfg = rrt.RRTConfig(capacity=8, max_step=30.0)
-    both = rrt.extend_pair(pair, view, q, cfg, mask)
+    both = rrt.extend_pair(pair, view, q, cfg=cfg, mask=mask)
     one = [rrt.extend(jax.tree.map(lambda x, k=k: x[k], pair), view, q, cfg, mask[k])
            for k in (0, 1)]
     return both, jax.tree.map(lambda a, b: jnp.stack([a, b]), *one)
@@ -274,7 +274,7 @@ def test_extend_pair_reports_two_lookups_to_the_audit():
     pair = jax.tree.map(lambda a, b: jnp.stack([a, b]), _tree([10, 50]), _tree([90, 50]))
     with audit.observing(lambda tag, amount: notes.append((tag, amount))):
         _, _, _, c = rrt.extend_pair(pair, _view(*GAP), jnp.array([30.0, 60.0]),
-                                     rrt.RRTConfig(capacity=8), jnp.ones((2, 8), bool))
+                                     cfg=rrt.RRTConfig(capacity=8), mask=jnp.ones((2, 8), bool))
     assert [t for t, _ in notes] == ["nn", "segment_contact"]
     assert int(notes[0][1]) == 2 and int(notes[1][1]) == int(c.checks[0] + c.checks[1]) == 2
 

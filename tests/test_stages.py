@@ -52,19 +52,23 @@ def test_a_looking_hook_sees_every_phase_and_stage_in_order_and_adds_nothing(sma
         seen.append(stage)
         return fn
 
-    plain = jax.make_jaxpr(lambda s, k: episode.tick(planner, cfg, wp, params, s, k))(state, key)
-    hooked = jax.make_jaxpr(lambda s, k: episode.tick(planner, cfg, wp, params, s, k, hook))(
+    plain = jax.make_jaxpr(lambda s, k: episode.tick(planner, cfg, wp, params=params, state=s,
+                                                     key=k))(state, key)
+    hooked = jax.make_jaxpr(lambda s, k: episode.tick(planner, cfg, wp, params=params, state=s,
+                                                      key=k, hook=hook))(
         state, key)
     assert seen == ["observe", *STAGES[name], "move"]
     assert str(hooked) == str(plain)
     # A prefix of the stages is a smaller program; no stages leave the state as it was.
     obs = jax.eval_shape(lambda s, k: episode.observe(wp, s, k), state, key)
     budget = episode.budget(wp, params)
-    first = jax.make_jaxpr(lambda ps, v, k: run_stages(planner.stages[:1], params, ps, v, k,
-                                                       budget).state)(state.planner, obs.view,
+    first = jax.make_jaxpr(lambda ps, v, k: run_stages(planner.stages[:1], params, ps, view=v,
+                                                       key=k,
+                                                       budget=budget).state)(state.planner,
+                                                                             obs.view,
                                                                       obs.key)
     assert 0 < len(first.eqns) < len(plain.eqns)
-    assert run_stages((), params, state.planner, obs.view, obs.key, budget).state \
+    assert run_stages((), params, state.planner, view=obs.view, key=obs.key, budget=budget).state \
         is state.planner
 
 
@@ -90,6 +94,7 @@ def test_the_audit_reports_the_checks_an_operator_charges_and_mutes_its_kernels(
         jax.make_jaxpr(P.segment_hits)(path, view)  # silent: what it finds, callers charge
         with audit.muted():
             jax.make_jaxpr(P.first_collision)(path, view)
-        jax.make_jaxpr(lambda p, v: P.arc(p, 0, v, jax.random.key(0), 10.0))(path, view)
+        jax.make_jaxpr(lambda p, v: P.arc(p, 0, v, key=jax.random.key(0), vicinity=10.0))(path,
+                                                                                          view)
     assert [t for t, _ in notes] == ["first_collision", "arc"]
     assert str(jax.make_jaxpr(first_collision)(path, view)) == str(observed)  # nothing added

@@ -246,7 +246,7 @@ def test_calibration_enters_the_spec_fingerprint_and_the_runner(small, tmp_path)
         def warm(self, wp, params, n):
             pass
 
-        def run(self, wp, params, keys, rows, report, batch, out):
+        def run(self, wp, params, keys, rows, *, progress, batch, out):
             self.seen.append((float(wp.robot_speed), float(params.checks_per_second),
                               float(params.nn_weight), float(params.vicinity)))
             for i in rows:

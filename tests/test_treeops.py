@@ -45,7 +45,8 @@ _roots = jax.jit(T.component_roots)
 _compact = jax.jit(T.compact)
 _compact_order = jax.jit(T.compact_order)
 _route = jax.jit(functools.partial(T.route, cap=CAP))
-_reroot = jax.jit(T.reroot)
+_reroot = jax.jit(lambda tree, rte, length, passed, pos, pair: T.reroot(
+    tree, rte, length, passed=passed, pos=pos, pair=pair))
 _append = jax.jit(T.append_chain)
 _select = jax.jit(F.select, static_argnames="min_nodes")
 _add_node = jax.jit(rrt.add_node)
@@ -367,8 +368,8 @@ def _prune_fn(cfg):
     """``(state, view) -> state``: one tick's invalidation and prune, as ``step`` does it."""
     def f(state, view):
         changed = T.changed_rows(state.prev, view.boxes)
-        cut_s, _ = T.invalidate(state.start, view.boxes, changed, cfg.changed_chunk)
-        cut_g, _ = T.invalidate(state.goal_tree, view.boxes, changed, cfg.changed_chunk)
+        cut_s, _ = T.invalidate(state.start, view.boxes, changed, chunk=cfg.changed_chunk)
+        cut_g, _ = T.invalidate(state.goal_tree, view.boxes, changed, chunk=cfg.changed_chunk)
         return replan.prune(cfg, state, cut_s, cut_g)
     return jax.jit(f)
 

@@ -81,7 +81,8 @@ def _tune64(init: float, lr: float = 0.15, live: bool = False):
     and ``lr`` are traced), which keeps the file's compile time down."""
     with jax.enable_x64(True):
         tr = tune.tune_vicinity(_problems(jnp.float64, live), _noise(jnp.float64),
-                                _model(0.5, jnp.float64), R, steps=STEPS, lr=lr, init=init,
+                                _model(0.5,
+                                       jnp.float64), restart_ticks=R, steps=STEPS, lr=lr, init=init,
                                 lo=2.0, hi=120.0)
         return jax.device_get(tr)
 
@@ -113,11 +114,12 @@ def test_zero_temperature_is_the_planners_arc_and_mutate():
         pth = P.Path(data.points[i], data.length[i])
         view = view_of(i)
         u = jax.random.uniform(key, (2,), jnp.float32, -1.0, 1.0)  # path.arc's and mutate's draw
-        out_a, ok_a, _ = P.arc(pth, data.first[i], view, key, v)
+        out_a, ok_a, _ = P.arc(pth, data.first[i], view, key=key, vicinity=v)
         out_m, ok_m, _ = P.mutate(pth, data.first[i], view, key, v)
         a, _, m, lm = relax.round_attempt(data.points[i], data.length[i], data.first[i],
-                                          data.boxes[i], data.mask[i], data.bounds, u, u, v,
-                                          zero)
+                                          boxes=data.boxes[i], mask=data.mask[i],
+                                          bounds=data.bounds, u=u, w=u, vicinity=v,
+                                          temperature=zero)
         dm = P.path_cost(out_m) - P.path_cost(pth)
         return ok_a, a, ok_m, m, lm, dm
 
@@ -179,19 +181,20 @@ def test_tune_is_deterministic():
 def test_es_estimate_of_the_unrelaxed_gradient(grid_values):
     data, noise, model = _problems(), _noise(), _model()
     # far above the optimum every problem is repaired and the detour grows with v
-    est, err = tune.es_gradient(jnp.float32(GRID[-3]), data, noise, model, R,
-                                jax.random.key(1), 16, 0.1)
+    est, err = tune.es_gradient(jnp.float32(GRID[-3]), data, noise, model=model, restart_ticks=R,
+                                key=jax.random.key(1), pairs=16, sigma=0.1)
     assert np.isfinite(float(est)) and float(err) >= 0
     assert float(est) > 0 and grid_values[1][-3] > 0
 
 
 def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="lo < hi"):
-        tune.tune_vicinity(_problems(), _noise(), _model(), R, lo=10.0, hi=5.0, init=7.0)
+        tune.tune_vicinity(_problems(), _noise(), _model(), restart_ticks=R, lo=10.0, hi=5.0,
+                           init=7.0)
     with pytest.raises(ValueError, match="outside"):
-        tune.tune_vicinity(_problems(), _noise(), _model(), R, init=500.0)
+        tune.tune_vicinity(_problems(), _noise(), _model(), restart_ticks=R, init=500.0)
     with pytest.raises(ValueError, match="steps"):
-        tune.tune_vicinity(_problems(), _noise(), _model(), R, steps=-1)
+        tune.tune_vicinity(_problems(), _noise(), _model(), restart_ticks=R, steps=-1)
     with pytest.raises(ValueError, match="restart_ticks"):
         relax.objective(10.0, _problems(), _noise(), _model(), 0)
     with pytest.raises(ValueError, match="temperature"):
@@ -256,7 +259,8 @@ def test_near_boxes_keeps_the_nearest_within_reach():
     boxes = np.array([[[100, 100, 110, 110], [12, -1, 14, 1], [500, 0, 510, 5], [-30, 0, -20, 4],
                        [5, 5, 6, 6]]], float)
     mask = np.array([[True, True, True, True, False]])
-    b, m, dropped = harvest.near_boxes(points, np.array([0]), boxes, mask, 2, 150.0)
+    b, m, dropped = harvest.near_boxes(points, np.array([0]), boxes, mask=mask, capacity=2,
+                                       reach=150.0)
     np.testing.assert_array_equal(b[0], boxes[0, [1, 3]])  # nearest first, far and masked out
     assert m[0].all() and dropped == 1  # three were in reach, two kept
 
@@ -318,15 +322,18 @@ def test_future_movers_keeps_the_nearest_sweeps_and_stops_once_passed():
         track[0, f, 2] = (15, 0, 17, 2)  # nearest, but not a real mover
     valid = np.array([[True, True, False]])
     # the robot reaches point 1 after 30 units, at speed 100: 0.3 s; windows of 0.1 s
-    b, m = harvest.future_movers(points, np.array([3]), np.array([0]), track, valid, 1,
+    b, m = harvest.future_movers(points, np.array([3]), np.array([0]), track=track, valid=valid,
+                                 capacity=1,
                                  horizon=1.0, window_s=0.1, speed=100.0)
     assert b.shape == (1, 3, 1, 4) and m.shape == (1, 3, 1)
     np.testing.assert_array_equal(b[0, :, 0], [(10, 5, 17, 7), (15, 5, 22, 7), (20, 5, 27, 7)])
     np.testing.assert_array_equal(m[0, :, 0], [True, True, True])
-    _, m = harvest.future_movers(points, np.array([3]), np.array([0]), track, valid, 1,
+    _, m = harvest.future_movers(points, np.array([3]), np.array([0]), track=track, valid=valid,
+                                 capacity=1,
                                  horizon=1.0, window_s=0.1, speed=150.0)  # passed at 0.2 s
     np.testing.assert_array_equal(m[0, :, 0], [True, True, False])
-    _, m = harvest.future_movers(points, np.array([3]), np.array([0]), track, valid, 1,
+    _, m = harvest.future_movers(points, np.array([3]), np.array([0]), track=track, valid=valid,
+                                 capacity=1,
                                  horizon=0.1, window_s=0.1, speed=100.0)  # the horizon
     np.testing.assert_array_equal(m[0, :, 0], [True, False, False])
 

@@ -160,7 +160,8 @@ def _parse_ellipse(f: Fields, tol: float, bounds: Bounds) -> np.ndarray:
             raise ConfigError(f.file, f"{f.name('radii')}[{k}]", f"must be > 0, got {r:g}")
     if not Ellipse(center[0], center[1], radii[0], radii[1], math.radians(angle)).overlaps(bounds):
         raise _outside(f, bounds)
-    return _decomposed(f, lambda: decompose_ellipse(center, radii, angle, tol, bounds))
+    return _decomposed(f, lambda: decompose_ellipse(center, radii, angle, tolerance=tol,
+                                                    bounds=bounds))
 
 
 def _parse_bitmap(f: Fields, tol: float, bounds: Bounds, folder: Path) -> np.ndarray:

@@ -105,9 +105,10 @@ def _lerp(y0: float, y1: float, v0: float, v1: float, y: float) -> float:
     return v0 + (v1 - v0) * (y - y0) / (y1 - y0)
 
 
-def _point_segment_distance(px: float, py: float, ax: float, ay: float,
-                            bx: float, by: float) -> float:
-    """Euclidean distance from point ``p`` to the closed segment ``a``-``b``."""
+def _point_segment_distance(p: tuple[float, float], a: tuple[float, float],
+                            b: tuple[float, float]) -> float:
+    """Euclidean distance from point ``p`` to the closed segment ``a``-``b`` (``(x, y)``)."""
+    (px, py), (ax, ay), (bx, by) = p, a, b
     dx, dy = bx - ax, by - ay
     l2 = dx * dx + dy * dy
     t = 0.0 if l2 == 0.0 else min(1.0, max(0.0, ((px - ax) * dx + (py - ay) * dy) / l2))
@@ -206,7 +207,7 @@ def strip_box(chain: Chain, i: int, y0: float, y1: float, tol: float) -> tuple[b
         corners = ((a, ys, ls, ls, le), (a, ye, le, ls, le),
                    (b, ys, rs, rs, re), (b, ye, re, rs, re))
         for px, py, on_boundary, x0, x1 in corners:
-            if px != on_boundary and _point_segment_distance(px, py, x0, ys, x1, ye) > tol:
+            if px != on_boundary and _point_segment_distance((px, py), (x0, ys), (x1, ye)) > tol:
                 return False, a, b
     return True, a, b
 
@@ -366,7 +367,9 @@ def polygon_area(points: np.ndarray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
-def _orient(ax, ay, bx, by, cx, cy):
+def _orient(a, b, c):
+    """Twice the signed area of the triangle ``a, b, c`` (each ``(x, y)``)."""
+    (ax, ay), (bx, by), (cx, cy) = a, b, c
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
@@ -380,16 +383,18 @@ def _first_crossing(p: np.ndarray) -> tuple[int, int] | None:
         j = np.arange(n)[None, :]
         ax, ay, bx, by = (v[i] for v in (a[:, 0], a[:, 1], b[:, 0], b[:, 1]))
         cx, cy, dx, dy = (v[j] for v in (a[:, 0], a[:, 1], b[:, 0], b[:, 1]))
-        o1, o2 = np.sign(_orient(ax, ay, bx, by, cx, cy)), np.sign(_orient(ax, ay, bx, by, dx, dy))
-        o3, o4 = np.sign(_orient(cx, cy, dx, dy, ax, ay)), np.sign(_orient(cx, cy, dx, dy, bx, by))
+        pa, pb, pc, pd = (ax, ay), (bx, by), (cx, cy), (dx, dy)
+        o1, o2 = np.sign(_orient(pa, pb, pc)), np.sign(_orient(pa, pb, pd))
+        o3, o4 = np.sign(_orient(pc, pd, pa)), np.sign(_orient(pc, pd, pb))
 
-        def on(px, py, qx, qy, rx, ry):  # r on the segment p-q, given collinear
+        def on(p, q, r):  # r on the segment p-q, given collinear
+            (px, py), (qx, qy), (rx, ry) = p, q, r
             return ((np.minimum(px, qx) <= rx) & (rx <= np.maximum(px, qx))
                     & (np.minimum(py, qy) <= ry) & (ry <= np.maximum(py, qy)))
 
         touch = (((o1 * o2) < 0) & ((o3 * o4) < 0)
-                 | (o1 == 0) & on(ax, ay, bx, by, cx, cy) | (o2 == 0) & on(ax, ay, bx, by, dx, dy)
-                 | (o3 == 0) & on(cx, cy, dx, dy, ax, ay) | (o4 == 0) & on(cx, cy, dx, dy, bx, by))
+                 | (o1 == 0) & on(pa, pb, pc) | (o2 == 0) & on(pa, pb, pd)
+                 | (o3 == 0) & on(pc, pd, pa) | (o4 == 0) & on(pc, pd, pb))
         nxt, prv = (i + 1) % n, (i - 1) % n
         neighbour = (j == nxt) | (j == prv)
         # neighbours share a vertex; they only fold back when collinear and pointing apart
@@ -681,7 +686,7 @@ def ellipse_strip_boxes(e: Ellipse, tol: float, bounds: Bounds | None,
 
 
 def decompose_ellipse(center: Sequence[float], radii: Sequence[float], angle_deg: float,
-                      tolerance: float, bounds: Bounds | None = None,
+                      *, tolerance: float, bounds: Bounds | None = None,
                       max_boxes: int = MAX_BOXES) -> np.ndarray:
     """Boxes ``(B, 4)`` covering an ellipse with overshoot ``<= tolerance`` (which must be > 0).
 

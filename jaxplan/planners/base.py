@@ -70,7 +70,7 @@ Hook = Callable[[str, Callable], Callable]
 """``hook(name, fn) -> fn``: what to run in place of a stage (or episode phase) ``fn``."""
 
 
-def run_stages(stages: Sequence[Stage], params: Any, state: Any, view: View, key: chex.Array,
+def run_stages(stages: Sequence[Stage], params: Any, state: Any, *, view: View, key: chex.Array,
                budget: Any, hook: Hook | None = None) -> Carry:
     """The stages in order from ``Carry(state, 0)``; each through ``hook`` if given."""
     carry = Carry(state, jnp.zeros((), jnp.float32))
@@ -86,7 +86,7 @@ def step_of(stages: Sequence[Stage]) -> Callable:
     stages = tuple(stages)
 
     def step(params, state, view, key, budget):
-        return run_stages(stages, params, state, view, key, budget).state
+        return run_stages(stages, params, state, view=view, key=key, budget=budget).state
 
     return step
 

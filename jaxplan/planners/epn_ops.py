@@ -124,7 +124,7 @@ def _set(path: Path, i, p) -> Path:
     return path._replace(points=jnp.where(rows[:, None], p, path.points))
 
 
-def crossover(key, parent, ev, mate, view, prm):
+def crossover(key, parent, ev, *, mate, view, prm):
     """Cut both parents at random nodes and join the parent's head to the mate's tail:
     ``parent[:a+1] + mate[b:]`` with ``0 <= a <= len - 2`` and ``1 <= b <= len' - 1``."""
     del ev, view, prm
@@ -142,7 +142,7 @@ def crossover(key, parent, ev, mate, view, prm):
     return jax.tree.map(lambda x, y: jnp.where(ok, x, y), child, parent), as_int32(0)
 
 
-def mutate_1(key, parent, ev, mate, view, prm):
+def mutate_1(key, parent, ev, *, mate, view, prm):
     """A small Gaussian move (``small_step`` std) of one random interior node."""
     del ev, mate
     ki, kd = jax.random.split(key)
@@ -151,7 +151,7 @@ def mutate_1(key, parent, ev, mate, view, prm):
     return _set(parent, i, _clip(view, p)), as_int32(0)
 
 
-def mutate_2(key, parent, ev, mate, view, prm):
+def mutate_2(key, parent, ev, *, mate, view, prm):
     """A large uniform move (within ``large_step`` per axis) of one random interior node."""
     del ev, mate
     ki, kd = jax.random.split(key)
@@ -160,7 +160,7 @@ def mutate_2(key, parent, ev, mate, view, prm):
     return _set(parent, i, _clip(view, parent.points[jnp.maximum(i, 0)] + d)), as_int32(0)
 
 
-def insert_delete(key, parent, ev, mate, view, prm):
+def insert_delete(key, parent, ev, *, mate, view, prm):
     """Delete an interior node that lies in an obstacle; else insert a random node (within
     ``vicinity`` of its midpoint per axis) into a random infeasible segment."""
     del mate
@@ -173,7 +173,7 @@ def insert_delete(key, parent, ev, mate, view, prm):
     return jax.tree.map(lambda x, y: jnp.where(jnp.any(ev.blocked), x, y), gone, grown), as_int32(0)
 
 
-def delete(key, parent, ev, mate, view, prm):
+def delete(key, parent, ev, *, mate, view, prm):
     """Delete a node: a random one from an infeasible path; from a feasible path a random one
     whose neighbours see each other (one check), so the child stays feasible."""
     del mate, prm
@@ -185,7 +185,7 @@ def delete(key, parent, ev, mate, view, prm):
     return delete_point(parent, jnp.where(ok, i, -1)), as_int32(checks)
 
 
-def swap(key, parent, ev, mate, view, prm):
+def swap(key, parent, ev, *, mate, view, prm):
     """Exchange the coordinates of two adjacent interior nodes."""
     del ev, mate, view, prm
     i = pick(key, _interior(parent) & (jnp.arange(parent.points.shape[0]) <= parent.length - 3))
@@ -195,7 +195,7 @@ def swap(key, parent, ev, mate, view, prm):
     return swapped, as_int32(0)
 
 
-def smooth(key, parent, ev, mate, view, prm):
+def smooth(key, parent, ev, *, mate, view, prm):
     """Cut a corner: node ``i`` (sharper turns chosen more often, weight = angle) is replaced by
     two nodes on its two segments, at uniform fractions in ``[0.1, 0.5]`` of each from it."""
     del ev, mate, view, prm
@@ -212,7 +212,7 @@ def smooth(key, parent, ev, mate, view, prm):
     return jax.tree.map(lambda x, y: jnp.where((i >= 1) & fits, x, y), cut, parent), as_int32(0)
 
 
-def repair(key, parent, ev, mate, view, prm):
+def repair(key, parent, ev, *, mate, view, prm):
     """Pull a random infeasible segment around the first obstacle it crosses (one check): a
     node is inserted at the box corner that makes the shortest detour, 1 unit outside it."""
     del mate, prm
@@ -235,8 +235,10 @@ BRANCHES = (crossover, mutate_1, mutate_2, insert_delete, delete, swap, smooth, 
 NEEDS_INFEASIBLE = (False, False, False, True, False, False, False, True)
 
 
-def apply(op: chex.Array, key, parent: Path, ev: Evaluation, mate: Path, view, prm
+def apply(op: chex.Array, key, parent: Path, ev: Evaluation, *, mate: Path, view, prm
           ) -> tuple[Path, chex.Array]:
     """Operator ``op`` (index into :data:`OPERATORS`) on ``parent`` (and ``mate``)."""
-    branches = [lambda args, f=f: f(*args) for f in BRANCHES]
-    return jax.lax.switch(op, branches, (key, parent, ev, mate, view, prm))
+    def branch(f):
+        return lambda a: f(a[0], a[1], a[2], mate=a[3], view=a[4], prm=a[5])
+
+    return jax.lax.switch(op, [branch(f) for f in BRANCHES], (key, parent, ev, mate, view, prm))

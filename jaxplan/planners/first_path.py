@@ -49,12 +49,13 @@ def grow_first_path(tree: rrt.BiRRT, view: View, *, growing: chex.Array,
     randomised modes only).
     """
     chex.assert_shape([restart_at, goal], (2,))
-    tree, grown = rrt.grow(tree, view, grow_key, allowance, rrt_cfg, nn_weight)
+    tree, grown = rrt.grow(tree, view, grow_key, max_checks=allowance, cfg=rrt_cfg,
+                           nn_weight=nn_weight)
     need = growing & tree.connected
     # Only trials that just connected walk their branches (others ask for none: bridge -1).
     asked = tree._replace(connected=need, bridge=jnp.where(need, tree.bridge, -1))
     raw, extracted = rrt.extract_path(asked, rrt_cfg)
-    short, c_short = shortcut.shorten(raw, view, shorten_key, shorten, shortcut_cfg)
+    short, c_short = shortcut.shorten(raw, view, shorten_key, mode=shorten, cfg=shortcut_cfg)
     fits = short.length <= capacity
     path = P.Path(short.points[:capacity], jnp.minimum(short.length, capacity))
     take = need & extracted & fits

@@ -166,13 +166,15 @@ def stages(cfg: MultiStageConfig) -> tuple[Stage, ...]:
 
     def grow(carry, t):
         k_rrt = jax.random.split(t.key)[0]
-        state, used, first = rrt_c(carry.state, t.view, k_rrt, t.budget, carry.used, carry.aux)
+        state, used, first = rrt_c(carry.state, t.view, k_rrt, budget=t.budget, used=carry.used,
+                                   first=carry.aux)
         return Carry(state, used, first)
 
     def search(carry, t):
         k_ls = jax.random.split(t.key)[1]
-        state, used = search_c(t.params, carry.state, t.view, k_ls, t.budget, carry.used,
-                               carry.aux)
+        state, used = search_c(t.params, carry.state, t.view, key=k_ls, budget=t.budget,
+                               used=carry.used,
+                               first=carry.aux)
         return Carry(state, used, carry.aux)
 
     def shorten_(carry, t):
@@ -196,21 +198,22 @@ def compacted_stages(cfg: MultiStageConfig):
     def rrt_fn(carry, consts):
         state, used, first = carry
         view, key, budget = consts
-        return rrt_stage(cfg, state, view, key, budget, used, first)
+        return rrt_stage(cfg, state, view, key=key, budget=budget, used=used, first=first)
 
     def search_fn(carry, consts):
         state, used, first = carry
         params, view, key, budget = consts
-        state, used = local_search(cfg, params, state, view, key, budget, used, first)
+        state, used = local_search(cfg, params, state, view=view, key=key, budget=budget,
+                                   used=used, first=first)
         return state, used, first
 
     on_rrt = compact.on_active(rrt_fn, cfg.group)
     on_search = compact.on_active(search_fn, cfg.search_group)
 
-    def rrt_c(state, view, key, budget, used, first):
+    def rrt_c(state, view, key, *, budget, used, first):
         return on_rrt(~state.has_path, (state, used, first), (view, key, budget))
 
-    def search_c(params, state, view, key, budget, used, first):
+    def search_c(params, state, view, *, key, budget, used, first):
         active = _searching(state, used, first, budget)
         # The search reads and writes only the path and the counters: its compacted groups
         # gather and write back the state without the trees (24 KB per trial).
@@ -247,7 +250,7 @@ def check_blocked(cfg, params, state, view, dt):
     return state, checks.astype(jnp.float32), jnp.where(blocked & ~restart, idx, -1)
 
 
-def rrt_stage(cfg, state, view, key, budget, used, first):
+def rrt_stage(cfg, state, view, *, key, budget, used, first):
     """Grow the RRT (if no path yet) with what is left of the budget; take its path.
 
     A path taken from the tree this tick is shortened by postProcess and checked once (its
@@ -285,7 +288,7 @@ def _searching(state, used, first, budget):
     return state.has_path & (first >= 0) & (used + _cost_bound(state.path) <= budget.units)
 
 
-def _grad_round(cfg, params, path, hits, first, view, budget, used, tried):
+def _grad_round(cfg, params, path, *, hits, first, view, budget, used, tried):
     """The gradient navigator's turn in a round (``navigator="grad"``): only when arc and
     mutate both failed (``~tried``: neither accepted) and ``used`` plus its bound plus the
     re-check and postProcess reserve of a path one point longer fits the tick's budget (the
@@ -294,13 +297,14 @@ def _grad_round(cfg, params, path, hits, first, view, budget, used, tried):
     reserve = navigate.grad_bound(cfg.grad_steps) + 2 * (path.length + 1)
     go = ~tried & (first >= 0) & (used + reserve <= budget.units)
     out, ok, checks, evals = navigate.grad_insert(
-        path, jnp.where(go, first, -1), view, params.vicinity, cfg.grad_steps, cfg.grad_step)
+        path, jnp.where(go, first, -1), view, vicinity=params.vicinity, steps=cfg.grad_steps,
+        step_frac=cfg.grad_step)
     if hits is not None:
         hits = navigate.hits_after_insert(hits, first, ok)
     return out, hits, checks, evals
 
 
-def local_search(cfg, params, state, view, key, budget, used, first):
+def local_search(cfg, params, state, *, view, key, budget, used, first):
     """Algorithm 2's navigation phase: arc then mutate on the first collision, repeatedly
     (then, with ``cfg.navigator == "grad"``, the gradient navigator where both failed).
 
@@ -323,7 +327,8 @@ def local_search(cfg, params, state, view, key, budget, used, first):
     def body(carry):
         path, hits, used, key, first, checks, evals = carry
         key, k_arc, k_mut = fastrng.split(key, 3)
-        path, ok_arc, c_arc = P.arc(path, first, view, k_arc, params.vicinity, cfg.arc_fail)
+        path, ok_arc, c_arc = P.arc(path, first, view, key=k_arc, vicinity=params.vicinity,
+                                    fail_mode=cfg.arc_fail)
         path, ok_mut, c_mut = P.mutate(path, first, view, k_mut, params.vicinity)
         if tracked:
             hits = P.hits_after_mutate(P.hits_after_arc(hits, first, ok_arc), first, ok_mut)
@@ -333,8 +338,8 @@ def local_search(cfg, params, state, view, key, budget, used, first):
             # that changed the path without accepting counts as tried: ``first`` moved).
             tried = ok_arc | ok_mut | (path.length != carry[0].length)
             path, hits, c_nav, e_nav = _grad_round(
-                cfg, params, path, hits if tracked else None, first, view, budget,
-                used + c_arc + c_mut, tried)
+                cfg, params, path, hits=hits if tracked else None, first=first, view=view,
+                budget=budget, used=used + c_arc + c_mut, tried=tried)
         if tracked:
             first, c_chk = P.first_hit(hits, path.length)
         else:
@@ -360,8 +365,8 @@ def shorten(cfg, path, view, key):
     randomised modes' draws) and ``cfg.shortcut``."""
     if cfg is None:
         return P.post_process(path, view)
-    return shortcut.shorten(path, view, jax.random.fold_in(key, shortcut.KEY_TAG), cfg.shorten,
-                            cfg.shortcut)
+    return shortcut.shorten(path, view, jax.random.fold_in(key, shortcut.KEY_TAG), mode=cfg.shorten,
+                            cfg=cfg.shortcut)
 
 
 def post_process(state, view, cfg=None, key=None):

@@ -170,8 +170,8 @@ def make_replan(cfg: ReplanConfig, default: ReplanParams) -> Planner:
     def moved(params, state, path):
         del params
         passed = state.route_len - path.length
-        start, pair = T.reroot(state.start, state.route, state.route_len, passed,
-                               path.points[0], state.pair)
+        start, pair = T.reroot(state.start, state.route, state.route_len, passed=passed,
+                               pos=path.points[0], pair=state.pair)
         j = jnp.arange(state.route.shape[0])
         rte = jnp.where(j == 0, 0, state.route[jnp.clip(j + passed, 0, j.shape[0] - 1)])
         return state._replace(start=start, pair=pair, route=rte.astype(jnp.int32),
@@ -227,7 +227,8 @@ def stages(cfg: ReplanConfig) -> tuple[Stage, ...]:
         state, _, _ = c
         params, view, key, allowance, w = consts
         linked = _linked(state.goal_at, state.ups[0])
-        state, grown = grow(cfg, params, state, view, key, allowance, w)
+        state, grown = grow(cfg, params, state, view=view, key=key, allowance=allowance,
+                            nn_weight=w)
         smoothed = jnp.zeros((), jnp.int32)
         if cfg.smooth:
             state, smoothed = _smooth_new(cfg, state, view, ~linked)
@@ -350,7 +351,7 @@ def _cache_trimmed(cfg, state, trees, removed):
                           cache_n=jnp.where(some, jnp.minimum(total, w), state.cache_n))
 
 
-def _sample(cfg, params, state, view, key, pair, forest):
+def _sample(cfg, params, state, *, view, key, pair, forest):
     """``(q (2,), slot ())``: the next sample and, for a forest root, its slot (else -1).
     ``pair``: the robot and goal trees, stacked (:func:`_stack`)."""
     ku, kq, kw, kj, kf = fastrng.split(key, 5)
@@ -392,7 +393,7 @@ def _put(pair: rrt.Tree, k, tree: rrt.Tree) -> rrt.Tree:
                     pair.count.at[k].set(tree.count, mode="drop"))
 
 
-def _merge(pair, ups, status, index, count_before, owner, root):
+def _merge(pair, ups, status, *, index, count_before, owner, root):
     """Re-attach the forest subtree ``root`` when the EXTEND of the tree it lies in (``owner``,
     -1 none) reached it. That EXTEND appended a node at the root's position; the root takes
     its parent instead and the duplicate is dropped. ``pair``, ``ups (2, N)``, ``status``,
@@ -427,7 +428,7 @@ def _merge(pair, ups, status, index, count_before, owner, root):
                         (k, root, count_before))
 
 
-def connect_steps(tree, view, q, cfg, up, status, index, counters, do, left, w):
+def connect_steps(tree, view, q, *, cfg, up, status, index, counters, do, left, w):
     """CONNECT (Zucker et al.): after a first EXTEND toward a forest root ``q`` that ADVANCED,
     EXTEND again while it advances (at most ``cfg.connect_steps`` times and within ``left``
     time units). ``do``: this tree owns the sampled subtree. Returns the last EXTEND's
@@ -442,7 +443,7 @@ def connect_steps(tree, view, q, cfg, up, status, index, counters, do, left, w):
     def body(c, consts, live):
         t, st, i, cnt, k = c
         view, q, up = consts[4:]
-        t, st_new, i_new, d = rrt._extend(t, view, q, cfg.rrt, up == 0, live)
+        t, st_new, i_new, d = rrt._extend(t, view, q, cfg=cfg.rrt, mask=up == 0, live=live)
         d = jax.tree.map(lambda x: jnp.where(live, x, 0), d)
         return (t, jnp.where(live, st_new, st), jnp.where(live, i_new, i), cnt.plus(d),
                 k + live.astype(jnp.int32))
@@ -457,7 +458,7 @@ def _linked(goal_at, up_s):
     return (goal_at >= 0) & (up_s[jnp.clip(goal_at, 0)] == 0)
 
 
-def _connect_owner(cfg, view, q, pair, ups, st, idx, c1, c2, owner, left, w):
+def _connect_owner(cfg, view, q, *, pair, ups, st, idx, c1, c2, owner, left, w):
     """MP-RRT's CONNECT (:func:`connect_steps`) of the tree that owns the sampled forest
     subtree (``owner``, -1 none), when its first EXTEND advanced. Returns ``(pair, st, idx,
     c1, c2)`` with that tree's status, index and counters (``c1`` robot tree, ``c2`` goal
@@ -469,8 +470,9 @@ def _connect_owner(cfg, view, q, pair, ups, st, idx, c1, c2, owner, left, w):
     def run(args, consts, go):
         pair, st, idx, ck = args
         k, left, view, q, ups, w = consts
-        t, s_k, i_k, ck = connect_steps(_pick(pair, k), view, q, cfg, ups[k], st[k], idx[k],
-                                        ck, go, left, w)
+        t, s_k, i_k, ck = connect_steps(_pick(pair, k), view, q, cfg=cfg, up=ups[k], status=st[k],
+                                        index=idx[k],
+                                        counters=ck, do=go, left=left, w=w)
         return (_put(pair, jnp.where(go, k, 2), t), st.at[k].set(s_k), idx.at[k].set(i_k),
                 ck)
 
@@ -479,7 +481,7 @@ def _connect_owner(cfg, view, q, pair, ups, st, idx, c1, c2, owner, left, w):
     return pair, st, idx, _where(owner == 0, ck, c1), _where(owner == 1, ck, c2)
 
 
-def grow(cfg, params, state, view, key, allowance, nn_weight):
+def grow(cfg, params, state, *, view, key, allowance, nn_weight):
     """Regrow both trees while the solution is broken, within ``allowance`` time units (at
     least one iteration). The loop carries the two trees stacked (:func:`_stack`): both
     EXTENDs toward a sample are one call (:func:`jaxplan.trees.rrt.extend_pair`)."""
@@ -502,19 +504,22 @@ def grow(cfg, params, state, view, key, allowance, nn_weight):
         # ``live`` False (a vmapped lane that is done): nothing is written, nothing counted.
         pair, ups, forest, met, bridge, cnt, i = c
         allowance, w, _, params, state, view, key = consts
-        q, slot = _sample(cfg, params, state, view, fastrng.fold_in(key, i), pair, forest)
+        q, slot = _sample(cfg, params, state, view=view, key=fastrng.fold_in(key, i), pair=pair,
+                          forest=forest)
         before = pair.count
-        pair, st, idx, cs = rrt.extend_pair(pair, view, q, cfg.rrt, ups == 0, live)
+        pair, st, idx, cs = rrt.extend_pair(pair, view, q, cfg=cfg.rrt, mask=ups == 0, live=live)
         cs = jax.tree.map(lambda x: jnp.where(live, x, 0), cs)
         c1, c2 = (jax.tree.map(lambda x, k=k: x[k], cs) for k in (0, 1))
         if cfg.forest_size:
             owner = jnp.where((slot >= 0) & live, forest.tree[jnp.clip(slot, 0)], -1)
             if cfg.connect_steps:
                 left = allowance - cost.units(cnt.plus(c1).plus(c2), w)
-                pair, st, idx, c1, c2 = _connect_owner(cfg, view, q, pair, ups, st, idx, c1,
-                                                       c2, owner, left, w)
+                pair, st, idx, c1, c2 = _connect_owner(cfg, view, q, pair=pair, ups=ups, st=st,
+                                                       idx=idx, c1=c1,
+                                                       c2=c2, owner=owner, left=left, w=w)
             root = forest.root[jnp.clip(slot, 0)]
-            pair, ups, idx, merged = _merge(pair, ups, st, idx, before, owner, root)
+            pair, ups, idx, merged = _merge(pair, ups, st, index=idx, count_before=before,
+                                            owner=owner, root=root)
             gone = merged & (jnp.arange(forest.tree.shape[0]) == slot)
             forest = forest._replace(tree=jnp.where(gone, -1, forest.tree))
         now = (st[0] == rrt.REACHED) & (st[1] == rrt.REACHED) & live

@@ -162,7 +162,7 @@ def _random_path(key, robot, goal, view, cfg: EPNConfig) -> P.Path:
     return P.Path(pts.astype(robot.dtype), (n + 2).astype(jnp.int32))
 
 
-def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, Counters]:
+def _seed(cfg, params, state, *, view, key, first: P.Path) -> tuple[EPNState, Counters]:
     """Take the RRT's path: a new population (first path) or the worst's place (restart)."""
     w = weights(params)
     robot = first.points[0]
@@ -185,7 +185,7 @@ def _seed(cfg, params, state, view, key, first: P.Path) -> tuple[EPNState, Count
     return state._replace(pop=pop, has_pop=jnp.ones((), bool)), charged
 
 
-def rrt_stage(cfg, params, state, view, key, budget, used):
+def rrt_stage(cfg, params, state, *, view, key, budget, used):
     """Grow the RRT with what is left of the budget (while ``growing``); seed from its path."""
     k_grow, k_seed = jax.random.split(key)
     k_short = jax.random.fold_in(k_seed, shortcut.KEY_TAG)  # used by "converge" only
@@ -196,7 +196,7 @@ def rrt_stage(cfg, params, state, view, key, budget, used):
         rrt_cfg=cfg.rrt, capacity=cfg.capacity, shorten=cfg.shorten,
         shortcut_cfg=shortcut.ShortcutConfig(), nn_weight=budget.nn_weight)
     take = fp.take
-    seeded, c_seed = _seed(cfg, params, state, view, k_seed, fp.path)
+    seeded, c_seed = _seed(cfg, params, state, view=view, key=k_seed, first=fp.path)
     extra = jax.tree.map(lambda x: jnp.where(take, x, 0), c_seed).add(
         checks=jnp.where(fp.need & fp.extracted, fp.shorten_checks, 0))
     state = jax.tree.map(lambda a, b: jnp.where(take, a, b), seeded, state)
@@ -215,7 +215,7 @@ def _compacted_rrt_stage(cfg: EPNConfig):
     def fn(carry, consts):
         state, used = carry
         params, view, key, budget = consts
-        return rrt_stage(cfg, params, state, view, key, budget, used)
+        return rrt_stage(cfg, params, state, view=view, key=key, budget=budget, used=used)
 
     return compact.on_active(fn, cfg.group)
 
@@ -228,7 +228,7 @@ def _tournament(key, score, eligible):
     return jnp.where(score[a] <= score[b], a, b)
 
 
-def _generation(cfg, params, view, pop, success, key):
+def _generation(cfg, params, view, *, pop, success, key):
     """One steady-state generation: ``(pop, success, work)`` (work as :class:`Counters`)."""
     k_op, k_a, k_b, k_apply = jax.random.split(key, 4)
     probs = probabilities(success, cfg.min_prob)
@@ -241,7 +241,7 @@ def _generation(cfg, params, view, pop, success, key):
     mate = jax.tree.map(lambda x: x[j], ind)
     z = jnp.zeros((), jnp.int32)
     ev_parent = E.Evaluation(pop.score[i], pop.feasible[i], pop.hits[i], pop.blocked[i], z, z)
-    child, c_op = E.apply(op, k_apply, parent, ev_parent, mate, view, params)
+    child, c_op = E.apply(op, k_apply, parent, ev_parent, mate=mate, view=view, prm=params)
     ev = E.evaluate(child, view, weights(params))
     pop = _put(pop, jnp.argmax(pop.score), child, ev)
     won = (ev.score < ev_parent.score).astype(jnp.float32)
@@ -250,7 +250,7 @@ def _generation(cfg, params, view, pop, success, key):
     return pop, success, _charged(ev).add(checks=c_op)
 
 
-def epn_stage(cfg, params, state, view, key, budget, used):
+def epn_stage(cfg, params, state, *, view, key, budget, used):
     """Steady-state EP/N while the budget allows another generation."""
 
     def bound(pop):
@@ -265,8 +265,8 @@ def epn_stage(cfg, params, state, view, key, budget, used):
 
     def body(c):
         pop, success, used, g, work = c
-        pop, success, dc = _generation(cfg, params, view, pop, success,
-                                       jax.random.fold_in(key, g))
+        pop, success, dc = _generation(cfg, params, view, pop=pop, success=success,
+                                       key=jax.random.fold_in(key, g))
         return pop, success, used + cost.units(dc, budget.nn_weight), g + 1, work.plus(dc)
 
     pop, success, used, _, work = jax.lax.while_loop(
@@ -377,8 +377,8 @@ def stages(cfg: EPNConfig) -> tuple[Stage, ...]:
 
     def evolve(carry, t):
         k_epn = jax.random.split(t.key)[1]
-        state, used = epn_stage(cfg, t.params, carry.state, t.view, k_epn, t.budget,
-                                carry.used)
+        state, used = epn_stage(cfg, t.params, carry.state, view=t.view, key=k_epn, budget=t.budget,
+                                used=carry.used)
         return Carry(state, used)
 
     def restart_(carry, t):

@@ -101,13 +101,13 @@ def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
     start = jnp.asarray(start, dtype)
     goal = jnp.asarray(goal, dtype)
     if cfg.algorithm == "connect":
-        st = connect.grow(start, goal, view, key, cfg.connect, cfg.max_checks)
+        st = connect.grow(start, goal, view, key=key, cfg=cfg.connect, max_checks=cfg.max_checks)
         raw, ok = connect.extract(st, cfg.connect)
         grown = Counters(st.checks, st.nn, jnp.zeros_like(st.nn), jnp.zeros_like(st.nn),
                          jnp.zeros_like(st.nn))
     else:
         state = rrt.birrt_init(start, goal, cfg.rrt)
-        state, grown = rrt.grow(state, view, key, jnp.int32(cfg.max_checks), cfg.rrt)
+        state, grown = rrt.grow(state, view, key, max_checks=jnp.int32(cfg.max_checks), cfg=cfg.rrt)
         grown = grown._replace(scanned=jnp.zeros_like(grown.scanned))  # queries: not priced
         raw, ok = rrt.extract_path(state, cfg.rrt)
     short, shortcut_checks = _shorten(raw, view, key, cfg)
@@ -119,8 +119,8 @@ def solve(start: chex.Array, goal: chex.Array, view: View, key: chex.Array,
 def _shorten(raw: Path, view: View, key: chex.Array, cfg: QueryConfig
              ) -> tuple[Path, chex.Array]:
     """The query's shortcutting of ``raw`` with the query's ``key``: ``(short, checks)``."""
-    return shortcut.shorten(raw, view, jax.random.fold_in(key, shortcut.KEY_TAG), cfg.shorten,
-                            cfg.shortcut, cfg.taut)
+    return shortcut.shorten(raw, view, jax.random.fold_in(key, shortcut.KEY_TAG), mode=cfg.shorten,
+                            cfg=cfg.shortcut, taut_cfg=cfg.taut)
 
 
 class Lane(NamedTuple):
@@ -163,7 +163,7 @@ def lane_step(lane: Lane, view: View, cfg: QueryConfig, gate: chex.Array | None 
                 lane.key)
 
 
-def _reset(lane: Lane, start: chex.Array, goal: chex.Array, key: chex.Array, do: chex.Array,
+def _reset(lane: Lane, start: chex.Array, goal: chex.Array, *, key: chex.Array, do: chex.Array,
            cfg: QueryConfig) -> Lane:
     """``lane_init(start, goal, key)`` where ``do``, else ``lane``; O(1) (rows past ``count``
     are left stale: nothing reads them)."""
@@ -208,7 +208,7 @@ def _ops(cfg: QueryConfig) -> _Ops:
         return _Ops(lambda s, g, k: connect.init(s, g, k, cc),
                     lambda st: connect.active(st, cc, mc),
                     lambda st, view, gate: connect.iteration(st, view, cc, mc, gate),
-                    lambda st, s, g, k, do: connect.reset(st, s, g, k, do, cc),
+                    lambda st, s, g, k, do: connect.reset(st, s, g, key=k, do=do, cfg=cc),
                     c_extract, lambda st: Counters(st.checks, st.nn, jnp.zeros_like(st.nn),
                                                    jnp.zeros_like(st.nn),
                                                    jnp.zeros_like(st.nn)))
@@ -221,7 +221,7 @@ def _ops(cfg: QueryConfig) -> _Ops:
 
     return _Ops(lambda s, g, k: lane_init(s, g, k, cfg), lambda ln: lane_active(ln, cfg),
                 lambda ln, view, gate: lane_step(ln, view, cfg, gate),
-                lambda ln, s, g, k, do: _reset(ln, s, g, k, do, cfg),
+                lambda ln, s, g, k, do: _reset(ln, s, g, key=k, do=do, cfg=cfg),
                 p_extract, lambda ln: ln.counters)
 
 

@@ -88,7 +88,8 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
     written.append(tdir / PROVENANCE_JSON)
     prov_md = provenance_markdown(prov)
     write_text(out / "reproduction.md",
-               _report(exp, md_tables, summaries, verdicts, "plots", cost_md, prov_md))
+               _report(exp, md_tables, summaries, claims=verdicts, figdir="plots", cost_md=cost_md,
+                       prov_md=prov_md))
     write_text(out / CELLS_CSV, cells_csv)
     written += [out / "reproduction.md", out / CELLS_CSV]
     if docs is not None:
@@ -98,8 +99,9 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
         for name in figs:
             write_bytes(fig_dir / name, (fdir / name).read_bytes())
         write_text(docs / "reproduction.md",
-                   _report(exp, md_tables, summaries, verdicts, "figures/reproduction",
-                           cost_md, prov_md))
+                   _report(exp, md_tables, summaries, claims=verdicts,
+                           figdir="figures/reproduction",
+                           cost_md=cost_md, prov_md=prov_md))
         write_text(docs / CELLS_CSV, cells_csv)
         written += [docs / "reproduction.md", docs / CELLS_CSV]
     return written
@@ -221,7 +223,7 @@ def provenance_markdown(prov: dict) -> str:
     return "".join(lines)
 
 
-def _report(exp, md_tables, summaries, claims, figdir, cost_md="", prov_md="") -> str:
+def _report(exp, md_tables, summaries, *, claims, figdir, cost_md="", prov_md="") -> str:
     out = [f"# Reproduction: {exp.name}\n\n",
            "Made by `jaxplan reproduce` from the cell files alone (trial records under "
            "`cells/`); rerun it to check. ", f"{exp.trials} trials per cell, seed {exp.seed}. "

@@ -124,7 +124,7 @@ def check_overwrite(out: Path, resume: bool, overwrite: bool, cells: list | None
         log(f"{out}: replacing {len(found)} finished cells (--overwrite)")
 
 
-def reproduce(exp: Experiment, out: Path, resume: bool = False, shard: tuple[int, int] = (0, 1),
+def reproduce(exp: Experiment, out: Path, resume: bool = False, *, shard: tuple[int, int] = (0, 1),
               progress: bool = True, make_runner=None, log=print, overwrite: bool = False
               ) -> dict:
     """Run the cells of this host's shard that have no result file yet; returns timings.

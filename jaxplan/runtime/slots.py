@@ -90,7 +90,7 @@ class Runner:
         return self._meshes[mesh]
 
     def run(self, wp: world.WorldParams, params, keys: jax.Array, trial_ids: np.ndarray,
-            progress: Callable[[int, float], None] | None = None, batch: int | None = None,
+            *, progress: Callable[[int, float], None] | None = None, batch: int | None = None,
             compact: bool = True, out: dict[int, dict] | None = None,
             devices: Sequence[jax.Device] | None = None) -> dict[int, dict]:
         """Run the trials with these keys to completion; returns raw per-trial results.
@@ -171,8 +171,9 @@ class Runner:
 
 
 def _lockstep(planner, cfg, ticks, params_axis, wp, params, states, keys, stop):
-    return episode.run_lockstep(planner, cfg, wp, params, states, keys, ticks, stop,
-                                params_axis)
+    return episode.run_lockstep(planner, cfg, wp, params=params, states=states, keys=keys,
+                                ticks=ticks, stop=stop,
+                                params_axis=params_axis)
 
 
 def _placement(devices, size: int):

@@ -151,7 +151,7 @@ def one_value_params(planner_name: str, param: str, value, cost: dict | None = N
     return default._replace(**{param: jnp.asarray(value, dtype)})
 
 
-def run_sweep(spec: SweepSpec, scenario: Scenario, batch: int = 1, workers: int | None = None,
+def run_sweep(spec: SweepSpec, scenario: Scenario, batch: int = 1, *, workers: int | None = None,
               done: dict[int, dict] | None = None,
               progress: Callable[[int], None] | None = None,
               capacity: world.Capacity | None = None,
@@ -187,11 +187,12 @@ def run_sweep(spec: SweepSpec, scenario: Scenario, batch: int = 1, workers: int 
                 progress(len(done))
 
     cfg = experiment.episode_config(scenario)
-    _run_items(spec, planner, cfg, wp, todo, batch, workers, done, report, runner)
+    _run_items(spec, planner, cfg, wp=wp, rows=todo, batch=batch, workers=workers, done=done,
+               report=report, runner=runner)
     return done
 
 
-def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runner=None
+def _run_items(spec, planner, cfg, *, wp, rows, batch, workers, done, report, runner=None
                ) -> None:
     """Run items ``rows`` (indices into ``spec.items()``) into ``done``."""
     items = spec.items()
@@ -200,7 +201,8 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
         runner = runner or runtime.Runner(planner, cfg, per_slot_params=True)
         every = stacked_params(spec.planner, spec.param, spec.values, spec.trials, spec.cost())
         params = runtime.take_rows(every, rows)
-        runner.run(wp, params, keys, rows, report, batch=min(batch, len(rows)), compact=False,
+        runner.run(wp, params, keys, rows, progress=report, batch=min(batch, len(rows)),
+                   compact=False,
                    out=done)
     else:
         runner = runner or runtime.Runner(planner, cfg)
@@ -212,7 +214,7 @@ def _run_items(spec, planner, cfg, wp, rows, batch, workers, done, report, runne
 
         def one(j):
             params = params_of(items[rows[j]][0])
-            runner.run(wp, params, keys[j:j + 1], rows[j:j + 1], report, batch=1, out=done)
+            runner.run(wp, params, keys[j:j + 1], rows[j:j + 1], progress=report, batch=1, out=done)
 
         map_threads(one, len(rows), workers)
     for i in rows:  # raw results -> trial records

@@ -153,7 +153,7 @@ def journal_path(path: Path) -> Path:
     return path.with_name(path.name + JOURNAL_SUFFIX)
 
 
-def _keep(out: dict, bad: list, i, rec, why: str | None, sha) -> None:
+def _keep(out: dict, bad: list, i, *, rec, why: str | None, sha) -> None:
     """Item ``i``'s record into ``out`` if it is valid (``why`` None) and matches its
     checksum ``sha``; else the reason into ``bad``."""
     if why is None and sha != record_sha(rec):
@@ -282,7 +282,7 @@ def _read_file(path: Path, spec: SweepSpec, problems: list[str], contents: str |
         except ValueError:
             bad.append(f"item {k!r} is not an item index")
             continue
-        _keep(out, bad, i, rec, _item_problem(spec, i, rec), sums.get(k))
+        _keep(out, bad, i, rec=rec, why=_item_problem(spec, i, rec), sha=sums.get(k))
     if bad:
         problems.append(f"{path}: {len(bad)} items are corrupt (first: {bad[0]}); they run "
                         "again")
@@ -318,7 +318,7 @@ def _read_journal(path: Path, spec: SweepSpec, problems: list[str],
         i, rec = obj.get("item"), obj.get("record")
         why = (_item_problem(spec, i, rec) if isinstance(i, int) and not isinstance(i, bool)
                else f"line {n + 1} has no item index")
-        _keep(out, bad, i, rec, why, obj.get("sha256"))
+        _keep(out, bad, i, rec=rec, why=why, sha=obj.get("sha256"))
     if torn:
         bad.append(f"line {len(lines)} was cut off")
     if bad:

@@ -115,7 +115,7 @@ def init(start: chex.Array, goal: chex.Array, key: chex.Array, cfg: ConnectConfi
                  bridge, z, z, z, key, z)
 
 
-def reset(st: State, start: chex.Array, goal: chex.Array, key: chex.Array, do: chex.Array,
+def reset(st: State, start: chex.Array, goal: chex.Array, *, key: chex.Array, do: chex.Array,
           cfg: ConnectConfig) -> State:
     """``init(start, goal, key)`` where ``do`` (traced bool), else ``st``; O(1) writes (rows
     past the counts are left stale: they are masked)."""
@@ -296,7 +296,7 @@ def extract(st: State, cfg: ConnectConfig) -> tuple[Path, chex.Array]:
     return rrt.extract_path(as_birrt(st), rrt.RRTConfig(path_capacity=cfg.path_capacity))
 
 
-def grow(start: chex.Array, goal: chex.Array, view: View, key: chex.Array, cfg: ConnectConfig,
+def grow(start: chex.Array, goal: chex.Array, view: View, *, key: chex.Array, cfg: ConnectConfig,
          max_checks: int) -> State:
     """Iterate :func:`iteration` from :func:`init` until inactive (one query)."""
     chex.assert_shape([start, goal], (2,))

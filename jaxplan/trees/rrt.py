@@ -146,10 +146,10 @@ def extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig,
     (1 nearest-neighbour lookup, 1 collision check unless ``q`` coincides with its nearest node).
     ``mask (N,)`` (optional) restricts the nearest-node search (see :func:`nearest`).
     """
-    return _extend(tree, view, q, cfg, mask, jnp.ones((), bool))
+    return _extend(tree, view, q, cfg=cfg, mask=mask, live=jnp.ones((), bool))
 
 
-def _extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig, mask: chex.Array | None,
+def _extend(tree: Tree, view: View, q: chex.Array, *, cfg: RRTConfig, mask: chex.Array | None,
             live: chex.Array) -> tuple[Tree, chex.Array, chex.Array, Counters]:
     """:func:`extend`, adding nothing to the tree unless ``live`` (traced bool)."""
     chex.assert_shape(q, (2,))
@@ -186,7 +186,7 @@ def _extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig, mask: chex.Ar
     return tree, status, new_index, counters
 
 
-def extend_pair(pair: Tree, view: View, q: chex.Array, cfg: RRTConfig,
+def extend_pair(pair: Tree, view: View, q: chex.Array, *, cfg: RRTConfig,
                 mask: chex.Array, live: chex.Array | None = None
                 ) -> tuple[Tree, chex.Array, chex.Array, Counters]:
     """:func:`extend` of both trees of a stacked ``pair`` (every leaf with a leading axis of
@@ -204,7 +204,7 @@ def extend_pair(pair: Tree, view: View, q: chex.Array, cfg: RRTConfig,
     chex.assert_shape(mask, pair.parent.shape)
     with audit.muted():  # one trace stands for both calls: report for them below
         live = jnp.ones((), bool) if live is None else jnp.asarray(live, bool)
-        out = jax.vmap(lambda t, m: _extend(t, view, q, cfg, m, live))(pair, mask)
+        out = jax.vmap(lambda t, m: _extend(t, view, q, cfg=cfg, mask=m, live=live))(pair, mask)
     audit.note("nn", 2)
     audit.note("segment_contact", lambda: out[3].checks[0] + out[3].checks[1])
     return out
@@ -292,8 +292,8 @@ def birrt_iteration(state: BiRRT, view: View, key: chex.Array, cfg: RRTConfig,
     if live is not None:
         done = done | ~jnp.asarray(live, bool)
     q = _sample(state, view, key, cfg)
-    start, s_status, s_index, c_s = _extend(state.start, view, q, cfg, None, ~done)
-    goal, g_status, g_index, c_g = _extend(state.goal, view, q, cfg, None, ~done)
+    start, s_status, s_index, c_s = _extend(state.start, view, q, cfg=cfg, mask=None, live=~done)
+    goal, g_status, g_index, c_g = _extend(state.goal, view, q, cfg=cfg, mask=None, live=~done)
     met = (s_status == REACHED) & (g_status == REACHED) & ~done
     out = BiRRT(start, goal, state.connected | met,
                 jnp.where(met, jnp.stack([s_index, g_index]), state.bridge))
@@ -311,7 +311,7 @@ def exhausted(state: BiRRT) -> chex.Array:
     return (state.start.count >= cap) | (state.goal.count >= cap)
 
 
-def grow(state: BiRRT, view: View, key: chex.Array, max_checks: chex.Array, cfg: RRTConfig,
+def grow(state: BiRRT, view: View, key: chex.Array, *, max_checks: chex.Array, cfg: RRTConfig,
          nn_weight: chex.Array | None = None) -> tuple[BiRRT, Counters]:
     """Iterate :func:`birrt_iteration` within a budget of time units (:mod:`jaxplan.cost`).
 

@@ -68,7 +68,7 @@ def _chunk(cur: collision.BoxSet, changed: chex.Array, offset: chex.Array, size:
 EDGE_BLOCK = 128  # tree rows a pass of near_changed tests at once
 
 
-def invalidate(tree: Tree, cur: collision.BoxSet, changed: chex.Array, chunk: int = 64,
+def invalidate(tree: Tree, cur: collision.BoxSet, changed: chex.Array, *, chunk: int = 64,
                every_edge: bool = False, block: int = EDGE_BLOCK
                ) -> tuple[chex.Array, chex.Array]:
     """Edges of ``tree`` that the changed obstacles now cut, and the checks that cost.
@@ -253,7 +253,7 @@ def route(tree: Tree, index: chex.Array, cap: int) -> tuple[chex.Array, chex.Arr
     return jnp.where(length > 0, out, 0).astype(jnp.int32), length.astype(jnp.int32)
 
 
-def reroot(tree: Tree, rte: chex.Array, rte_len: chex.Array, passed: chex.Array,
+def reroot(tree: Tree, rte: chex.Array, rte_len: chex.Array, *, passed: chex.Array,
            pos: chex.Array, pair: chex.Array) -> tuple[Tree, chex.Array]:
     """Make the robot's new position ``pos (2,)`` the root (node 0) after it moved along
     ``rte`` (a :func:`route` from the root), passing ``passed`` of its nodes.

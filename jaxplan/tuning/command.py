@@ -115,18 +115,18 @@ def check_bounds(args: argparse.Namespace) -> None:
         raise ConfigError("command line", "--ticks", f"{args.trials} trials x {args.ticks} "
                           f"ticks is {args.trials * args.ticks} recorded ticks; the limit is "
                           f"{limits.MAX_TUNE_TRIAL_TICKS}")
-    limits.number("--lr", args.lr, 0, limits.MAX_TUNE_LR, strict_lo=True)
-    limits.number("--temperature", args.temperature, 0, limits.MAX_TEMPERATURE)
-    limits.number("--lo", args.lo, 0, limits.MAX_COORDINATE, strict_lo=True)
-    limits.number("--hi", args.hi, 0, limits.MAX_COORDINATE, strict_lo=True)
+    limits.number("--lr", args.lr, lo=0, hi=limits.MAX_TUNE_LR, strict_lo=True)
+    limits.number("--temperature", args.temperature, lo=0, hi=limits.MAX_TEMPERATURE)
+    limits.number("--lo", args.lo, lo=0, hi=limits.MAX_COORDINATE, strict_lo=True)
+    limits.number("--hi", args.hi, lo=0, hi=limits.MAX_COORDINATE, strict_lo=True)
     if args.init is not None:
-        limits.number("--init", args.init, 0, limits.MAX_COORDINATE, strict_lo=True)
-    limits.number("--horizon", args.horizon, 0, limits.MAX_TUNE_HORIZON)
+        limits.number("--init", args.init, lo=0, hi=limits.MAX_COORDINATE, strict_lo=True)
+    limits.number("--horizon", args.horizon, lo=0, hi=limits.MAX_TUNE_HORIZON)
     if len(args.grid) > limits.MAX_GRID_VALUES:
         raise ConfigError("command line", "--grid", f"{len(args.grid)} values; the limit is "
                           f"{limits.MAX_GRID_VALUES}")
     for v in args.grid:
-        limits.number("--grid", v, 0, limits.MAX_COORDINATE, strict_lo=True)
+        limits.number("--grid", v, lo=0, hi=limits.MAX_COORDINATE, strict_lo=True)
 
 
 def run(args: argparse.Namespace) -> int:

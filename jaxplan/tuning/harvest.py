@@ -64,7 +64,7 @@ def _recorder(scenario: Scenario, ticks: int):
                     return out
                 return wrapped
 
-            new = episode.tick(planner, cfg, wp, params, st, key, hook)
+            new = episode.tick(planner, cfg, wp, params=params, state=st, key=key, hook=hook)
             ps, first = st.planner, seen["first"]
             rec = dict(points=ps.path.points, length=ps.path.length, first=first,
                        boxes=seen["boxes"], mask=seen["mask"], search=(first >= 0) & ~st.done,
@@ -107,8 +107,8 @@ def harvest(scenario: Scenario, seed: int = 0, hc: HarvestConfig = HarvestConfig
                            .round().astype(int))]
     get = {k: rec[k][pick[:, 0], pick[:, 1]] for k in ("points", "length", "first", "boxes",
                                                         "mask")}
-    boxes, mask, dropped = near_boxes(get["points"], get["first"], get["boxes"], get["mask"],
-                                      hc.box_capacity, hc.reach)
+    boxes, mask, dropped = near_boxes(get["points"], get["first"], get["boxes"], mask=get["mask"],
+                                      capacity=hc.box_capacity, reach=hc.reach)
     budget = int(round(float(episode.budget(wp, params).units)))
     allowed = allowed_rounds(get["length"], get["first"], budget, 10**6)
     k = hc.attempts or max(8, -(-int(allowed.max()) // 8) * 8)
@@ -119,9 +119,10 @@ def harvest(scenario: Scenario, seed: int = 0, hc: HarvestConfig = HarvestConfig
         frames = pick[:, 1, None] + hc.stride * np.arange(hc.windows(dt) + 1)  # (N, W + 1)
         track = rec["boxes"][pick[:, 0, None, None], frames[:, :, None], rows]  # (N, W+1, M, 4)
         movers, mover_mask = future_movers(
-            get["points"], get["length"], get["first"], track,
-            np.broadcast_to(np.asarray(wp.mover_mask), track.shape[:1] + track.shape[2:3]),
-            hc.mover_capacity, hc.horizon, hc.stride * dt, float(scenario.robot.speed))
+            get["points"], get["length"], get["first"], track=track,
+            valid=np.broadcast_to(np.asarray(wp.mover_mask), track.shape[:1] + track.shape[2:3]),
+            capacity=hc.mover_capacity, horizon=hc.horizon, window_s=hc.stride * dt,
+            speed=float(scenario.robot.speed))
         movers, mover_mask = jnp.asarray(movers), jnp.asarray(mover_mask)
     data = RepairSet(points=jnp.asarray(get["points"]), length=jnp.asarray(get["length"]),
                      first=jnp.asarray(get["first"]), boxes=jnp.asarray(boxes),
@@ -159,7 +160,7 @@ def _restart_cost(waiting: np.ndarray, restarts: np.ndarray, dt: float) -> float
     return float(waiting.sum() * dt / starts.sum())
 
 
-def near_boxes(points, first, boxes, mask, capacity: int, reach: float):
+def near_boxes(points, first, boxes, *, mask, capacity: int, reach: float):
     """Per problem, the ``capacity`` known boxes nearest the blocked segment's neighbourhood.
 
     The neighbourhood is the bounding box of points ``first - 1 .. first + 2`` (every point an
@@ -191,7 +192,7 @@ def near_boxes(points, first, boxes, mask, capacity: int, reach: float):
     return out_b, out_m, dropped
 
 
-def future_movers(points, length, first, track, valid, capacity: int, horizon: float,
+def future_movers(points, length, first, *, track, valid, capacity: int, horizon: float,
                   window_s: float, speed: float):
     """The movers a repair meets before the robot has passed it.
 

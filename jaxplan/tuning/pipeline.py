@@ -89,15 +89,17 @@ def tune_scenario(scenario: Scenario, seed: int = 0, cfg: TuneConfig = TuneConfi
             hard = model._replace(temperature=jnp.zeros_like(model.temperature))
             j_hard = jax.device_get(objective_at(vs, rs, noise, hard, info.restart_ticks)[0])
     init = cfg.init if cfg.init is not None else float(starts[int(np.argmin(j_soft[:len(starts)]))])
-    trace = tune_vicinity(rs, noise, model, info.restart_ticks, cfg.steps, cfg.lr, init,
-                          cfg.lo, cfg.hi)
+    trace = tune_vicinity(rs, noise, model, restart_ticks=info.restart_ticks, steps=cfg.steps,
+                          lr=cfg.lr, init=init,
+                          lo=cfg.lo, hi=cfg.hi)
     trace = jax.device_get(trace)
     final = float(trace.vicinity[-1])
     es = None
     if cfg.es_pairs:
-        est, err = es_gradient(jnp.asarray(final, rs.points.dtype), rs, noise, model,
-                               info.restart_ticks, jax.random.fold_in(key, ES_STREAM),
-                               cfg.es_pairs, cfg.es_sigma)
+        est, err = es_gradient(jnp.asarray(final, rs.points.dtype), rs, noise, model=model,
+                               restart_ticks=info.restart_ticks, key=jax.random.fold_in(key,
+                                                                                        ES_STREAM),
+                               pairs=cfg.es_pairs, sigma=cfg.es_sigma)
         es = dict(grad=float(est), stderr=float(err), pairs=cfg.es_pairs, sigma=cfg.es_sigma)
     n = len(starts)
     start_rows = [dict(vicinity=float(v), relaxed=float(j)) for v, j in zip(starts, j_soft[:n],

@@ -62,7 +62,7 @@ def _arc_geometry(points: chex.Array, first: chex.Array, u: chex.Array, vicinity
             (i, p1, p2, n1, n2, before, after))
 
 
-def _arc_score(f: chex.Array, aux, points, length, first, bounds, temperature):
+def _arc_score(f: chex.Array, aux, points, *, length, first, bounds, temperature):
     i, p1, p2, n1, n2, before, after = aux
     free = f[0] * f[1] * f[2]
     inside = _in_map(n1, bounds, temperature) * _in_map(n2, bounds, temperature)
@@ -89,7 +89,7 @@ def _mutate_geometry(points: chex.Array, first: chex.Array, w: chex.Array,
     return jnp.stack([prev, moved]), jnp.stack([moved, nxt]), (idx, prev, old, nxt, moved)
 
 
-def _mutate_score(f: chex.Array, aux, length, first, bounds, temperature):
+def _mutate_score(f: chex.Array, aux, length, *, first, bounds, temperature):
     idx, prev, old, nxt, moved = aux
     possible = (first >= 0) & (first <= length - 2) & (idx <= length - 2)
     free = f[0] * f[1] * _in_map(moved, bounds, temperature)
@@ -98,7 +98,7 @@ def _mutate_score(f: chex.Array, aux, length, first, bounds, temperature):
     return jnp.where(possible, free, 0.0), added
 
 
-def arc_attempt(points: chex.Array, length: chex.Array, first: chex.Array, boxes: chex.Array,
+def arc_attempt(points: chex.Array, length: chex.Array, first: chex.Array, *, boxes: chex.Array,
                 mask: chex.Array, bounds: chex.Array, u: chex.Array, vicinity: chex.Array,
                 temperature: chex.Array) -> tuple[chex.Array, chex.Array]:
     """One relaxed arc (Algorithm 3) on segment ``first`` of ``points (P, 2)``.
@@ -111,10 +111,11 @@ def arc_attempt(points: chex.Array, length: chex.Array, first: chex.Array, boxes
     """
     a, b, aux = _arc_geometry(points, first, u, vicinity)
     f = soft_free(_clear(a, b, boxes, mask), temperature)
-    return _arc_score(f, aux, points, length, first, bounds, temperature)
+    return _arc_score(f, aux, points, length=length, first=first, bounds=bounds,
+                      temperature=temperature)
 
 
-def mutate_attempt(points: chex.Array, length: chex.Array, first: chex.Array, boxes: chex.Array,
+def mutate_attempt(points: chex.Array, length: chex.Array, first: chex.Array, *, boxes: chex.Array,
                    mask: chex.Array, bounds: chex.Array, w: chex.Array, vicinity: chex.Array,
                    temperature: chex.Array) -> tuple[chex.Array, chex.Array]:
     """One relaxed mutation (Algorithm 4) around segment ``first`` of ``points (P, 2)``.
@@ -126,7 +127,7 @@ def mutate_attempt(points: chex.Array, length: chex.Array, first: chex.Array, bo
     """
     a, b, aux = _mutate_geometry(points, first, w, vicinity)
     f = soft_free(_clear(a, b, boxes, mask), temperature)
-    return _mutate_score(f, aux, length, first, bounds, temperature)
+    return _mutate_score(f, aux, length, first=first, bounds=bounds, temperature=temperature)
 
 
 def round_attempt(points, length, first, boxes, mask, bounds, u, w, vicinity, temperature):
@@ -136,8 +137,9 @@ def round_attempt(points, length, first, boxes, mask, bounds, u, w, vicinity, te
     a2, b2, aux_m = _mutate_geometry(points, first, w, vicinity)
     f = soft_free(_clear(jnp.concatenate([a1, a2]), jnp.concatenate([b1, b2]), boxes, mask),
                   temperature)
-    a, la = _arc_score(f[:5], aux_a, points, length, first, bounds, temperature)
-    m, lm = _mutate_score(f[5:], aux_m, length, first, bounds, temperature)
+    a, la = _arc_score(f[:5], aux_a, points, length=length, first=first, bounds=bounds,
+                       temperature=temperature)
+    m, lm = _mutate_score(f[5:], aux_m, length, first=first, bounds=bounds, temperature=temperature)
     return a, la, m, lm
 
 
@@ -205,11 +207,12 @@ def problem_terms(vicinity: chex.Array, points: chex.Array, length: chex.Array,
     return cost, jnp.clip((1.0 - powers[-1]) - tries * kept, 0.0, 1.0)
 
 
-def problem_cost(vicinity, points, length, first, boxes, mask, rounds, bounds, u_arc, u_mut,
+def problem_cost(vicinity, points, length, *, first, boxes, mask, rounds, bounds, u_arc, u_mut,
                  model: CostModel, restart_ticks: int) -> chex.Array:
     """The ``cost`` of :func:`problem_terms` (movers frozen)."""
-    return problem_terms(vicinity, points, length, first, boxes, mask, rounds, bounds, u_arc,
-                         u_mut, model, restart_ticks)[0]
+    return problem_terms(vicinity, points, length, first=first, boxes=boxes, mask=mask,
+                         rounds=rounds, bounds=bounds, u_arc=u_arc,
+                         u_mut=u_mut, model=model, restart_ticks=restart_ticks)[0]
 
 
 def problem_costs(vicinity: chex.Array, data: RepairSet, noise: Noise, model: CostModel,

@@ -41,7 +41,7 @@ def _check_range(init: float, lo: float, hi: float, steps: int, lr: float) -> No
 
 
 @partial(jax.jit, static_argnames=("restart_ticks", "steps"))
-def _tune(data, noise, model, init, lo, hi, lr, restart_ticks: int, steps: int):
+def _tune(data, noise, model, *, init, lo, hi, lr, restart_ticks: int, steps: int):
     opt = optax.adam(optax.cosine_decay_schedule(lr, max(steps, 1), alpha=0.05))
     bounds = jnp.log(lo), jnp.log(hi)
 
@@ -63,7 +63,7 @@ def _tune(data, noise, model, init, lo, hi, lr, restart_ticks: int, steps: int):
     return TuneTrace(vs, js, gs)
 
 
-def tune_vicinity(data: RepairSet, noise: Noise, model: CostModel, restart_ticks: int,
+def tune_vicinity(data: RepairSet, noise: Noise, model: CostModel, *, restart_ticks: int,
                   steps: int = 60, lr: float = 0.1, init: float = 50.0, lo: float = 2.0,
                   hi: float = 120.0) -> TuneTrace:
     """Adam on ``log v``, ``v`` clipped to ``[lo, hi]``.
@@ -78,7 +78,8 @@ def tune_vicinity(data: RepairSet, noise: Noise, model: CostModel, restart_ticks
     _check_range(init, lo, hi, steps, lr)
     dtype = data.points.dtype
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
-    return _tune(data, noise, model, f(init), f(lo), f(hi), f(lr), restart_ticks, steps)
+    return _tune(data, noise, model, init=f(init), lo=f(lo), hi=f(hi), lr=f(lr),
+                 restart_ticks=restart_ticks, steps=steps)
 
 
 @partial(jax.jit, static_argnames=("restart_ticks",))
@@ -90,7 +91,7 @@ def objective_at(vicinities, data: RepairSet, noise: Noise, model: CostModel,
 
 
 @partial(jax.jit, static_argnames=("restart_ticks", "pairs"))
-def es_gradient(vicinity, data: RepairSet, noise: Noise, model: CostModel, restart_ticks: int,
+def es_gradient(vicinity, data: RepairSet, noise: Noise, *, model: CostModel, restart_ticks: int,
                 key: chex.PRNGKey, pairs: int = 8, sigma: float = 0.1
                 ) -> tuple[chex.Array, chex.Array]:
     """Evolution-strategies estimate of the *unrelaxed* objective's gradient at ``vicinity``.

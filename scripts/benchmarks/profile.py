@@ -33,17 +33,17 @@ def stage_functions(planner, ecfg, wp, params):
     def motion_stage(s, key):
         obs = episode.observe(wp, s, key)
         path, has_plan = planner.plan(s.planner)
-        m = episode.move(ecfg, wp, obs.world.robot, path, has_plan, obs.view)
+        m = episode.move(ecfg, wp, obs.world.robot, path=path, has_plan=has_plan, view=obs.view)
         return planner.moved(params, s.planner, m.path), m.moved, m.checks
 
     def tick_stage(s, key):
-        return episode.tick(planner, ecfg, wp, params, s, key)
+        return episode.tick(planner, ecfg, wp, params=params, state=s, key=key)
 
     def prefix(k):
         def f(s, key):
             obs = episode.observe(wp, s, key)
-            return run_stages(planner.stages[:k], params, s.planner, obs.view, obs.key,
-                              budget)
+            return run_stages(planner.stages[:k], params, s.planner, view=obs.view, key=obs.key,
+                              budget=budget)
         return f
 
     stages = {"world step + view": world_stage}
@@ -65,7 +65,8 @@ def _snapshots(planner, ecfg, wp, params, trials: int, chunk: int, n_chunks: int
 
     keys = trial_keys(seed, np.arange(trials))
     init = jax.jit(jax.vmap(lambda k: episode.init(planner, wp, params, k)))
-    run = jax.jit(jax.vmap(lambda s, k: episode.run(planner, ecfg, wp, params, s, k, chunk)))
+    run = jax.jit(jax.vmap(lambda s, k: episode.run(planner, ecfg, wp, params=params, state=s,
+                                                    key=k, ticks=chunk)))
     state, out = init(keys), []
     for _ in range(n_chunks):
         state = run(state, keys)

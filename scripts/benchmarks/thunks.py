@@ -116,7 +116,8 @@ def count_thunks(scenario: str, planner_name: str, ticks: int, trial: int = 0) -
     def run(s, key):
         def body(c):
             s, i = c
-            return episode.tick(planner, cfg, wp, params, s, key, hook=_stage_hook), i + 1
+            return episode.tick(planner, cfg, wp, params=params, state=s, key=key,
+                                hook=_stage_hook), i + 1
         return jax.lax.while_loop(lambda c: ~c[0].done & (c[1] < ticks), body,
                                   (s, jnp.zeros((), jnp.int32)))[0]
 
