@@ -341,3 +341,19 @@ def test_invalidate_all_charges_every_edge_whenever_anything_changed():
         assert bool(cut[1]) == bool(changed[0]) and not bool(cut[2] | cut[3])
     with pytest.raises(ValueError, match="validation"):
         drrt.drrt_config(validation="sometimes")
+
+
+@pytest.mark.parametrize("batch", [1, 4])
+def test_predrawn_samples_are_the_ones_drawn_in_the_loop(small, runners, monkeypatch, batch):
+    """DRRT's growth reads the samples of its first ``replan.PREDRAWN`` iterations from one draw
+    before its loop and draws the rest inside it: with one predrawn sample (nearly every
+    iteration drawn in the loop) the records are the same, one trial and batched."""
+    from jaxplan.planners import replan
+
+    name = "drrt-noadv"
+    want = _records(small, runners, name, "dynamic", batch=batch, trials=4)
+    monkeypatch.setattr(replan, "PREDRAWN", 1)
+    fresh = runtime.Runner(get_planner(name), runners[name].cfg, chunk_ticks=200)
+    got = _records(small, {name: fresh}, name, "dynamic", batch=batch, trials=4)
+    assert got == want
+    assert sum(r["nn_lookups"] for r in want) > 8 * 4  # the trials grew past one iteration

@@ -481,6 +481,35 @@ def _connect_owner(cfg, view, q, *, pair, ups, st, idx, c1, c2, owner, left, w):
     return pair, st, idx, _where(owner == 0, ck, c1), _where(owner == 1, ck, c2)
 
 
+PREDRAWN = 32
+"""Growth iterations whose samples DRRT draws before its loop (about 97 % of the ticks that
+grow need no more; the rest draw theirs in the loop)."""
+
+
+def _predraw(cfg, params, state, *, view, key, pair):
+    """``(PREDRAWN, 2)``: the samples of growth iterations ``0 .. PREDRAWN - 1`` in one vmapped
+    draw. Without a forest a sample depends on ``fold_in(key, i)``, the view, the goal and the
+    waypoint cache only, none of which the growth loop changes, so each is the one the loop
+    would draw (bit for bit), and the loop body loses the draws' scalar kernels (a trial run
+    alone executes every one of them as a thunk: 1,118 -> 887 per DRRT-noadv tick)."""
+    i = jnp.arange(PREDRAWN, dtype=jnp.int32)
+    return jax.vmap(lambda j: _sample(cfg, params, state, view=view, key=fastrng.fold_in(key, j),
+                                      pair=pair, forest=state.forest)[0])(i)
+
+
+def _drawn(cfg, pre, i, consts):
+    """Iteration ``i``'s sample: predrawn, or drawn now past :data:`PREDRAWN` iterations
+    (:func:`jaxplan.compact.when`: skipped by a trial run alone, masked under ``vmap``)."""
+    def late(q, consts, do):  # custom_vmap: the traced values come in as arguments
+        params, state, view, key, pair, i = consts
+        q_now, _ = _sample(cfg, params, state, view=view, key=fastrng.fold_in(key, i),
+                           pair=pair, forest=state.forest)
+        return jnp.where(do, q_now, q)
+
+    q = pre[jnp.minimum(i, PREDRAWN - 1)]
+    return compact.when(i >= PREDRAWN, late, q, (*consts, i))
+
+
 def grow(cfg, params, state, *, view, key, allowance, nn_weight):
     """Regrow both trees while the solution is broken, within ``allowance`` time units (at
     least one iteration). The loop carries the two trees stacked (:func:`_stack`): both
@@ -503,9 +532,12 @@ def grow(cfg, params, state, *, view, key, allowance, nn_weight):
     def body(c, consts, live):
         # ``live`` False (a vmapped lane that is done): nothing is written, nothing counted.
         pair, ups, forest, met, bridge, cnt, i = c
-        allowance, w, _, params, state, view, key = consts
-        q, slot = _sample(cfg, params, state, view=view, key=fastrng.fold_in(key, i), pair=pair,
-                          forest=forest)
+        allowance, w, _, params, state, view, key = consts[:7]
+        if cfg.forest_size:  # MP-RRT: the forest pick reads the forest, which the loop changes
+            q, slot = _sample(cfg, params, state, view=view, key=fastrng.fold_in(key, i),
+                              pair=pair, forest=forest)
+        else:
+            q, slot = _drawn(cfg, consts[7], i, (params, state, view, key, pair)), -1
         before = pair.count
         pair, st, idx, cs = rrt.extend_pair(pair, view, q, cfg=cfg.rrt, mask=ups == 0, live=live)
         cs = jax.tree.map(lambda x: jnp.where(live, x, 0), cs)
@@ -532,8 +564,10 @@ def grow(cfg, params, state, *, view, key, allowance, nn_weight):
             jnp.zeros((), jnp.int32))
     # compact.while_lanes: under vmap one loop while any lane grows, without selecting every
     # lane's trees in every iteration (what a vmapped while_loop does).
+    pre = (None if cfg.forest_size else
+           _predraw(cfg, params, state, view=view, key=key, pair=init[0]))
     pair, ups, forest, met, bridge, cnt, _ = compact.while_lanes(
-        cond, body, init, (allowance, w, state.goal_at, params, state, view, key))
+        cond, body, init, (allowance, w, state.goal_at, params, state, view, key, pre))
     start, gtree = _pick(pair, 0), _pick(pair, 1)
     up_s = ups[0]
 
