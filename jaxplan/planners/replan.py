@@ -470,9 +470,9 @@ def _connect_owner(cfg, view, q, *, pair, ups, st, idx, c1, c2, owner, left, w):
     def run(args, consts, go):
         pair, st, idx, ck = args
         k, left, view, q, ups, w = consts
-        t, s_k, i_k, ck = connect_steps(_pick(pair, k), view, q, cfg=cfg, up=ups[k], status=st[k],
-                                        index=idx[k],
-                                        counters=ck, do=go, left=left, w=w)
+        t, s_k, i_k, ck = connect_steps(_pick(pair, k), view, q, cfg=cfg, up=ups[k],
+                                        status=st[k], index=idx[k], counters=ck, do=go,
+                                        left=left, w=w)
         return (_put(pair, jnp.where(go, k, 2), t), st.at[k].set(s_k), idx.at[k].set(i_k),
                 ck)
 
@@ -482,8 +482,9 @@ def _connect_owner(cfg, view, q, *, pair, ups, st, idx, c1, c2, owner, left, w):
 
 
 PREDRAWN = 32
-"""Growth iterations whose samples DRRT draws before its loop (about 97 % of the ticks that
-grow need no more; the rest draw theirs in the loop)."""
+"""Growth iterations whose samples DRRT draws before its loop; later ones draw theirs in the
+loop. (DRRT-noadv, office-dynamic, ``scripts/batch_anatomy.py``: 12.6 lookups per live tick on
+average, p90 38, p99 100, two per iteration.)"""
 
 
 def _predraw(cfg, params, state, *, view, key, pair):
@@ -491,7 +492,7 @@ def _predraw(cfg, params, state, *, view, key, pair):
     draw. Without a forest a sample depends on ``fold_in(key, i)``, the view, the goal and the
     waypoint cache only, none of which the growth loop changes, so each is the one the loop
     would draw (bit for bit), and the loop body loses the draws' scalar kernels (a trial run
-    alone executes every one of them as a thunk: 1,118 -> 887 per DRRT-noadv tick)."""
+    alone executes every one of them as a thunk: 1,118 -> 888 per DRRT-noadv tick)."""
     i = jnp.arange(PREDRAWN, dtype=jnp.int32)
     return jax.vmap(lambda j: _sample(cfg, params, state, view=view, key=fastrng.fold_in(key, j),
                                       pair=pair, forest=state.forest)[0])(i)
