@@ -7,10 +7,16 @@ The Python API (README, "Python quick start")::
     result = jaxplan.run(scenario, "multistage", trials=20, seed=0, calibration="paper")
     jaxplan.register_planner("straight", make_straight)    # a plug-in planner by name
 
-Imported lazily: ``import jaxplan`` does not import JAX until one of these is used.
+Imported lazily: ``import jaxplan`` does not import JAX until one of these is used. It
+sets one XLA flag for the process, loop kernels (:func:`jaxplan.compile_options.
+enable_loop_kernels`: faster episodes, the same results; ``JAXPLAN_LOOP_KERNELS=0`` opts out).
 """
 
 __version__ = "0.1.0"
+
+from jaxplan import compile_options as _compile_options  # noqa: E402 (no JAX import)
+
+_compile_options.enable_loop_kernels()  # before JAX starts its backend (XLA reads flags once)
 
 _EXPORTS = {
     "run": "jaxplan.api",

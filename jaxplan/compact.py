@@ -31,6 +31,12 @@ data: one trial switches on its own size, a vmapped batch on its largest lane's,
 gets the result it would get alone as long as ``fn`` gives the same answer at every size
 that holds the data.
 
+:func:`per_trial` gives a function two bodies with the same results: one for a trial alone
+(one-row writes in a loop, which XLA:CPU compiles into a single kernel with the loop around
+it, :func:`jaxplan.compile_options.enable_loop_kernels`) and one for a vmapped batch
+(scatters, which batch into one operation, where the loop would select its carry every
+iteration).
+
 Not differentiable (``custom_vmap`` has no autodiff rule); nothing differentiates through the
 planners' stages.
 """
@@ -255,3 +261,21 @@ def _by_size_grouped(at_class, k: int, size, carry, consts, *, consts_b):
         return jax.tree.map(put, out, new)
 
     return jax.lax.fori_loop(0, (b + k - 1) // k, body, out)
+
+
+def per_trial(alone: Callable[..., Any], batched: Callable[..., Any]) -> Callable[..., Any]:
+    """A function that runs ``alone(*args)`` for one trial and ``vmap(batched)`` under
+    ``vmap`` (a custom batching rule). Contract: both give the same result bit for bit;
+    ``alone`` avoids what XLA:CPU cannot put in a loop kernel (scatters, sorts), ``batched``
+    what batches badly (loops with a per-lane trip count)."""
+    @jax.custom_batching.custom_vmap
+    def apply(*args):
+        return alone(*args)
+
+    @apply.def_vmap
+    def rule(axis_size, in_batched, *args):
+        axes = tuple(jax.tree.map(lambda b: 0 if b else None, bt) for bt in in_batched)
+        out = jax.vmap(batched, in_axes=axes, axis_size=axis_size)(*args)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return apply

@@ -23,11 +23,22 @@ alternating in one process:
   1147 plans/s, map 800 471 / 470 -> 555 / 545 (each option alone 1.07-1.15x);
 * whole episodes one at a time: no gain (multistage 0.0625 / 0.0583 / 0.0667 -> 0.0642 /
   0.0607 / 0.0761 s per episode), so :mod:`jaxplan.experiment` does not use them.
+
+**Loop kernels** (:func:`enable_loop_kernels`, on when ``jaxplan`` is imported): XLA:CPU's
+``xla_cpu_small_while_loop_byte_threshold`` backend option compiles a ``while`` loop whose
+body it can emit as one kernel (no scatter, sort or library call inside; XLA also caps the
+body's kernel count) into a single function, instead of dispatching each of its operations
+as a separate thunk on every iteration. An episode's tick is mostly small operations, so its
+loops (and, where the whole tick qualifies, the episode's own loop) run as compiled code.
+Same results bit for bit (``tests/test_loop_kernels.py``); figures in docs/benchmarks.md.
+A process-wide XLA flag, so it is set through ``XLA_FLAGS`` before JAX starts its backend.
 """
 
 from __future__ import annotations
 
-import jax
+import os
+import re
+import sys
 
 CPU_OPTIONS = {"xla_cpu_enable_fast_min_max": True, "xla_cpu_prefer_vector_width": 512}
 
@@ -35,6 +46,8 @@ CPU_OPTIONS = {"xla_cpu_enable_fast_min_max": True, "xla_cpu_prefer_vector_width
 def cpu(backend: str | None = None) -> dict:
     """:data:`CPU_OPTIONS` when ``backend`` (default: JAX's default backend) is the CPU, else
     no options."""
+    import jax
+
     return dict(CPU_OPTIONS) if (backend or jax.default_backend()) == "cpu" else {}
 
 
@@ -42,9 +55,74 @@ def enable_cache() -> None:
     """JAX's persistent compilation cache, where every jaxplan command keeps it
     (``$JAXPLAN_CACHE_DIR``, default ``~/.cache/jaxplan/xla``): a second run skips compiling.
     The one home of the cache setup (the CLI, ``tune-vicinity`` and the scripts call it)."""
-    import os
+    import jax
 
     path = os.environ.get("JAXPLAN_CACHE_DIR",
                           os.path.join(os.path.expanduser("~"), ".cache", "jaxplan", "xla"))
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+LOOP_KERNEL_OPTION = "xla_cpu_small_while_loop_byte_threshold"
+LOOP_KERNEL_BYTES = 1_000_000_000  # every loop XLA can emit as one kernel, whatever its size
+OPT_OUT = "JAXPLAN_LOOP_KERNELS"  # "0": leave XLA's default
+
+
+_FLAGS_BEFORE: str | None = None  # XLA_FLAGS before enable_loop_kernels added the option
+
+
+def environ_before() -> dict:
+    """``os.environ`` as it was before :func:`enable_loop_kernels` changed ``XLA_FLAGS``: for
+    subprocesses that must choose for themselves (an older checkout run as a baseline)."""
+    env = dict(os.environ)
+    if f"{LOOP_KERNEL_OPTION}={LOOP_KERNEL_BYTES}" in env.get("XLA_FLAGS", ""):
+        env.pop("XLA_FLAGS")
+        if _FLAGS_BEFORE is not None:
+            env["XLA_FLAGS"] = _FLAGS_BEFORE
+    return env
+
+
+def _backend_started() -> bool:
+    bridge = sys.modules.get("jax._src.xla_bridge")
+    started = getattr(bridge, "backends_are_initialized", None)
+    return bool(started and started())
+
+
+def enable_loop_kernels() -> bool:
+    """Compile loops as single kernels where XLA:CPU can (see the module's docstring): adds
+    ``--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=...`` to
+    ``XLA_FLAGS``. Returns whether the option is in effect for this process.
+
+    A no-op when ``$JAXPLAN_LOOP_KERNELS`` is ``0``, when ``XLA_FLAGS`` already sets backend
+    options (the user's choice stands), and when JAX's backend has already started (XLA
+    reads its flags once). ``import jaxplan`` calls it; JAX is not imported."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if os.environ.get(OPT_OUT, "1") == "0":
+        return loop_kernels_on()
+    if "xla_backend_extra_options" in flags or _backend_started():
+        return loop_kernels_on()
+    global _FLAGS_BEFORE
+    _FLAGS_BEFORE = os.environ.get("XLA_FLAGS")
+    os.environ["XLA_FLAGS"] = " ".join(
+        filter(None, [flags, f"--xla_backend_extra_options={LOOP_KERNEL_OPTION}="
+                             f"{LOOP_KERNEL_BYTES}"]))
+    return True
+
+
+def loop_kernels_on() -> bool:
+    """Whether ``XLA_FLAGS`` asks for loop kernels (for provenance: set after JAX's backend
+    started, it takes effect in the next process only)."""
+    m = re.search(LOOP_KERNEL_OPTION + r"=(\d+)", os.environ.get("XLA_FLAGS", ""))
+    return bool(m) and int(m.group(1)) >= LOOP_KERNEL_BYTES
+
+
+def outside_loop_kernels(x):
+    """``x (S,)`` unchanged, through a sort XLA:CPU cannot put in a loop kernel: the loops
+    around it keep XLA's default, one thunk per operation. For arithmetic whose rounding
+    depends on where XLA fuses products and sums into fused multiply-adds (RRT-EP/N's
+    clearance, :func:`jaxplan.validity.segments_gap`), so its records stay those of programs
+    compiled without loop kernels."""
+    import jax.numpy as jnp
+
+    first = jnp.sort(jnp.stack([x[0], x[0]]))[0]  # the same value (a sort of two copies)
+    return x.at[0].set(first)

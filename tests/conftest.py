@@ -13,6 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxplan  # noqa: F401  (its loop-kernel flag must reach XLA before the backend starts)
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_DIR = ROOT / "configs" / "scenarios"
 MAP_DIR = ROOT / "configs" / "maps"

@@ -311,3 +311,18 @@ def test_by_size_groups_take_their_own_class():
                                                    group=2)))
     np.testing.assert_array_equal(np.asarray(f(jnp.array([9, 1, 99, 3, 2], jnp.int32))),
                                   [16, 4, 64, 16, 4])
+
+
+def test_per_trial_runs_alone_for_one_trial_and_batched_under_vmap():
+    # Two bodies told apart by their results: one trial gets alone's, every vmapped lane
+    # batched's (also under two vmaps and with an unbatched argument).
+    f = compact.per_trial(lambda x, y: x + y, lambda x, y: x * y)
+    x, y = jnp.arange(4.0), jnp.float32(3.0)
+    assert float(jax.jit(f)(x[1], y)) == 4.0
+    np.testing.assert_array_equal(np.asarray(jax.jit(jax.vmap(f, in_axes=(0, None)))(x, y)),
+                                  np.asarray(x * 3.0))
+    xx = jnp.arange(6.0).reshape(2, 3)
+    got = jax.jit(jax.vmap(jax.vmap(f, in_axes=(0, None)), in_axes=(0, None)))(xx, y)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(xx * 3.0))
+    yy = jnp.arange(4.0) + 1
+    np.testing.assert_array_equal(np.asarray(jax.vmap(f)(x, yy)), np.asarray(x * yy))

@@ -649,6 +649,43 @@ def test_forest_largest_keys_under_vmap_equal_top_k_per_row():
     np.testing.assert_array_equal(np.asarray(got), np.asarray(jax.lax.top_k(keys, 25)[0]))
 
 
+def test_forest_select_alone_equals_batched():
+    # select's two bodies (compact.per_trial): a trial alone writes rows in loops, a vmapped
+    # batch scatters; tables with duplicate and empty rows, ages that collide, every row of a
+    # batch against its own trial.
+    rng = np.random.default_rng(21)
+    up, in_use, comps = _select_layout([2] * 14 + [1], [2] * 14, main=3)
+    forests = []
+    for _ in range(4):
+        pick = rng.integers(0, len(comps), 25)
+        t = i32([comps[i][0] for i in pick])
+        r = i32([comps[i][1] for i in pick])
+        empty = rng.random(25) < 0.3
+        forests.append(F.Forest(np.where(empty, -1, t), np.where(empty, -1, r),
+                                np.where(empty, -1, rng.integers(0, 6, 25)).astype(np.int32)))
+    batch = jax.tree.map(lambda *x: np.stack(x), *forests)
+    vm = jax.jit(jax.vmap(lambda f: F.select(f, i32(up), in_use, i32(7), min_nodes=2)))
+    tables, keeps = vm(batch)
+    for i, f in enumerate(forests):
+        table, keep = _select(f, i32(up), in_use, i32(7), min_nodes=2)
+        for a, b in zip(table, tables, strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[i])
+        np.testing.assert_array_equal(np.asarray(keep), np.asarray(keeps)[i])
+
+
+@pytest.mark.parametrize("fill", [0.0, 0.3, 1.0])
+def test_forest_component_sizes_alone_equal_batched(fill):
+    rng = np.random.default_rng(22)
+    up = rng.integers(0, N, (2, N)).astype(np.int32)
+    in_use = rng.random((2, N)) < fill
+    alone = jax.jit(F._sizes_alone)(up, in_use)
+    np.testing.assert_array_equal(np.asarray(alone), np.asarray(F._sizes_batched(up, in_use)))
+    want = np.zeros((2, N), np.int64)
+    for t in range(2):
+        np.add.at(want[t], up[t][in_use[t]], 1)
+    np.testing.assert_array_equal(np.asarray(alone), want)
+
+
 def test_forest_select_drops_saved_subtrees_cut_below_min_nodes():
     # A saved subtree cut below min_nodes is dropped (its nodes are not kept); a new piece
     # (cut off a saved subtree, say) gets age now, an intact saved one keeps its age.

@@ -191,13 +191,13 @@ def machine() -> dict:
     import jaxlib
     import numpy as np
 
-    from jaxplan import __version__
+    from jaxplan import __version__, compile_options
 
     return dict(cpu=cpu, cores=os.cpu_count(), load=os.getloadavg()[0],
                 devices=[str(d) for d in jax.devices()], backend=jax.default_backend(),
                 jax=jax.__version__, jaxlib=jaxlib.__version__, numpy=np.__version__,
                 python=platform.python_version(), commit=commit, jaxplan=__version__,
-                platform=platform.platform())
+                platform=platform.platform(), loop_kernels=compile_options.loop_kernels_on())
 
 
 def provenance() -> dict:

@@ -16,6 +16,8 @@ import chex
 import jax
 import jax.numpy as jnp
 
+from jaxplan import compact
+
 
 class Forest(NamedTuple):
     tree: chex.Array  # (F,) int32 which tree holds the subtree (0 robot, 1 goal), -1 empty
@@ -43,14 +45,11 @@ def select(forest: Forest, up: chex.Array, in_use: chex.Array, now: chex.Array,
     if f == 0:  # DRRT: every cut-off component is trimmed
         return forest, in_use & (up == 0)
     idx = jnp.arange(n)
-    size = jax.vmap(lambda u, m: jax.ops.segment_sum(m.astype(jnp.int32), u, n))(up, in_use)
+    size = compact.per_trial(_sizes_alone, _sizes_batched)(up, in_use)
     is_root = in_use & (up == idx[None]) & (idx[None] > 0)
     eligible = is_root & (size >= min_nodes)
-    # The saved subtrees' ages at their roots (one scatter of the F rows, empty rows dropped).
-    at_t, at_r = _rows(forest, t)
-    saved = jnp.zeros((t, n), bool).at[at_t, at_r].set(True, mode="drop")
-    saved_age = jnp.full((t, n), -1, forest.age.dtype).at[at_t, at_r].max(forest.age,
-                                                                          mode="drop")
+    # The saved subtrees' ages at their roots (the F rows written, empty rows dropped).
+    saved, saved_age = compact.per_trial(_saved_alone, _saved_batched)(forest, up)
     age = jnp.where(saved, saved_age, now)
     flat = jnp.arange(t * n).reshape(t, n)
     key = jnp.where(eligible, age * (t * n) + (t * n - 1 - flat), -1).reshape(-1)
@@ -60,7 +59,7 @@ def select(forest: Forest, up: chex.Array, in_use: chex.Array, now: chex.Array,
     table = Forest(jnp.where(ok, pos // n, -1).astype(jnp.int32),
                    jnp.where(ok, pos % n, -1).astype(jnp.int32),
                    jnp.where(ok, val // (t * n), -1).astype(jnp.int32))
-    chosen = jnp.zeros((t, n), bool).at[_rows(table, t)].set(True, mode="drop")  # (T, N)
+    chosen = compact.per_trial(_marked_alone, _marked_batched)(table, up)  # (T, N)
     keep = in_use & ((up == 0) | jnp.take_along_axis(chosen, up, axis=1))
     return table, keep
 
@@ -83,9 +82,14 @@ def largest_keys(key: chex.Array, k: int, small: int = SMALL_KEYS) -> chex.Array
     pos = key >= 0
 
     def gathered(key):
-        at = jnp.where(pos, jnp.cumsum(pos.astype(jnp.int32)) - 1, small)
-        buf = jnp.full((small,), -1, key.dtype).at[at].set(key, mode="drop")
-        return jnp.sort(buf)[::-1][:k]
+        # Slot s holds the s-th key >= 0, found by a binary search of their running count,
+        # then k rounds of a max over the slots (the sort of the slots, descending: the keys
+        # are distinct). Neither a scatter nor a sort, so the loop around it can be one kernel.
+        csum = jnp.cumsum(pos.astype(jnp.int32))
+        s = jnp.arange(small)
+        at = jnp.searchsorted(csum, s, side="right")
+        buf = jnp.where(s < csum[-1], key[jnp.clip(at, 0, m - 1)], -1).astype(key.dtype)
+        return _max_rounds(buf, k)
 
     return jax.lax.cond(jnp.sum(pos.astype(jnp.int32)) <= small, gathered,
                         lambda key: _max_rounds(key, k), key)
@@ -98,6 +102,62 @@ def _max_rounds(key: chex.Array, k: int) -> chex.Array:
         return jnp.where(key == m, -1, key), out.at[i].set(m)
 
     return jax.lax.fori_loop(0, k, body, (key, jnp.full((k,), -1, key.dtype)), unroll=True)[1]
+
+
+def _sizes_batched(up: chex.Array, in_use: chex.Array) -> chex.Array:
+    """``(T, N) int32``: each component root's node count (0 elsewhere), a scatter-add."""
+    n = up.shape[1]
+    return jax.vmap(lambda u, m: jax.ops.segment_sum(m.astype(jnp.int32), u, n))(up, in_use)
+
+
+def _sizes_alone(up: chex.Array, in_use: chex.Array) -> chex.Array:
+    """:func:`_sizes_batched` as a loop of one-row adds over the used rows."""
+    t, n = up.shape
+    last = jnp.max(jnp.where(in_use, jnp.arange(n)[None] + 1, 0))
+
+    def body(i, size):
+        for j in range(t):
+            size = size.at[j, up[j, i]].add(in_use[j, i].astype(jnp.int32))
+        return size
+
+    return jax.lax.fori_loop(0, last, body, jnp.zeros((t, n), jnp.int32))
+
+
+def _saved_batched(forest: Forest, up: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """``(saved (T, N) bool, age (T, N))``: the table's rows marked at their roots, their ages
+    there (-1 elsewhere)."""
+    t, n = up.shape
+    at_t, at_r = _rows(forest, t)
+    saved = jnp.zeros((t, n), bool).at[at_t, at_r].set(True, mode="drop")
+    age = jnp.full((t, n), -1, forest.age.dtype).at[at_t, at_r].max(forest.age, mode="drop")
+    return saved, age
+
+
+def _saved_alone(forest: Forest, up: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """:func:`_saved_batched` as a loop of one-row writes over the table's rows."""
+    t, n = up.shape
+    at_t, at_r = _rows(forest, t)
+
+    def body(i, c):
+        saved, age = c
+        ok = at_t[i] < t
+        row, col = jnp.minimum(at_t[i], t - 1), at_r[i]
+        saved = saved.at[row, col].set(saved[row, col] | ok)
+        age = age.at[row, col].set(jnp.where(ok, jnp.maximum(age[row, col], forest.age[i]),
+                                             age[row, col]))
+        return saved, age
+
+    init = (jnp.zeros((t, n), bool), jnp.full((t, n), -1, forest.age.dtype))
+    return jax.lax.fori_loop(0, at_t.shape[0], body, init)
+
+
+def _marked_batched(table: Forest, up: chex.Array) -> chex.Array:
+    """``(T, N) bool``: the table's roots."""
+    return _saved_batched(table, up)[0]
+
+
+def _marked_alone(table: Forest, up: chex.Array) -> chex.Array:
+    return _saved_alone(table, up)[0]
 
 
 def _rows(forest: Forest, t: int) -> tuple[chex.Array, chex.Array]:

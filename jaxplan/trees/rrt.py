@@ -149,9 +149,21 @@ def extend(tree: Tree, view: View, q: chex.Array, cfg: RRTConfig,
     return _extend(tree, view, q, cfg=cfg, mask=mask, live=jnp.ones((), bool))
 
 
-def _extend(tree: Tree, view: View, q: chex.Array, *, cfg: RRTConfig, mask: chex.Array | None,
-            live: chex.Array) -> tuple[Tree, chex.Array, chex.Array, Counters]:
-    """:func:`extend`, adding nothing to the tree unless ``live`` (traced bool)."""
+class _Proposal(NamedTuple):
+    """What an EXTEND decides before it writes: the point to add and why."""
+
+    point: chex.Array  # (2,) the node to add (the target, or the blocked midpoint)
+    near: chex.Array  # () int32 the nearest node, its parent
+    do_add: chex.Array  # () bool whether to add it (a full tree still refuses)
+    degenerate: chex.Array  # () bool q coincides with its nearest node
+    reached: chex.Array  # () bool the point is q itself
+    counters: Counters
+
+
+def _propose(tree: Tree, view: View, q: chex.Array, *, cfg: RRTConfig,
+             mask: chex.Array | None, live: chex.Array) -> _Proposal:
+    """EXTEND's lookup, step and check (everything but the write), adding nothing unless
+    ``live`` (traced bool)."""
     chex.assert_shape(q, (2,))
     q = jnp.asarray(q, tree.nodes.dtype)
     near = nearest(tree, q, mask)
@@ -174,16 +186,28 @@ def _extend(tree: Tree, view: View, q: chex.Array, *, cfg: RRTConfig, mask: chex
 
     point = jnp.where(free, target, mid)
     do_add = ~degenerate & (free | mid_ok) & live
-    tree, index = _maybe_add(tree, point, near, do_add)
-    added = index >= 0
-
     reached = free & jnp.all(point == q)  # exactly the sample (not only its direction)
-    status = jnp.where(added, jnp.where(reached, REACHED, ADVANCED), TRAPPED)
-    status = jnp.where(degenerate, REACHED, status).astype(jnp.int32)
-    new_index = jnp.where(degenerate, near, index).astype(jnp.int32)
     counters = Counters.zero().add(checks=(~degenerate).astype(jnp.int32), nn=1,
                                    scanned=scanned)
-    return tree, status, new_index, counters
+    return _Proposal(point, near, do_add, degenerate, reached, counters)
+
+
+def _outcome(p: _Proposal, index: chex.Array) -> tuple[chex.Array, chex.Array]:
+    """``(status, new_index)`` of an EXTEND whose write gave ``index`` (-1: nothing added)."""
+    added = index >= 0
+    status = jnp.where(added, jnp.where(p.reached, REACHED, ADVANCED), TRAPPED)
+    status = jnp.where(p.degenerate, REACHED, status).astype(jnp.int32)
+    new_index = jnp.where(p.degenerate, p.near, index).astype(jnp.int32)
+    return status, new_index
+
+
+def _extend(tree: Tree, view: View, q: chex.Array, *, cfg: RRTConfig, mask: chex.Array | None,
+            live: chex.Array) -> tuple[Tree, chex.Array, chex.Array, Counters]:
+    """:func:`extend`, adding nothing to the tree unless ``live`` (traced bool)."""
+    p = _propose(tree, view, q, cfg=cfg, mask=mask, live=live)
+    tree, index = _maybe_add(tree, p.point, p.near, p.do_add)
+    status, new_index = _outcome(p, index)
+    return tree, status, new_index, p.counters
 
 
 def extend_pair(pair: Tree, view: View, q: chex.Array, *, cfg: RRTConfig,
@@ -204,10 +228,21 @@ def extend_pair(pair: Tree, view: View, q: chex.Array, *, cfg: RRTConfig,
     chex.assert_shape(mask, pair.parent.shape)
     with audit.muted():  # one trace stands for both calls: report for them below
         live = jnp.ones((), bool) if live is None else jnp.asarray(live, bool)
-        out = jax.vmap(lambda t, m: _extend(t, view, q, cfg=cfg, mask=m, live=live))(pair, mask)
+        p = jax.vmap(lambda t, m: _propose(t, view, q, cfg=cfg, mask=m, live=live))(pair, mask)
+    # Each tree's row is written with a scalar index (a one-row update, not the scatter a
+    # vmapped write would be: XLA can then compile a loop around it as one kernel).
+    n = pair.nodes.shape[1]
+    ok = p.do_add & (pair.count < n)
+    at = jnp.where(ok, pair.count, n)
+    nodes, parent = pair.nodes, pair.parent
+    for i in range(2):
+        nodes = nodes.at[i, at[i]].set(p.point[i].astype(nodes.dtype), mode="drop")
+        parent = parent.at[i, at[i]].set(p.near[i].astype(jnp.int32), mode="drop")
+    pair = Tree(nodes, parent, pair.count + ok.astype(jnp.int32))
+    status, new_index = jax.vmap(_outcome)(p, jnp.where(ok, at, -1).astype(jnp.int32))
     audit.note("nn", 2)
-    audit.note("segment_contact", lambda: out[3].checks[0] + out[3].checks[1])
-    return out
+    audit.note("segment_contact", lambda: p.counters.checks[0] + p.counters.checks[1])
+    return pair, status, new_index, p.counters
 
 
 def lookup_size(tree: Tree, mask: chex.Array) -> chex.Array:

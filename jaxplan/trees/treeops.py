@@ -51,15 +51,11 @@ def changed_rows(prev: collision.BoxSet, cur: collision.BoxSet) -> chex.Array:
 def _chunk(cur: collision.BoxSet, changed: chex.Array, offset: chex.Array, size: int
            ) -> collision.BoxSet:
     """The changed rows ``offset .. offset + size`` (in row order) as a small box set."""
-    k = changed.shape[0]
-    rank = jnp.cumsum(changed.astype(jnp.int32)) - 1  # a changed row's place among them
-    slot = rank - offset
-    mine = changed & (slot >= 0) & (slot < size)
-    # Each changed row of the chunk writes its index into its slot (a scatter: one kernel,
-    # where a binary search per slot is a loop of them).
-    rows = jnp.zeros((size,), jnp.int32).at[jnp.where(mine, slot, size)].set(
-        jnp.arange(k, dtype=jnp.int32), mode="drop")
-    ok = offset + jnp.arange(size) <= rank[-1]
+    csum = jnp.cumsum(changed.astype(jnp.int32))  # a changed row's place among them, + 1
+    want = offset + jnp.arange(size)
+    # The t-th changed row is the number of rows before it: those with csum <= t.
+    rows = jnp.sum((csum[None, :] <= want[:, None]).astype(jnp.int32), axis=1)
+    ok = want <= csum[-1] - 1
     lo = lambda a: jnp.where(ok, a[rows], EMPTY)  # noqa: E731
     hi = lambda a: jnp.where(ok, a[rows], -EMPTY)  # noqa: E731
     return collision.BoxSet(lo(cur.lox), lo(cur.loy), hi(cur.hix), hi(cur.hiy), cur.mag)
@@ -215,12 +211,9 @@ def compact_order(tree: Tree, keep: chex.Array) -> tuple[Tree, chex.Array, chex.
     m = csum[-1]
     j = jnp.arange(n)
     remap = jnp.where(keep, csum - 1, -1).astype(jnp.int32)
-    # Each kept row writes its old index at its new place; the other rows write nowhere. (A
-    # scatter instead of a binary search per new row: 1.05x per MP-RRT-noadv episode and
-    # 1.12x per DRRT-noadv episode, same-process A/B with overlapping spreads.)
-    order = jnp.zeros((n,), jnp.int32).at[jnp.where(keep, remap, n)].set(
-        j.astype(jnp.int32), mode="drop")
     live = j < m
+    # New row t holds the t-th kept row: the number of rows with csum <= t.
+    order = jnp.where(live, jnp.searchsorted(csum, j, side="right"), 0).astype(jnp.int32)
     nodes = jnp.where(live[:, None], tree.nodes[order], tree.nodes[0])
     parent = jnp.where(live, remap_index(remap, tree.parent[order]), -1)
     return Tree(nodes, parent.astype(jnp.int32), m.astype(jnp.int32)), remap, order
@@ -299,9 +292,10 @@ def reroot(tree: Tree, rte: chex.Array, rte_len: chex.Array, *, passed: chex.Arr
     nodes = jnp.where(at_m[:, None], p0, tree.nodes)
     parent = jnp.where(at_m, target, parent)
     j = jnp.arange(cap)
-    active = (j >= 1) & (j <= k)
     new_par = jnp.where(j < k, rte[jnp.clip(j + 1, 0, cap - 1)], 0)
-    parent = parent.at[jnp.where(active, rte, n)].set(new_par, mode="drop")
+    # c_1 .. c_k's new parents, one row at a time (a loop of one-row writes, not a scatter).
+    parent = jax.lax.fori_loop(1, jnp.clip(k + 1, 1, cap),
+                               lambda i, p: p.at[rte[i]].set(new_par[i]), parent)
     parent = jnp.where((idx == nxt) & (nxt >= 0), 0, parent)
     count = tree.count + made.astype(jnp.int32)
     nodes = jnp.where(((idx == 0) | (idx >= count))[:, None], pos.astype(nodes.dtype), nodes)

@@ -99,8 +99,12 @@ def met(ok: bool) -> str:
 def child_env(src: str | None) -> dict:
     """The environment of a benchmark subprocess: this one's, with ``JAXPLAN_CONFIG_DIR``
     defaulting to the repository's ``configs/`` and ``src`` (a folder holding a ``jaxplan``
-    package), where given, first on ``PYTHONPATH``."""
-    env = dict(os.environ)
+    package), where given, first on ``PYTHONPATH``. ``XLA_FLAGS`` is the user's: each child's
+    ``jaxplan`` sets its own (an older checkout has no loop kernels,
+    :func:`jaxplan.compile_options.environ_before`)."""
+    from jaxplan import compile_options
+
+    env = compile_options.environ_before()
     env["JAXPLAN_CONFIG_DIR"] = env.get("JAXPLAN_CONFIG_DIR", str(ROOT / "configs"))
     if src:
         env["PYTHONPATH"] = os.pathsep.join([src] + [p for p in [env.get("PYTHONPATH")] if p])
