@@ -30,7 +30,8 @@ body it can emit as one kernel (no scatter, sort or library call inside; XLA als
 body's kernel count) into a single function, instead of dispatching each of its operations
 as a separate thunk on every iteration. An episode's tick is mostly small operations, so its
 loops (and, where the whole tick qualifies, the episode's own loop) run as compiled code.
-Same results bit for bit (``tests/test_loop_kernels.py``); figures in docs/benchmarks.md.
+Same results bit for bit (``tests/test_loop_kernels.py``); ``scripts/bench.py engine`` and
+``floors`` measure what it gains against an older checkout.
 A process-wide XLA flag, so it is set through ``XLA_FLAGS`` before JAX starts its backend.
 """
 

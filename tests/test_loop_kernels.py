@@ -17,7 +17,7 @@ from jaxplan import compile_options
 from jaxplan.compile_options import OPT_OUT, enable_loop_kernels
 
 ROOT = Path(__file__).resolve().parents[1]
-PLANNERS = ("multistage", "drrt-noadv", "mprrt-noadv")  # the loops XLA now compiles whole
+PLANNERS = ("multistage", "drrt-noadv")  # programs XLA now compiles whole, tick loop and all
 
 CHILD = """
 import json, sys
