@@ -7,16 +7,18 @@ The Python API (README, "Python quick start")::
     result = jaxplan.run(scenario, "multistage", trials=20, seed=0, calibration="paper")
     jaxplan.register_planner("straight", make_straight)    # a plug-in planner by name
 
-Imported lazily: ``import jaxplan`` does not import JAX until one of these is used. It
-sets one XLA flag for the process, loop kernels (:func:`jaxplan.compile_options.
-enable_loop_kernels`: faster episodes, the same results; ``JAXPLAN_LOOP_KERNELS=0`` opts out).
+Imported lazily: ``import jaxplan`` does not import JAX until one of these is used. With
+``JAXPLAN_LOOP_KERNELS=1`` it sets one XLA flag for the process, loop kernels
+(:func:`jaxplan.compile_options.enable_loop_kernels`: faster episodes, records that may differ
+in their last bits).
 """
 
 __version__ = "0.1.0"
 
 from jaxplan import compile_options as _compile_options  # noqa: E402 (no JAX import)
 
-_compile_options.enable_loop_kernels()  # before JAX starts its backend (XLA reads flags once)
+if _compile_options.os.environ.get(_compile_options.OPT_IN) == "1":
+    _compile_options.enable_loop_kernels()  # before JAX starts its backend (it reads flags once)
 
 _EXPORTS = {
     "run": "jaxplan.api",

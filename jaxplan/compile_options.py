@@ -24,14 +24,17 @@ alternating in one process:
 * whole episodes one at a time: no gain (multistage 0.0625 / 0.0583 / 0.0667 -> 0.0642 /
   0.0607 / 0.0761 s per episode), so :mod:`jaxplan.experiment` does not use them.
 
-**Loop kernels** (:func:`enable_loop_kernels`, on when ``jaxplan`` is imported): XLA:CPU's
-``xla_cpu_small_while_loop_byte_threshold`` backend option compiles a ``while`` loop whose
-body it can emit as one kernel (no scatter, sort or library call inside; XLA also caps the
-body's kernel count) into a single function, instead of dispatching each of its operations
-as a separate thunk on every iteration. An episode's tick is mostly small operations, so its
-loops (and, where the whole tick qualifies, the episode's own loop) run as compiled code.
-Same results bit for bit (``tests/test_loop_kernels.py``); ``scripts/bench.py engine`` and
-``floors`` measure what it gains against an older checkout.
+**Loop kernels** (:func:`enable_loop_kernels`; ``JAXPLAN_LOOP_KERNELS=1`` turns them on when
+``jaxplan`` is imported): XLA:CPU's ``xla_cpu_small_while_loop_byte_threshold`` backend
+option compiles a ``while`` loop whose body it can emit as one kernel (no scatter, sort or
+library call inside) into a single function, instead of dispatching each of its operations as
+a separate thunk on every iteration. An episode's tick is mostly small operations, so its
+loops (and, where the whole tick qualifies, the episode's own loop) run as compiled code, and
+the planners' row writes take a form that qualifies (:func:`for_loop_kernels`). Off by
+default: inside one kernel LLVM may fuse a product and a sum that XLA's default code rounds
+apart, so a record can differ in its last bits (seen in ``path_length`` on a 3-box test map;
+none in 560 trials of the built-in scenarios, ``scripts/records_check.py``).
+``scripts/bench.py engine`` and ``floors`` measure what it gains against an older checkout.
 A process-wide XLA flag, so it is set through ``XLA_FLAGS`` before JAX starts its backend.
 """
 
@@ -66,7 +69,7 @@ def enable_cache() -> None:
 
 LOOP_KERNEL_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 LOOP_KERNEL_BYTES = 1_000_000_000  # every loop XLA can emit as one kernel, whatever its size
-OPT_OUT = "JAXPLAN_LOOP_KERNELS"  # "0": leave XLA's default
+OPT_IN = "JAXPLAN_LOOP_KERNELS"  # "1": import jaxplan turns loop kernels on
 
 
 _FLAGS_BEFORE: str | None = None  # XLA_FLAGS before enable_loop_kernels added the option
@@ -94,12 +97,10 @@ def enable_loop_kernels() -> bool:
     ``--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=...`` to
     ``XLA_FLAGS``. Returns whether the option is in effect for this process.
 
-    A no-op when ``$JAXPLAN_LOOP_KERNELS`` is ``0``, when ``XLA_FLAGS`` already sets backend
-    options (the user's choice stands), and when JAX's backend has already started (XLA
-    reads its flags once). ``import jaxplan`` calls it; JAX is not imported."""
+    A no-op when ``XLA_FLAGS`` already sets backend options (the user's choice stands) and
+    when JAX's backend has already started (XLA reads its flags once). ``import jaxplan``
+    calls it when ``$JAXPLAN_LOOP_KERNELS`` is ``1``; it does not import JAX."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if os.environ.get(OPT_OUT, "1") == "0":
-        return loop_kernels_on()
     if "xla_backend_extra_options" in flags or _backend_started():
         return loop_kernels_on()
     global _FLAGS_BEFORE
@@ -108,6 +109,14 @@ def enable_loop_kernels() -> bool:
         filter(None, [flags, f"--xla_backend_extra_options={LOOP_KERNEL_OPTION}="
                              f"{LOOP_KERNEL_BYTES}"]))
     return True
+
+
+def for_loop_kernels(kernel_form, thunk_form):
+    """``kernel_form`` when loop kernels are on (:func:`loop_kernels_on`, read at trace time),
+    else ``thunk_form``: two bodies with the same results, one written so a loop around it can
+    be one kernel (one-row writes, no scatter or sort), one for XLA's default (scatters, one
+    thunk where the one-row writes would be a loop of them)."""
+    return kernel_form if loop_kernels_on() else thunk_form
 
 
 def loop_kernels_on() -> bool:

@@ -16,7 +16,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import compact
+from jaxplan import compact, compile_options
 
 
 class Forest(NamedTuple):
@@ -45,11 +45,11 @@ def select(forest: Forest, up: chex.Array, in_use: chex.Array, now: chex.Array,
     if f == 0:  # DRRT: every cut-off component is trimmed
         return forest, in_use & (up == 0)
     idx = jnp.arange(n)
-    size = compact.per_trial(_sizes_alone, _sizes_batched)(up, in_use)
+    size = _two_forms(_sizes_alone, _sizes_batched)(up, in_use)
     is_root = in_use & (up == idx[None]) & (idx[None] > 0)
     eligible = is_root & (size >= min_nodes)
     # The saved subtrees' ages at their roots (the F rows written, empty rows dropped).
-    saved, saved_age = compact.per_trial(_saved_alone, _saved_batched)(forest, up)
+    saved, saved_age = _two_forms(_saved_alone, _saved_batched)(forest, up)
     age = jnp.where(saved, saved_age, now)
     flat = jnp.arange(t * n).reshape(t, n)
     key = jnp.where(eligible, age * (t * n) + (t * n - 1 - flat), -1).reshape(-1)
@@ -59,7 +59,7 @@ def select(forest: Forest, up: chex.Array, in_use: chex.Array, now: chex.Array,
     table = Forest(jnp.where(ok, pos // n, -1).astype(jnp.int32),
                    jnp.where(ok, pos % n, -1).astype(jnp.int32),
                    jnp.where(ok, val // (t * n), -1).astype(jnp.int32))
-    chosen = compact.per_trial(_marked_alone, _marked_batched)(table, up)  # (T, N)
+    chosen = _two_forms(_marked_alone, _marked_batched)(table, up)  # (T, N)
     keep = in_use & ((up == 0) | jnp.take_along_axis(chosen, up, axis=1))
     return table, keep
 
@@ -81,7 +81,12 @@ def largest_keys(key: chex.Array, k: int, small: int = SMALL_KEYS) -> chex.Array
         return _max_rounds(key, k)
     pos = key >= 0
 
-    def gathered(key):
+    def scattered(key):  # the keys >= 0 compacted into the slots by a scatter, then sorted
+        at = jnp.where(pos, jnp.cumsum(pos.astype(jnp.int32)) - 1, small)
+        buf = jnp.full((small,), -1, key.dtype).at[at].set(key, mode="drop")
+        return jnp.sort(buf)[::-1][:k]
+
+    def searched(key):
         # Slot s holds the s-th key >= 0, found by a binary search of their running count,
         # then k rounds of a max over the slots (the sort of the slots, descending: the keys
         # are distinct). Neither a scatter nor a sort, so the loop around it can be one kernel.
@@ -91,6 +96,7 @@ def largest_keys(key: chex.Array, k: int, small: int = SMALL_KEYS) -> chex.Array
         buf = jnp.where(s < csum[-1], key[jnp.clip(at, 0, m - 1)], -1).astype(key.dtype)
         return _max_rounds(buf, k)
 
+    gathered = compile_options.for_loop_kernels(searched, scattered)
     return jax.lax.cond(jnp.sum(pos.astype(jnp.int32)) <= small, gathered,
                         lambda key: _max_rounds(key, k), key)
 
@@ -102,6 +108,12 @@ def _max_rounds(key: chex.Array, k: int) -> chex.Array:
         return jnp.where(key == m, -1, key), out.at[i].set(m)
 
     return jax.lax.fori_loop(0, k, body, (key, jnp.full((k,), -1, key.dtype)), unroll=True)[1]
+
+
+def _two_forms(alone, batched):
+    """With loop kernels, ``alone`` for one trial and ``batched`` under vmap
+    (:func:`jaxplan.compact.per_trial`); else ``batched`` (scatters) everywhere."""
+    return compile_options.for_loop_kernels(compact.per_trial(alone, batched), batched)
 
 
 def _sizes_batched(up: chex.Array, in_use: chex.Array) -> chex.Array:

@@ -20,7 +20,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import audit, compact, cost, validity
+from jaxplan import audit, compact, compile_options, cost, validity
 from jaxplan.path import Path
 from jaxplan.validity import Counters, View
 
@@ -228,9 +228,21 @@ def extend_pair(pair: Tree, view: View, q: chex.Array, *, cfg: RRTConfig,
     chex.assert_shape(mask, pair.parent.shape)
     with audit.muted():  # one trace stands for both calls: report for them below
         live = jnp.ones((), bool) if live is None else jnp.asarray(live, bool)
-        p = jax.vmap(lambda t, m: _propose(t, view, q, cfg=cfg, mask=m, live=live))(pair, mask)
-    # Each tree's row is written with a scalar index (a one-row update, not the scatter a
-    # vmapped write would be: XLA can then compile a loop around it as one kernel).
+        if not compile_options.loop_kernels_on():  # one vmapped call, a scatter per write
+            out = jax.vmap(lambda t, m: _extend(t, view, q, cfg=cfg, mask=m, live=live))(
+                pair, mask)
+        else:
+            p = jax.vmap(lambda t, m: _propose(t, view, q, cfg=cfg, mask=m, live=live))(
+                pair, mask)
+            out = _write_pair(pair, p)
+    audit.note("nn", 2)
+    audit.note("segment_contact", lambda: out[3].checks[0] + out[3].checks[1])
+    return out
+
+
+def _write_pair(pair: Tree, p: _Proposal) -> tuple[Tree, chex.Array, chex.Array, Counters]:
+    """Loop kernels: each tree's row written with a scalar index (a one-row update, not the
+    scatter a vmapped write would be), so XLA can compile a loop around it as one kernel."""
     n = pair.nodes.shape[1]
     ok = p.do_add & (pair.count < n)
     at = jnp.where(ok, pair.count, n)
@@ -240,8 +252,6 @@ def extend_pair(pair: Tree, view: View, q: chex.Array, *, cfg: RRTConfig,
         parent = parent.at[i, at[i]].set(p.near[i].astype(jnp.int32), mode="drop")
     pair = Tree(nodes, parent, pair.count + ok.astype(jnp.int32))
     status, new_index = jax.vmap(_outcome)(p, jnp.where(ok, at, -1).astype(jnp.int32))
-    audit.note("nn", 2)
-    audit.note("segment_contact", lambda: p.counters.checks[0] + p.counters.checks[1])
     return pair, status, new_index, p.counters
 
 

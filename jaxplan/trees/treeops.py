@@ -23,7 +23,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, validity
+from jaxplan import collision, compile_options, validity
 from jaxplan.collision.segment import EMPTY
 from jaxplan.trees.rrt import Tree
 
@@ -53,12 +53,27 @@ def _chunk(cur: collision.BoxSet, changed: chex.Array, offset: chex.Array, size:
     """The changed rows ``offset .. offset + size`` (in row order) as a small box set."""
     csum = jnp.cumsum(changed.astype(jnp.int32))  # a changed row's place among them, + 1
     want = offset + jnp.arange(size)
-    # The t-th changed row is the number of rows before it: those with csum <= t.
-    rows = jnp.sum((csum[None, :] <= want[:, None]).astype(jnp.int32), axis=1)
+    rows = compile_options.for_loop_kernels(_rows_counted, _rows_scattered)(changed, csum, want)
     ok = want <= csum[-1] - 1
     lo = lambda a: jnp.where(ok, a[rows], EMPTY)  # noqa: E731
     hi = lambda a: jnp.where(ok, a[rows], -EMPTY)  # noqa: E731
     return collision.BoxSet(lo(cur.lox), lo(cur.loy), hi(cur.hix), hi(cur.hiy), cur.mag)
+
+
+def _rows_counted(changed: chex.Array, csum: chex.Array, want: chex.Array) -> chex.Array:
+    """``(S,)``: the index of the ``want[s]``-th changed row, the number of rows with
+    ``csum <= want[s]`` (a compare and a sum, for loop kernels)."""
+    return jnp.sum((csum[None, :] <= want[:, None]).astype(jnp.int32), axis=1)
+
+
+def _rows_scattered(changed: chex.Array, csum: chex.Array, want: chex.Array) -> chex.Array:
+    """:func:`_rows_counted` by a scatter: each changed row of the chunk writes its index into
+    its slot (one kernel, where a binary search per slot is a loop of them)."""
+    size, k = want.shape[0], changed.shape[0]
+    slot = csum - 1 - want[0]
+    mine = changed & (slot >= 0) & (slot < size)
+    return jnp.zeros((size,), jnp.int32).at[jnp.where(mine, slot, size)].set(
+        jnp.arange(k, dtype=jnp.int32), mode="drop")
 
 
 EDGE_BLOCK = 128  # tree rows a pass of near_changed tests at once
@@ -212,8 +227,11 @@ def compact_order(tree: Tree, keep: chex.Array) -> tuple[Tree, chex.Array, chex.
     j = jnp.arange(n)
     remap = jnp.where(keep, csum - 1, -1).astype(jnp.int32)
     live = j < m
-    # New row t holds the t-th kept row: the number of rows with csum <= t.
-    order = jnp.where(live, jnp.searchsorted(csum, j, side="right"), 0).astype(jnp.int32)
+    if compile_options.loop_kernels_on():  # new row t holds the t-th kept row (a search)
+        order = jnp.where(live, jnp.searchsorted(csum, j, side="right"), 0).astype(jnp.int32)
+    else:  # each kept row writes its old index at its new place (a scatter)
+        order = jnp.zeros((n,), jnp.int32).at[jnp.where(keep, remap, n)].set(
+            j.astype(jnp.int32), mode="drop")
     nodes = jnp.where(live[:, None], tree.nodes[order], tree.nodes[0])
     parent = jnp.where(live, remap_index(remap, tree.parent[order]), -1)
     return Tree(nodes, parent.astype(jnp.int32), m.astype(jnp.int32)), remap, order
@@ -293,9 +311,13 @@ def reroot(tree: Tree, rte: chex.Array, rte_len: chex.Array, *, passed: chex.Arr
     parent = jnp.where(at_m, target, parent)
     j = jnp.arange(cap)
     new_par = jnp.where(j < k, rte[jnp.clip(j + 1, 0, cap - 1)], 0)
-    # c_1 .. c_k's new parents, one row at a time (a loop of one-row writes, not a scatter).
-    parent = jax.lax.fori_loop(1, jnp.clip(k + 1, 1, cap),
-                               lambda i, p: p.at[rte[i]].set(new_par[i]), parent)
+    # c_1 .. c_k's new parents: one row at a time for loop kernels, else one scatter.
+    if compile_options.loop_kernels_on():
+        parent = jax.lax.fori_loop(1, jnp.clip(k + 1, 1, cap),
+                                   lambda i, p: p.at[rte[i]].set(new_par[i]), parent)
+    else:
+        active = (j >= 1) & (j <= k)
+        parent = parent.at[jnp.where(active, rte, n)].set(new_par, mode="drop")
     parent = jnp.where((idx == nxt) & (nxt >= 0), 0, parent)
     count = tree.count + made.astype(jnp.int32)
     nodes = jnp.where(((idx == 0) | (idx >= count))[:, None], pos.astype(nodes.dtype), nodes)
