@@ -99,7 +99,7 @@ def test_the_two_forms_of_the_forest_and_tree_writes_agree(monkeypatch):
         return (jax.jit(jax.vmap(lambda k: F.largest_keys(k, 25)))(keys),
                 jax.jit(lambda k: F.largest_keys(k, 25))(keys[1]),
                 jax.jit(F._sizes_alone if on else F._sizes_batched)(up, in_use),
-                jax.jit(T.compact_order)(tree, keep))
+                jax.jit(lambda tr, k: T.compact_order(tr, k))(tree, keep))  # a fresh trace
 
     for a, b in zip(jax.tree.leaves(run(True)), jax.tree.leaves(run(False)), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
