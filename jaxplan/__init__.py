@@ -15,9 +15,11 @@ in their last bits).
 
 __version__ = "0.1.0"
 
+import os as _os  # noqa: E402
+
 from jaxplan import compile_options as _compile_options  # noqa: E402 (no JAX import)
 
-if _compile_options.os.environ.get(_compile_options.OPT_IN) == "1":
+if _os.environ.get(_compile_options.OPT_IN) == "1":
     _compile_options.enable_loop_kernels()  # before JAX starts its backend (it reads flags once)
 
 _EXPORTS = {

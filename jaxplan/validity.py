@@ -109,11 +109,12 @@ def points_blocked(view: View, p: chex.Array) -> chex.Array:
 def segments_gap(view: View, a: chex.Array, b: chex.Array) -> chex.Array:
     """``(S,)`` distance from each segment to the nearest known obstacle, for segments known
     to be free (:func:`jaxplan.collision.segment_gap_set`): S gap queries of the whole known
-    set (``Counters.gap``, priced by :data:`jaxplan.cost.GAP_UNITS`). Kept out of XLA's loop
-    kernels (:func:`jaxplan.compile_options.outside_loop_kernels`): their fused multiply-adds
-    would round it differently."""
+    set (``Counters.gap``, priced by :data:`jaxplan.cost.GAP_UNITS`). With loop kernels on it
+    is kept out of them (:func:`jaxplan.compile_options.outside_loop_kernels`): their fused
+    multiply-adds would round it differently."""
     gap = jax.vmap(collision.segment_gap_set, in_axes=(0, 0, None))(a, b, view.boxes)
-    return compile_options.outside_loop_kernels(gap)
+    return compile_options.for_loop_kernels(compile_options.outside_loop_kernels,
+                                            lambda x: x)(gap)
 
 
 def box_of(view: View, index: chex.Array) -> chex.Array:

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import jaxplan  # noqa: F401  (first: with JAXPLAN_LOOP_KERNELS=1 its flag must reach XLA)
+import jaxplan  # noqa: F401  (before any computation: with JAXPLAN_LOOP_KERNELS=1 its flag must reach XLA)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_DIR = ROOT / "configs" / "scenarios"
