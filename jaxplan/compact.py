@@ -267,7 +267,8 @@ def per_trial(alone: Callable[..., Any], batched: Callable[..., Any]) -> Callabl
     """A function that runs ``alone(*args)`` for one trial and ``vmap(batched)`` under
     ``vmap`` (a custom batching rule). Contract: both give the same result bit for bit;
     ``alone`` avoids what XLA:CPU cannot put in a loop kernel (scatters, sorts), ``batched``
-    what batches badly (loops with a per-lane trip count)."""
+    what batches badly (loops with a per-lane trip count). Differentiable: its derivatives are
+    ``alone``'s (a ``custom_vmap`` function alone has no reverse mode)."""
     @jax.custom_batching.custom_vmap
     def apply(*args):
         return alone(*args)
@@ -278,4 +279,12 @@ def per_trial(alone: Callable[..., Any], batched: Callable[..., Any]) -> Callabl
         out = jax.vmap(batched, in_axes=axes, axis_size=axis_size)(*args)
         return out, jax.tree.map(lambda _: True, out)
 
-    return apply
+    @jax.custom_jvp
+    def differentiable(*args):
+        return apply(*args)
+
+    @differentiable.defjvp
+    def jvp(primals, tangents):
+        return jax.jvp(alone, primals, tangents)
+
+    return differentiable

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import audit, fastrng, validity
+from jaxplan import audit, compact, compile_options, fastrng, validity
 from jaxplan.collision.distance import safe_norm
 
 
@@ -354,6 +355,21 @@ def advance(path: Path, view: validity.View, distance, max_segments: int = 4
     Returns ``(path, moved, checks)``: the distance actually moved and the checks made (the
     caller reports them separately from the planner's).
     """
+    distance = jnp.asarray(distance, path.points.dtype)
+    if not compile_options.loop_kernels_on():
+        return _advance(path, view, distance, max_segments=max_segments, apart=False)
+    # With loop kernels a vmapped advance loop became one kernel, where LLVM fused the
+    # partial step's product and sum into one multiply-add that XLA's default code (and the
+    # one-trial kernel) rounds apart: a robot position differed in its last bit between a
+    # trial run alone and in a batch. Under vmap the loop keeps XLA's default code.
+    return compact.per_trial(partial(_advance, max_segments=max_segments, apart=False),
+                             partial(_advance, max_segments=max_segments, apart=True)
+                             )(path, view, distance)
+
+
+def _advance(path: Path, view: validity.View, distance: chex.Array, *, max_segments: int,
+             apart: bool) -> tuple[Path, chex.Array, chex.Array]:
+    """:func:`advance`; ``apart``: its loop is kept out of loop kernels."""
     p = check_path(path)
     dtype = path.points.dtype
 
@@ -368,6 +384,8 @@ def advance(path: Path, view: validity.View, distance, max_segments: int = 4
         part = go & ~whole
         t = jnp.where(part, left / jnp.where(seg > 0, seg, 1.0), 0.0)
         head = jnp.where(part, a + t * (b - a), a)
+        if apart:
+            head = compile_options.outside_loop_kernels(head)
         pts = jnp.where((jnp.arange(p) == 0)[:, None], head, pth.points)
         pth = delete_point(Path(pts, pth.length), jnp.where(whole, 0, -1))
         step = jnp.where(whole, seg, jnp.where(part, left, 0.0))

@@ -326,3 +326,16 @@ def test_per_trial_runs_alone_for_one_trial_and_batched_under_vmap():
     np.testing.assert_array_equal(np.asarray(got), np.asarray(xx * 3.0))
     yy = jnp.arange(4.0) + 1
     np.testing.assert_array_equal(np.asarray(jax.vmap(f)(x, yy)), np.asarray(x * yy))
+
+
+def test_per_trial_is_differentiable_through_alone():
+    # Reverse and forward mode take alone's derivatives, one trial and vmapped (a bare
+    # custom_vmap function has no reverse mode; with loop kernels on, path.advance is a
+    # per_trial function and tests differentiate through it).
+    f = compact.per_trial(lambda x, y: x * x * y, lambda x, y: x * x * y + 0.0)
+    assert float(jax.grad(f)(jnp.float32(3.0), jnp.float32(2.0))) == 12.0
+    x = jnp.arange(4.0)
+    g = jax.jit(jax.vmap(jax.grad(f), in_axes=(0, None)))(x, jnp.float32(2.0))
+    np.testing.assert_array_equal(np.asarray(g), np.asarray(4.0 * x))
+    _, t = jax.jvp(f, (jnp.float32(1.0), jnp.float32(5.0)), (jnp.float32(1.0), jnp.float32(0.0)))
+    assert float(t) == 10.0
