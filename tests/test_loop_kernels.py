@@ -125,3 +125,43 @@ def test_records_on_office_do_not_depend_on_loop_kernels():
     for p in PLANNERS:
         here = experiment.run_trials(sc, p, 2, batch=1, workers=1, **cal.cost())
         assert json.loads(json.dumps(here)) == got["records"][p], p
+
+
+def test_extend_pair_forms_agree_at_every_working_size(monkeypatch):
+    # With loop kernels an EXTEND looks up only the smallest working size holding its tree
+    # (rrt.lookup_sizes); its results equal XLA's default form's for counts below, at and just
+    # past each size: EXTEND pairs one trial and vmapped, single EXTENDs without a mask.
+    import jax
+    import jax.numpy as jnp
+
+    from jaxplan import validity
+    from jaxplan.trees import rrt
+
+    n = 512
+    assert rrt.lookup_sizes(n) == (128, 256, 512) and rrt.lookup_sizes(100) == (100,)
+    rng = np.random.default_rng(11)
+    view = validity.make_view(jnp.array([[40.0, 40.0, 60.0, 60.0], [0.0, 0.0, 5.0, 5.0]]),
+                              jnp.array([True, True]), jnp.array([100.0, 100.0]))
+    counts = np.array([[1, 1], [100, 3], [128, 128], [129, 60], [300, 257], [511, 512]])
+    nodes = (rng.random((len(counts), 2, n, 2)) * 100).astype(np.float32)
+    parent = rng.integers(-1, n, (len(counts), 2, n)).astype(np.int32)
+    mask = rng.random((len(counts), 2, n)) < 0.7
+    mask[:, :, 0] = True
+    q = (rng.random((len(counts), 2)) * 100).astype(np.float32)
+    pairs = rrt.Tree(nodes, parent, counts.astype(np.int32))
+    cfg = rrt.RRTConfig(capacity=n, max_step=15.0)
+
+    def run(on):
+        monkeypatch.setattr(compile_options, "loop_kernels_on", lambda: on)
+        ext = lambda p, m, x: rrt.extend_pair(p, view, x, cfg=cfg, mask=m)  # noqa: E731
+        alone = [jax.jit(ext)(jax.tree.map(lambda a, i=i: a[i], pairs), mask[i], q[i])
+                 for i in range(len(counts))]
+        one = lambda t, x: rrt.extend(t, view, x, cfg=cfg)  # noqa: E731 (no mask)
+        first = jax.tree.map(lambda a: a[:, 0], pairs)
+        return alone, jax.jit(jax.vmap(ext))(pairs, mask, q), jax.jit(jax.vmap(one))(first, q)
+
+    got, want = run(True), run(False)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    statuses = np.asarray(want[1][1])
+    assert len(set(statuses.ravel().tolist())) >= 2  # not every EXTEND the same outcome

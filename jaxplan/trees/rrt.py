@@ -14,6 +14,7 @@ is one nearest-neighbour lookup plus at most one collision check.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import chex
@@ -163,7 +164,22 @@ class _Proposal(NamedTuple):
 def _propose(tree: Tree, view: View, q: chex.Array, *, cfg: RRTConfig,
              mask: chex.Array | None, live: chex.Array) -> _Proposal:
     """EXTEND's lookup, step and check (everything but the write), adding nothing unless
-    ``live`` (traced bool)."""
+    ``live`` (traced bool). With loop kernels the lookup scans only the smallest working size
+    (:func:`lookup_sizes`) holding the used rows (:func:`jaxplan.compact.by_size`): the same
+    result, as unused rows are masked out and ties go to the lowest index."""
+    if not compile_options.loop_kernels_on():
+        return _propose_at((tree, mask), (view, q, live), tree.nodes.shape[0], cfg=cfg)
+    return compact.by_size(tree.count, lookup_sizes(tree.nodes.shape[0]),
+                           functools.partial(_propose_at, cfg=cfg), (tree, mask), (view, q, live))
+
+
+def _propose_at(c, consts, s: int, *, cfg: RRTConfig) -> _Proposal:
+    """:func:`_propose` on the first ``s`` rows of the tree (all of them: ``s = N``)."""
+    tree, mask = c
+    view, q, live = consts
+    if s < tree.nodes.shape[0]:
+        tree = Tree(tree.nodes[:s], tree.parent[:s], tree.count)
+        mask = None if mask is None else mask[:s]
     chex.assert_shape(q, (2,))
     q = jnp.asarray(q, tree.nodes.dtype)
     near = nearest(tree, q, mask)
@@ -238,6 +254,19 @@ def extend_pair(pair: Tree, view: View, q: chex.Array, *, cfg: RRTConfig,
     audit.note("nn", 2)
     audit.note("segment_contact", lambda: out[3].checks[0] + out[3].checks[1])
     return out
+
+
+LOOKUP_SIZE = 128  # the smallest working size of an EXTEND's lookup with loop kernels
+
+
+def lookup_sizes(n: int) -> tuple[int, ...]:
+    """The working sizes of an EXTEND's lookup (loop kernels) in trees of ``n`` rows: powers of two
+    from :data:`LOOKUP_SIZE` below ``n``, then ``n``."""
+    sizes, s = [], LOOKUP_SIZE
+    while s < n:
+        sizes.append(s)
+        s *= 2
+    return (*sizes, n)
 
 
 def _write_pair(pair: Tree, p: _Proposal) -> tuple[Tree, chex.Array, chex.Array, Counters]:
