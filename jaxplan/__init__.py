@@ -9,8 +9,8 @@ The Python API (README, "Python quick start")::
 
 Imported lazily: ``import jaxplan`` does not import JAX until one of these is used. With
 ``JAXPLAN_LOOP_KERNELS=1`` it sets one XLA flag for the process, loop kernels
-(:func:`jaxplan.compile_options.enable_loop_kernels`: faster episodes, records that may differ
-in their last bits).
+(:func:`jaxplan.compile_options.enable_loop_kernels`: faster episodes, the same records,
+longer compiles).
 """
 
 __version__ = "0.1.0"

@@ -31,9 +31,11 @@ library call inside) into a single function, instead of dispatching each of its 
 a separate thunk on every iteration. An episode's tick is mostly small operations, so its
 loops (and, where the whole tick qualifies, the episode's own loop) run as compiled code, and
 the planners' row writes take a form that qualifies (:func:`for_loop_kernels`). Off by
-default: inside one kernel LLVM may fuse a product and a sum that XLA's default code rounds
-apart, so a record can differ in its last bits (seen in ``path_length`` on a 3-box test map;
-none in 560 trials of the built-in scenarios, ``scripts/records_check.py``).
+default because the kernels take longer to compile (README gives the figures). Inside one
+kernel LLVM may fuse a product and a sum that XLA's default code rounds apart, so the
+computations where that changed a record are kept out of loop kernels
+(:func:`outside_loop_kernels`): RRT-EP/N's clearance and a vmapped ``path.advance``; with
+them the records are those of XLA's default code (``scripts/records_check.py``).
 ``scripts/bench.py engine`` and ``floors`` measure what it gains against an older checkout.
 A process-wide XLA flag, so it is set through ``XLA_FLAGS`` before JAX starts its backend.
 """

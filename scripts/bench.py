@@ -75,7 +75,8 @@ def parser() -> argparse.ArgumentParser:
     g.add_argument("--scenarios", nargs="+", default=["office-dynamic", "800-dynamic"])
     g.add_argument("--planners", nargs="+", default=ENGINE_PLANNERS,
                    help="NAME:TRIALS pairs (default: %(default)s)")
-    g.add_argument("--batch", type=int, default=64, help="slots per core, batched mode")
+    g.add_argument("--batch", type=int, default=64,
+                   help="slots per core, batched mode (0: the default mode only)")
     g.add_argument("--rounds", type=int, default=2)
     m = sub.add_parser("memory", help="peak RSS of a large batch (subprocess)")
     m.add_argument("--trials", type=int, default=1000)

@@ -269,3 +269,27 @@ def test_batch_anatomy_counts_what_compacted_groups_run(monkeypatch):
     assert anatomy.grouped_lane_iterations(work, 1) == 3 + 1 + 2 + 5  # what is needed
     assert anatomy.grouped_lane_iterations(work, 2) == (3 + 3) + (1 + 1) + (5 + 5)
     assert anatomy.grouped_lane_iterations(work, 4) == 4 * 3 + 4 * 5
+
+
+def test_engine_section_with_and_without_the_batched_mode(bench):
+    engine = bench("engine")
+
+    def rows(ms_default, ms_batch, digest="d"):
+        out = [dict(scenario="s", planner="p", mode="default", trials=4, ms=m, records=digest)
+               for m in ms_default]
+        return out + [dict(scenario="s", planner="p", mode="batch", trials=4, ms=m,
+                           records=digest) for m in ms_batch]
+
+    both = engine.engine_section({"before": rows([30.0, 30.0], [60.0]),
+                                  "after": rows([10.0, 12.0], [20.0])}, "base", 8, "cmd")
+    assert "| s | p | 4 | 30.00 (30.00-30.00) | 60.00 (60.00-60.00) | 11.00 (10.00-12.00) | " \
+           "20.00 (20.00-20.00) | 2.73x | 1.50x | yes / yes |" in both["table"]
+    assert "0 of 1 cells" in both["notes"]
+    alone = engine.engine_section({"before": rows([30.0], []), "after": rows([9.0], [])},
+                                  "base", 0, "cmd")
+    assert "| s | p | 4 | 30.00 (30.00-30.00) | - | 9.00 (9.00-9.00) | - | 3.33x | - | " \
+           "yes / - |" in alone["table"]
+    assert "1 of 1 cells" in alone["notes"]
+    differ = engine.engine_section({"before": rows([30.0], [], "x"), "after": rows([9.0], [])},
+                                   "base", 0, "cmd")
+    assert "| NO / - |" in differ["table"]

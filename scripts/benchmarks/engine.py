@@ -25,7 +25,7 @@ out = []
 for sc_name in {scenarios!r}:
     sc = cal.scenario(load_scenario(sc_name))
     for name, trials in {planners!r}:
-        for mode, batch, workers in (("default", None, None), ("batch", {batch}, None)):
+        for mode, batch, workers in (("default", None, None), ("batch", {batch}, None))[:{modes}]:
             runner = experiment.Runner(experiment.get_planner(name),
                                        experiment.episode_config(sc))
             kw = dict(batch=batch, workers=workers, runner=runner, **cal.cost())
@@ -47,7 +47,8 @@ print(json.dumps(out))
 
 def engine_runs(src: str | None, scenarios, planners, batch: int, rounds: int) -> dict:
     """``{"before": [rows...], "after": [rows...]}``: each tree's per-episode wall time in
-    the default mode and with ``batch`` slots per core, ``rounds`` alternating subprocesses
+    the default mode and with ``batch`` slots per core (0: the default mode only), ``rounds``
+    alternating subprocesses
     (``src``: the baseline tree, a folder holding an older ``jaxplan``; None: this tree
     only)."""
     trees = [("after", str(ROOT))] if src is None else [("before", src), ("after", str(ROOT))]
@@ -55,7 +56,7 @@ def engine_runs(src: str | None, scenarios, planners, batch: int, rounds: int) -
     for _ in range(rounds):
         for tag, where in trees:
             code = CHILD.format(scenarios=tuple(scenarios), planners=tuple(planners),
-                                batch=batch)
+                                batch=max(batch, 1), modes=2 if batch else 1)
             run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                                  env=child_env(where), cwd=where)
             if run.returncode:
@@ -83,29 +84,33 @@ def engine_section(runs: dict, src: str | None, batch: int, command: str) -> dic
     rows, verdicts = [], []
 
     def fmt(xs):
+        if not xs:
+            return "-"
         m, lo, hi = median_spread(xs)
         return f"{m:.2f} ({lo:.2f}-{hi:.2f})"
 
     for sc, p in cells:
         a_def, a_bat = _times(after, sc, p, "default"), _times(after, sc, p, "batch")
+        modes = ("default", "batch") if a_bat else ("default",)
         modes_equal = _digests(after, sc, p, "default") == _digests(after, sc, p, "batch")
-        trees_equal = all(len(_digests(after, sc, p, m)) == 1 for m in ("default", "batch"))
+        trees_equal = all(len(_digests(after, sc, p, m)) == 1 for m in modes)
         row = [sc, p, next(r["trials"] for r in after if (r["scenario"], r["planner"]) == (sc, p))]
         if before:
             b_def = _times(before, sc, p, "default")
             trees_equal = all(len(_digests(before, sc, p, m) | _digests(after, sc, p, m)) == 1
-                              for m in ("default", "batch"))
+                              for m in modes)
             base = median_spread(b_def)[0]
             r_def = base / median_spread(a_def)[0]
-            r_bat = base / median_spread(a_bat)[0]
+            r_bat = base / median_spread(a_bat)[0] if a_bat else 0.0
             best = max(r_def, r_bat)
             verdicts.append(best >= TARGET_VS_BASELINE)
             row += [fmt(b_def), fmt(_times(before, sc, p, "batch")), fmt(a_def), fmt(a_bat),
-                    f"{r_def:.2f}x", f"{r_bat:.2f}x"]
+                    f"{r_def:.2f}x", f"{r_bat:.2f}x" if a_bat else "-"]
         else:
             row += [fmt(a_def), fmt(a_bat),
-                    f"{median_spread(a_def)[0] / median_spread(a_bat)[0]:.2f}x"]
-        row.append(("yes" if trees_equal else "NO") + " / " + ("yes" if modes_equal else "NO"))
+                    f"{median_spread(a_def)[0] / median_spread(a_bat)[0]:.2f}x" if a_bat else "-"]
+        row.append(("yes" if trees_equal else "NO") + " / "
+                   + (("yes" if modes_equal else "NO") if a_bat else "-"))
         rows.append(row)
     if before:
         head = ["scenario", "planner", "trials", "before: default ms", f"before: batch {batch}",
