@@ -287,8 +287,9 @@ def test_engine_section_with_and_without_the_batched_mode(bench):
     assert "0 of 1 cells" in both["notes"]
     alone = engine.engine_section({"before": rows([30.0], []), "after": rows([9.0], [])},
                                   "base", 0, "cmd")
-    assert "| s | p | 4 | 30.00 (30.00-30.00) | - | 9.00 (9.00-9.00) | - | 3.33x | - | " \
-           "yes / - |" in alone["table"]
+    assert "| s | p | 4 | 30.00 (30.00-30.00) | 9.00 (9.00-9.00) | 3.33x | yes / - |" \
+        in alone["table"]
+    assert "batch" not in alone["table"] and "*batch" not in alone["notes"]
     assert "1 of 1 cells" in alone["notes"]
     differ = engine.engine_section({"before": rows([30.0], [], "x"), "after": rows([9.0], [])},
                                    "base", 0, "cmd")

@@ -75,6 +75,15 @@ def _digests(rows, scenario, planner, mode):
             == (scenario, planner, mode)}
 
 
+def _head(before: list, batch: int) -> list[str]:
+    if before:
+        return ["scenario", "planner", "trials", "before: default ms", f"before: batch {batch}",
+                "after: default ms", f"after: batch {batch}", "default vs before",
+                "batch vs before", "records: trees / modes"]
+    return ["scenario", "planner", "trials", "default ms", f"batch {batch} ms",
+            "batch vs default", "records: runs / modes"]
+
+
 def engine_section(runs: dict, src: str | None, batch: int, command: str) -> dict:
     """The table: per (scenario, planner) each tree's default mode and batch, the ratios
     against the baseline's default mode, and whether every run's records agree."""
@@ -112,24 +121,24 @@ def engine_section(runs: dict, src: str | None, batch: int, command: str) -> dic
         row.append(("yes" if trees_equal else "NO") + " / "
                    + (("yes" if modes_equal else "NO") if a_bat else "-"))
         rows.append(row)
+    if not batch:  # the default mode alone: no batch columns
+        keep = [i for i, h in enumerate(_head(before, batch)) if "batch" not in h]
+        rows = [[r[i] for i in keep] for r in rows]
+    head = [h for h in _head(before, batch) if batch or "batch" not in h]
     if before:
-        head = ["scenario", "planner", "trials", "before: default ms", f"before: batch {batch}",
-                "after: default ms", f"after: batch {batch}", "default vs before",
-                "batch vs before", "records: trees / modes"]
         verdict = (f" Target: the default mode at least {TARGET_VS_BASELINE:g}x the "
                    f"baseline's default mode, every cell: {sum(verdicts)} of {len(verdicts)} "
                    f"cells reach it with the better of the two modes "
                    f"({met(all(verdicts))}).")
     else:
-        head = ["scenario", "planner", "trials", "default ms", f"batch {batch} ms",
-                "batch vs default", "records: runs / modes"]
         verdict = ""
-    notes = (f"Wall milliseconds per episode after compilation (each mode warmed on other "
-             f"trials first), median (min-max) over alternating subprocesses, `--calibration "
-             f"paper` (its cost fields), seed 0, trials 0..n-1. *default*: `run_trials` with no "
-             f"`batch` or `workers` (what `jaxplan run` does); *batch {batch}*: one vmapped "
-             f"program of {batch} refilled slots per core. *records*: whether each mode's records "
-             f"(a digest) are the same in both trees and every round, and whether the two "
-             f"modes agree (RRT-EP/N's do not: its known rounding exception, README)." + verdict)
+    notes = ("Wall milliseconds per episode after compilation (each mode warmed on other "
+             "trials first), median (min-max) over alternating subprocesses, `--calibration "
+             "paper` (its cost fields), seed 0, trials 0..n-1. *default*: `run_trials` with no "
+             "`batch` or `workers` (what `jaxplan run` does)"
+             + (f"; *batch {batch}*: one vmapped program of {batch} refilled slots per core"
+                if batch else "") + ". *records*: whether each mode's records "
+             "(a digest) are the same in both trees and every round, and whether the two "
+             "modes agree (RRT-EP/N's do not: its known rounding exception, README)." + verdict)
     return section("Batch engine: default mode and batches against a baseline"
                    + (f" ({src})" if src else ""), command, md_table(head, rows), notes, runs)
