@@ -23,6 +23,7 @@ STAGES = {
     "drrt-adv": ("invalidate", "prune", "grow", "plan"),
     "mprrt-noadv": ("invalidate", "prune", "grow", "plan"),
     "mprrt-adv": ("invalidate", "prune", "grow", "plan"),
+    "rrtx": ("update", "grow", "plan"),
 }
 
 

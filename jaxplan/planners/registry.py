@@ -43,6 +43,7 @@ def _builtins() -> dict[str, Factory]:
     from jaxplan.planners.mprrt import make_mprrt
     from jaxplan.planners.multistage import MultiStageConfig, make_multistage
     from jaxplan.planners.rrt_epn import EPNConfig, make_rrt_epn
+    from jaxplan.planners.rrtx import make_rrtx
 
     return {
         "multistage": lambda: make_multistage(MultiStageConfig()),
@@ -54,11 +55,13 @@ def _builtins() -> dict[str, Factory]:
         # the gradient navigator as the local search's third operator
         "multistage-grad": lambda: make_multistage(MultiStageConfig(navigator="grad"),
                                                    "multistage-grad"),
+        # Otte & Frazzoli's RRTX (IJRR 2016): not one of the paper's planners
+        "rrtx": make_rrtx,
     }
 
 
 BUILTIN = ("multistage", "rrt-epn", "drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv",
-           "multistage-grad")
+           "multistage-grad", "rrtx")
 
 
 def _entry_points() -> dict[str, metadata.EntryPoint]:
