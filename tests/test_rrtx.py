@@ -148,7 +148,7 @@ def test_a_new_obstacle_orphans_its_subtrees_and_the_cascade_repairs_the_costs(g
     b = BLOCK[0]
     near = (nbr >= 0) & (lo[..., 0] <= b[2]) & (hi[..., 0] >= b[0]) & (lo[..., 1] <= b[3]) & (
         hi[..., 1] >= b[1])
-    lower = (np.arange(n)[:, None] < nbr) | np.asarray(g.single[:n])
+    lower = np.arange(n)[:, None] < nbr
     assert int(checks) == int(np.sum(near & lower)) > 0
     # Edges through the block are flagged; no parent edge is.
     hits = ~np.asarray(validity.segments_free(after, jnp.asarray(nodes[:, None].repeat(

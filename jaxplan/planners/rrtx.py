@@ -30,10 +30,9 @@ import dataclasses
 from typing import NamedTuple
 
 import chex
-import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, cost, fastrng, validity
+from jaxplan import collision, compact, cost, fastrng, validity
 from jaxplan.path import Path
 from jaxplan.planners.base import Carry, Planner, PlannerStats, Stage, step_of
 from jaxplan.trees import rrtx as X
@@ -46,14 +45,14 @@ class RRTXConfig:
 
     name: str = "rrtx"
     capacity: int = 1024  # graph nodes
-    neighbours: int = 32  # entries per neighbour list
+    neighbours: int = 48  # entries per neighbour list
     path_capacity: int = 128  # points of the robot's path (its position + the node chain)
     max_pops: int = 4096  # queue pops per reduceInconsistency call
-    recheck_chunk: int = 512  # neighbour edges re-checked at once after a change
-    changed_chunk: int = 64  # changed obstacles tested at once by the broad phase
+    recheck_rows: int = 32  # nodes whose neighbour edges are re-checked at once after a change
+    changed_chunk: int = 32  # changed obstacles tested at once by the broad phase
 
     def __post_init__(self):
-        for f in ("capacity", "neighbours", "max_pops", "recheck_chunk", "changed_chunk"):
+        for f in ("capacity", "neighbours", "max_pops", "recheck_rows", "changed_chunk"):
             if getattr(self, f) < 1:
                 raise ValueError(f"{f} must be >= 1, got {getattr(self, f)}")
         if self.path_capacity < 2:
@@ -183,7 +182,7 @@ def update(cfg: RRTXConfig, params, state: RRTXState, view: validity.View):
     graph = state.graph
     r = _radius(params, graph, view)
     near = X.entries_near(graph, state.prev, view.boxes, chunk=cfg.changed_chunk)
-    blocked, checks = X.recheck(graph, near, view, cfg.recheck_chunk)
+    blocked, checks = X.recheck(graph, near, view, cfg.recheck_rows)
     graph, _, pops = X.update_edges(graph, blocked, bot=state.bot, r=r, eps=params.eps,
                                     max_pops=cfg.max_pops)
     # The robot's segment to its node.
@@ -215,18 +214,20 @@ def grow(cfg: RRTXConfig, params, state: RRTXState, *, view, key, allowance, nn_
     """The main loop's iterations (sample, ``nearest``, ``saturate``, a point check,
     ``extend``, ``rewireNeighbors``, ``reduceInconsistency``) while the next one fits in
     ``allowance`` time units (the first always runs) and the graph has room. Returns
-    ``(state, counters)``."""
+    ``(state, counters)``. :func:`jaxplan.compact.while_lanes`: under ``vmap`` every lane runs
+    its own iterations, writing by index."""
     n, k = cfg.capacity, cfg.neighbours
-    w = jnp.asarray(nn_weight, jnp.float32)
 
-    def cond(c):
+    def cond(c, consts):
         graph, cnt, i = c
+        allowance, w = consts[:2]
         nxt = iteration_bound(graph.count, k, w)
         return (graph.count < n) & ((i == 0) | (cost.units(cnt, w) + nxt <= allowance)) & (
             i < jnp.maximum(allowance, 1.0))
 
-    def body(c):
+    def body(c, consts, live):
         graph, cnt, i = c
+        _, _, params, state, view, key = consts
         q = _sample(params, state, view, fastrng.fold_in(key, i))
         scan = graph.count
         d2 = jnp.square(graph.nodes[:, 0] - q[0]) + jnp.square(graph.nodes[:, 1] - q[1])
@@ -236,17 +237,19 @@ def grow(cfg: RRTXConfig, params, state: RRTXState, *, view, key, allowance, nn_
         q = jnp.where(d > params.delta, near_ + (q - near_) * (params.delta / d), q)
         free = ~validity.points_blocked(view, q[None])[0]
         r = _radius(params, graph, view)
-        grown, v, checks = X.insert(graph, q, view, r)
-        grown = X.rewire_neighbors(grown, jnp.clip(v, 0), r, params.eps)
-        grown, _ = X.reduce_inconsistency(grown, state.bot, r, params.eps, cfg.max_pops)
-        ok = free & (v >= 0)
-        graph = jax.tree.map(lambda a, b: jnp.where(ok, a, b), grown, graph)
-        looks = jnp.where(free, 2, 1)
-        cnt = cnt.add(checks=1 + jnp.where(free, checks, 0), nn=looks, scanned=looks * scan)
-        return graph, cnt, i + 1
+        graph, v, checks = X.insert(graph, q, view, r, live & free)
+        ok = v >= 0
+        graph = X.rewire_neighbors(graph, jnp.clip(v, 0), r, params.eps, ok)
+        graph, _ = X.reduce_inconsistency(graph, state.bot, r, params.eps, cfg.max_pops, ok)
+        looks = jnp.where(free, 2, 1) * live
+        cnt = cnt.add(checks=live * (1 + jnp.where(free, checks, 0)), nn=looks,
+                      scanned=looks * scan)
+        return graph, cnt, i + live.astype(jnp.int32)
 
-    graph, cnt, _ = jax.lax.while_loop(cond, body, (state.graph, Counters.zero(),
-                                                    jnp.zeros((), jnp.int32)))
+    w = jnp.asarray(nn_weight, jnp.float32)
+    graph, cnt, _ = compact.while_lanes(
+        cond, body, (state.graph, Counters.zero(), jnp.zeros((), jnp.int32)),
+        (jnp.asarray(allowance, jnp.float32), w, params, state, view, key))
     return state._replace(graph=graph), cnt
 
 

@@ -15,11 +15,13 @@ paper's pseudocode (its Algorithms 2-14), vectorised over a node's neighbour lis
   ``propogateDescendants`` (edges cut: orphans and their descendants lose their costs, their
   neighbours are queued) as the paper orders them.
 
-Choices where arrays make one (docs/planners.md, "RRTX"): neighbour lists hold ``K`` entries
-(a full list drops later neighbours; the new node keeps its ``K`` nearest); culling is lazy
-(a running neighbour farther than the current radius is skipped where the paper would have
-removed it, the parent link excepted); ``updateLMC`` after freed edges runs on all their nodes
-at once; a call of :func:`reduce_inconsistency` pops at most ``max_pops`` nodes.
+Choices where arrays make one (docs/planners.md, "RRTX"): the edges are symmetric (a point
+robot's trajectory is the same both ways), each held in both ends' lists of ``K`` entries, so
+a node whose list is full takes no new neighbour and the new node looks at its ``K`` nearest;
+culling is lazy (a running neighbour farther than the current radius is skipped where the
+paper would have removed it, the parent link excepted); ``updateLMC`` after freed edges runs
+on their nodes ``rows`` at a time; a call of :func:`reduce_inconsistency` pops at most
+``max_pops`` nodes.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from jaxplan import collision, validity
+from jaxplan import collision, compact, validity
 from jaxplan.collision.segment import EMPTY
 from jaxplan.trees import treeops as T
 
@@ -51,7 +53,6 @@ class Graph(NamedTuple):
     nbr_n: chex.Array  # (N,) int32 entries used in each list
     dist: chex.Array  # (N, K) float32 length of each neighbour edge
     orig: chex.Array  # (N, K) bool found when the row's node was inserted (never culled)
-    single: chex.Array  # (N, K) bool the neighbour's list was full: the edge has no mirror
     blocked: chex.Array  # (N, K) bool an obstacle blocks the edge now
     inq: chex.Array  # (N,) bool in the priority queue
 
@@ -68,7 +69,7 @@ def init(goal: chex.Array, capacity: int, neighbours: int) -> Graph:
                  lmc=jnp.where(zero, 0.0, INF).astype(jnp.float32),
                  nbr=jnp.full((n, k), -1, jnp.int32), nbr_n=jnp.zeros((n,), jnp.int32),
                  dist=jnp.zeros((n, k), jnp.float32), orig=jnp.zeros((n, k), bool),
-                 single=jnp.zeros((n, k), bool), blocked=jnp.zeros((n, k), bool),
+                 blocked=jnp.zeros((n, k), bool),
                  inq=jnp.zeros((n,), bool))
 
 
@@ -86,12 +87,14 @@ def radius(count: chex.Array, gamma_: chex.Array, delta: chex.Array) -> chex.Arr
 
 
 def usable(graph: Graph, v: chex.Array, r: chex.Array) -> chex.Array:
-    """``(K,) bool``: the entries of ``v``'s list the paper's ``N+(v)`` holds after
-    ``cullNeighbors(v, r)``, less those an obstacle blocks (their length is infinite)."""
+    """``(..., K) bool`` for nodes ``v`` (any shape): the entries of each one's list the
+    paper's ``N+(v)`` holds after ``cullNeighbors(v, r)``, less those an obstacle blocks (their
+    length is infinite)."""
     u = graph.nbr[v]
     uc = jnp.clip(u, 0)
-    kept = graph.orig[v] | (graph.dist[v] <= r) | (graph.parent[v] == u) | (
-        graph.parent[uc] == v)
+    vv = jnp.asarray(v)[..., None]
+    kept = graph.orig[v] | (graph.dist[v] <= r) | (graph.parent[vv] == u) | (
+        graph.parent[uc] == vv)
     return (u >= 0) & kept & ~graph.blocked[v]
 
 
@@ -100,42 +103,55 @@ def _scatter(x, idx, val, mask):
     return x.at[jnp.where(mask, idx, n)].set(val, mode="drop")
 
 
-def update_lmc(graph: Graph, v: chex.Array, r: chex.Array, orphan: chex.Array | None = None
+def update_lmc(graph: Graph, v: chex.Array, r: chex.Array, do: chex.Array | bool = True
                ) -> Graph:
-    """``updateLMC(v)``: the best parent among ``v``'s neighbours (not orphans, not ``v``'s
-    children), when it lowers ``lmc(v)``."""
+    """``updateLMC(v)``: the best parent among ``v``'s neighbours (not its children), when it
+    lowers ``lmc(v)``; nothing when not ``do``. Writes one row by index (no select of the
+    arrays)."""
+    n = graph.parent.shape[0]
     u = graph.nbr[v]
     uc = jnp.clip(u, 0)
     ok = usable(graph, v, r) & (graph.parent[uc] != v)
-    if orphan is not None:
-        ok &= ~orphan[uc]
     cand = jnp.where(ok, graph.dist[v] + graph.lmc[uc], INF)
     k = jnp.argmin(cand)
-    better = cand[k] < graph.lmc[v]
-    return graph._replace(parent=jnp.where(better, graph.parent.at[v].set(u[k]), graph.parent),
-                          lmc=jnp.where(better, graph.lmc.at[v].set(cand[k]), graph.lmc))
+    at = jnp.where(do & (cand[k] < graph.lmc[v]), v, n)
+    return graph._replace(parent=graph.parent.at[at].set(u[k], mode="drop"),
+                          lmc=graph.lmc.at[at].set(cand[k], mode="drop"))
 
 
-def best_parents(graph: Graph, r: chex.Array) -> tuple[chex.Array, chex.Array]:
-    """``(parent (N,), cost (N,))``: :func:`update_lmc`'s choice for every node at once (the
-    neighbour minimising edge length + ``lmc``, not a child; cost inf when none)."""
-    n = graph.nbr.shape[0]
-    rows = jnp.arange(n)
-    u = graph.nbr
-    uc = jnp.clip(u, 0)
-    kept = graph.orig | (graph.dist <= r) | (graph.parent[:, None] == u) | (
-        graph.parent[uc] == rows[:, None])
-    ok = (u >= 0) & kept & ~graph.blocked & (graph.parent[uc] != rows[:, None])
-    cand = jnp.where(ok, graph.dist + graph.lmc[uc], INF)
-    k = jnp.argmin(cand, axis=1)
-    return jnp.take_along_axis(u, k[:, None], 1)[:, 0], jnp.min(cand, axis=1)
+def update_rows(graph: Graph, todo: chex.Array, r: chex.Array, rows: int) -> Graph:
+    """:func:`update_lmc` of every node in ``todo (N,) bool``, ``rows`` at a time (each reads
+    its neighbours' ``lmc`` as they were before)."""
+    n = graph.parent.shape[0]
+    rows = max(1, min(rows, n))
+    rank = jnp.cumsum(todo.astype(jnp.int32))
+
+    def body(c):
+        start, parent, lmc = c
+        (at,) = jnp.nonzero(todo & (rank > start), size=rows, fill_value=n)
+        v = jnp.clip(at, 0, n - 1)
+        u = graph.nbr[v]
+        uc = jnp.clip(u, 0)
+        ok = usable(graph, v, r) & (graph.parent[uc] != v[:, None])
+        cand = jnp.where(ok, graph.dist[v] + graph.lmc[uc], INF)
+        k = jnp.argmin(cand, axis=1)
+        best = jnp.min(cand, axis=1)
+        at = jnp.where(best < graph.lmc[v], at, n)
+        return (start + rows, parent.at[at].set(jnp.take_along_axis(u, k[:, None], 1)[:, 0],
+                                                mode="drop"),
+                lmc.at[at].set(best, mode="drop"))
+
+    _, parent, lmc = jax.lax.while_loop(lambda c: c[0] < rank[-1], body,
+                                        (jnp.zeros((), jnp.int32), graph.parent, graph.lmc))
+    return graph._replace(parent=parent, lmc=lmc)
 
 
-def rewire_neighbors(graph: Graph, v: chex.Array, r: chex.Array, eps: chex.Array) -> Graph:
+def rewire_neighbors(graph: Graph, v: chex.Array, r: chex.Array, eps: chex.Array,
+                     do: chex.Array | bool = True) -> Graph:
     """``rewireNeighbors(v)``: when ``v`` is inconsistent (``g - lmc > eps``), every neighbour
     that reaches the goal cheaper through ``v`` takes ``v`` as parent and, if it becomes
-    inconsistent, enters the queue."""
-    go = graph.g[v] - graph.lmc[v] > eps
+    inconsistent, enters the queue (nothing when not ``do``)."""
+    go = (graph.g[v] - graph.lmc[v] > eps) & do
     u = graph.nbr[v]
     uc = jnp.clip(u, 0)
     ok = usable(graph, v, r) & (u != graph.parent[v]) & go
@@ -166,32 +182,39 @@ def top(graph: Graph) -> tuple[chex.Array, chex.Array, chex.Array]:
 
 
 def reduce_inconsistency(graph: Graph, bot: chex.Array, r: chex.Array, eps: chex.Array,
-                         max_pops: int) -> tuple[Graph, chex.Array]:
+                         max_pops: int, do: chex.Array | bool = True
+                         ) -> tuple[Graph, chex.Array]:
     """``reduceInconsistency()``: pop the queue while it is not empty and the robot's node
     ``bot`` (-1: none yet, as if its cost were infinite) is inconsistent, queued, unreached or
-    keyed above the top (at most ``max_pops`` pops). Returns ``(graph, pops)``."""
-    b = jnp.clip(bot, 0)
+    keyed above the top (at most ``max_pops`` pops; none when not ``do``). Returns
+    ``(graph, pops)``. :func:`jaxplan.compact.while_lanes`: under ``vmap`` each lane pops its
+    own nodes, writing by index, without selecting the graph in every iteration."""
+    n = graph.g.shape[0]
 
-    def cond(c):
+    def cond(c, consts):
         gr, pops = c
+        bot, _, _, do = consts
+        b = jnp.clip(bot, 0)
         i, m1, m2 = top(gr)
         gb, lb = jnp.where(bot >= 0, gr.g[b], INF), jnp.where(bot >= 0, gr.lmc[b], INF)
         need = (_less(m1, m2, jnp.minimum(gb, lb), gb) | (lb != gb) | jnp.isinf(gb)
                 | ((bot >= 0) & gr.inq[b]))
-        return (i < gr.g.shape[0]) & need & (pops < max_pops)
+        return do & (i < n) & need & (pops < max_pops)
 
-    def body(c):
+    def body(c, consts, live):
         gr, pops = c
+        _, r, eps, _ = consts
         v = top(gr)[0]
-        gr = gr._replace(inq=gr.inq.at[v].set(False))
+        gr = gr._replace(inq=gr.inq.at[jnp.where(live, v, n)].set(False, mode="drop"))
         inconsistent = gr.g[v] - gr.lmc[v] > eps
-        upd = update_lmc(gr, v, r)
-        gr = jax.tree.map(lambda a, b: jnp.where(inconsistent, a, b), upd, gr)
-        gr = rewire_neighbors(gr, v, r, eps)
-        gr = gr._replace(g=gr.g.at[v].set(gr.lmc[v]))
-        return gr, pops + 1
+        gr = update_lmc(gr, v, r, live & inconsistent)
+        gr = rewire_neighbors(gr, v, r, eps, live)
+        gr = gr._replace(g=gr.g.at[jnp.where(live, v, n)].set(gr.lmc[v], mode="drop"))
+        return gr, pops + live.astype(jnp.int32)
 
-    return jax.lax.while_loop(cond, body, (graph, jnp.zeros((), jnp.int32)))
+    consts = (jnp.asarray(bot, jnp.int32), jnp.asarray(r, jnp.float32),
+              jnp.asarray(eps, jnp.float32), jnp.asarray(do, bool))
+    return compact.while_lanes(cond, body, (graph, jnp.zeros((), jnp.int32)), consts)
 
 
 def near(graph: Graph, q: chex.Array, r: chex.Array, k: int
@@ -206,12 +229,13 @@ def near(graph: Graph, q: chex.Array, r: chex.Array, k: int
     return idx.astype(jnp.int32), d, d <= r
 
 
-def insert(graph: Graph, q: chex.Array, view: validity.View, r: chex.Array
-           ) -> tuple[Graph, chex.Array, chex.Array]:
+def insert(graph: Graph, q: chex.Array, view: validity.View, r: chex.Array,
+           do: chex.Array | bool = True) -> tuple[Graph, chex.Array, chex.Array]:
     """``extend(q, r)``: ``near``, ``findParent`` and the neighbour lists. Every edge from
     ``q`` to a node of its ball (and to its nearest node) is checked, once. ``q`` joins the
     graph, inconsistent and queued, when some neighbour offers a finite cost. Returns
-    ``(graph, index or -1, checks)``."""
+    ``(graph, index or -1, checks)``; nothing is written when not ``do`` (the checks are
+    counted all the same)."""
     n, k = graph.nbr.shape
     idx, d, inside = near(graph, q, r, k)
     # The nearest node is always a candidate (Otte's reference implementation): after
@@ -220,20 +244,20 @@ def insert(graph: Graph, q: chex.Array, view: validity.View, r: chex.Array
     a = jnp.broadcast_to(q, (k, 2))
     free = inside & validity.segments_free(view, a, graph.nodes[idx])
     checks = jnp.sum(inside.astype(jnp.int32))
-    cand = jnp.where(free, d + graph.lmc[idx], INF)
+    # An edge is kept in both lists, so only neighbours with room in theirs are linked.
+    slot = graph.nbr_n[idx]
+    link = free & (slot < k)
+    cand = jnp.where(link, d + graph.lmc[idx], INF)
     best = jnp.argmin(cand)
     v = graph.count
-    ok = jnp.isfinite(cand[best]) & (v < n)
+    ok = jnp.isfinite(cand[best]) & (v < n) & do
     at = jnp.where(ok, v, n)
-    # v's own list: its free neighbours, nearest first (original neighbours).
-    order = jnp.argsort(~free, stable=True)
-    own = jnp.where(free[order], idx[order], -1)
-    m = jnp.sum(free.astype(jnp.int32))
-    # The mirrors: v appended to each neighbour's list while it has room.
-    slot = graph.nbr_n[idx]
-    room = free & (slot < k) & ok
-    rows = jnp.where(room, idx, n)
-    single = ~room[order] & (own >= 0)
+    # v's own list: its linked neighbours, nearest first (original neighbours).
+    order = jnp.argsort(~link, stable=True)
+    own = jnp.where(link[order], idx[order], -1)
+    m = jnp.sum(link.astype(jnp.int32))
+    # The mirrors: v appended to each neighbour's list.
+    rows = jnp.where(link & ok, idx, n)
     graph = graph._replace(
         nodes=graph.nodes.at[at].set(q.astype(graph.nodes.dtype), mode="drop"),
         count=graph.count + ok.astype(jnp.int32),
@@ -245,8 +269,6 @@ def insert(graph: Graph, q: chex.Array, view: validity.View, r: chex.Array
         .at[rows, slot].set(d, mode="drop"),
         orig=graph.orig.at[at].set(own >= 0, mode="drop").at[rows, slot].set(False,
                                                                               mode="drop"),
-        single=graph.single.at[at].set(single, mode="drop").at[rows, slot].set(False,
-                                                                               mode="drop"),
         blocked=graph.blocked.at[at].set(False, mode="drop").at[rows, slot].set(False,
                                                                                 mode="drop"),
         # g = inf and a finite lmc: the new node is inconsistent, so it enters the queue (as
@@ -324,71 +346,68 @@ def entries_near(graph: Graph, prev: collision.BoxSet, cur: collision.BoxSet, *,
     return out[:n]
 
 
-def recheck(graph: Graph, near_: chex.Array, view: validity.View, chunk: int
+def recheck(graph: Graph, near_: chex.Array, view: validity.View, rows: int
             ) -> tuple[chex.Array, chex.Array]:
     """``(blocked (N, K), checks ())``: the entries in ``near_`` tested against the whole
-    known set, ``chunk`` at a time; the others keep their flag. An edge is charged once
-    (at the row of its lower end, or at its only row when it has no mirror)."""
+    known set, ``rows`` nodes' lists at a time (the nodes with a near entry, in order); the
+    other entries keep their flag. An edge is charged once (at the row of its lower end)."""
     n, k = near_.shape
-    flat = near_.reshape(-1)
-    total = jnp.sum(flat.astype(jnp.int32))
-    nbr = graph.nbr.reshape(-1)
-    rows = jnp.arange(n * k) // k
+    rows = max(1, min(rows, n))
+    todo = jnp.any(near_, axis=1)
+    rank = jnp.cumsum(todo.astype(jnp.int32))  # a row's place among those to do, + 1
+    total = rank[-1]
+    idx = jnp.arange(n)
 
     def body(c):
         start, blocked = c
-        (pos,) = jnp.nonzero(flat & (jnp.cumsum(flat) > start), size=chunk, fill_value=n * k)
-        ok = pos < n * k
-        p = jnp.clip(pos, 0, n * k - 1)
-        a, b = graph.nodes[rows[p]], graph.nodes[jnp.clip(nbr[p], 0)]
-        hit = ~validity.segments_free(view, a, b)
-        blocked = blocked.at[jnp.where(ok, pos, n * k)].set(hit, mode="drop")
-        return start + chunk, blocked
+        (at,) = jnp.nonzero(todo & (rank > start), size=rows, fill_value=n)
+        a = graph.nodes[jnp.clip(at, 0, n - 1)]
+        b = graph.nodes[jnp.clip(graph.nbr[jnp.clip(at, 0, n - 1)], 0)]  # (rows, K, 2)
+        hit = ~validity.segments_free(view, jnp.broadcast_to(a[:, None], b.shape).reshape(-1, 2),
+                                      b.reshape(-1, 2)).reshape(rows, k)
+        old = blocked[jnp.clip(at, 0, n - 1)]
+        new = jnp.where(near_[jnp.clip(at, 0, n - 1)], hit, old)
+        return start + rows, blocked.at[at].set(new, mode="drop")
 
     _, blocked = jax.lax.while_loop(lambda c: c[0] < total, body,
-                                    (jnp.zeros((), jnp.int32), graph.blocked.reshape(-1)))
-    lower = (jnp.arange(n)[:, None] < graph.nbr) | graph.single
+                                    (jnp.zeros((), jnp.int32), graph.blocked))
+    lower = idx[:, None] < graph.nbr
     checks = jnp.sum((near_ & lower).astype(jnp.int32))
-    return blocked.reshape(n, k), checks
+    return blocked, checks
 
 
 def update_edges(graph: Graph, blocked: chex.Array, *, bot: chex.Array, r: chex.Array,
-                 eps: chex.Array, max_pops: int) -> tuple[Graph, chex.Array, chex.Array]:
+                 eps: chex.Array, max_pops: int, rows: int = 32
+                 ) -> tuple[Graph, chex.Array, chex.Array]:
     """The paper's ``updateObstacles`` once the edges' new flags are known: freed edges first
     (``removeObstacle``: ``updateLMC`` of their nodes, the inconsistent ones queued,
     ``reduceInconsistency``), then cut ones (``addNewObstacle``: a node whose parent edge is
     cut is an orphan; ``propogateDescendants``; the robot's node queued;
     ``reduceInconsistency``). Returns ``(graph, orphans (N,) bool, pops ())``."""
-    n, k = blocked.shape
-    rows = jnp.arange(n)
+    n = blocked.shape[0]
     freed = graph.blocked & ~blocked
     cut = ~graph.blocked & blocked
     # removeObstacle
     graph = graph._replace(blocked=graph.blocked & ~freed)
     touched = jnp.any(freed, axis=1)
-    best, cand = best_parents(graph, r)
-    better = touched & (cand < graph.lmc)
-    par = jnp.where(better, best, graph.parent)
-    lmc = jnp.where(better, cand, graph.lmc)
-    inq = graph.inq | (touched & (lmc != graph.g))
-    graph = graph._replace(parent=par, lmc=lmc, inq=inq)
+    graph = update_rows(graph, touched, r, rows)
+    graph = graph._replace(inq=graph.inq | (touched & (graph.lmc != graph.g)))
     graph, p1 = reduce_inconsistency(graph, bot, r, eps, max_pops)
-    # addNewObstacle + propogateDescendants
+    # addNewObstacle + propogateDescendants (edges are in both lists: a cut parent edge is in
+    # the child's, and an orphan's neighbours hold it in theirs)
     graph = graph._replace(blocked=graph.blocked | cut)
-    nb = jnp.clip(graph.nbr, 0)
-    own = jnp.any(cut & (graph.nbr == graph.parent[:, None]), axis=1)
-    mirror = cut & (graph.parent[nb] == rows[:, None])
-    orphan = own | jnp.zeros((n,), bool).at[jnp.where(mirror, nb, n)].set(True, mode="drop")
-    orphan = descendants(graph, orphan)
-    touch = (orphan[:, None] & (graph.nbr >= 0)).reshape(-1)
-    hit = jnp.zeros((n,), bool).at[jnp.where(touch, nb.reshape(-1), n)].set(True, mode="drop")
-    hit = hit | jnp.zeros((n,), bool).at[jnp.where(orphan, jnp.clip(graph.parent, 0), n)].set(
-        True, mode="drop")
-    hit &= ~orphan & (rows < graph.count)
-    graph = graph._replace(
-        g=jnp.where(orphan | hit, INF, graph.g), lmc=jnp.where(orphan, INF, graph.lmc),
-        parent=jnp.where(orphan, -1, graph.parent),
-        inq=(graph.inq | hit) & ~orphan)
+    orphan = jnp.any(cut & (graph.nbr == graph.parent[:, None]), axis=1)
+
+    def propagate(graph, orphan):
+        orphan = descendants(graph, orphan)
+        nb = jnp.clip(graph.nbr, 0)
+        hit = jnp.any(orphan[nb] & (graph.nbr >= 0), axis=1)
+        hit &= ~orphan & (jnp.arange(n) < graph.count)
+        return graph._replace(
+            g=jnp.where(orphan | hit, INF, graph.g), lmc=jnp.where(orphan, INF, graph.lmc),
+            parent=jnp.where(orphan, -1, graph.parent), inq=(graph.inq | hit) & ~orphan), orphan
+
+    graph, orphan = jax.lax.cond(jnp.any(orphan), propagate, lambda g, o: (g, o), graph, orphan)
     b = jnp.clip(bot, 0)
     graph = graph._replace(inq=graph.inq.at[b].set(graph.inq[b] | (bot >= 0)))
     graph, p2 = reduce_inconsistency(graph, bot, r, eps, max_pops)
@@ -416,7 +435,7 @@ def reaches_goal(graph: Graph, v: chex.Array, cap: int) -> chex.Array:
     return (length > 0) & (nodes[jnp.maximum(length - 1, 0)] == 0)
 
 
-__all__ = ["INF", "Graph", "best_parents", "chain", "changed_boxes", "descendants",
+__all__ = ["INF", "Graph", "chain", "changed_boxes", "descendants",
            "entries_near", "gamma", "init", "insert", "near", "radius", "recheck",
            "reaches_goal", "reduce_inconsistency", "rewire_neighbors", "top", "update_edges",
-           "update_lmc", "usable"]
+           "update_lmc", "update_rows", "usable"]
