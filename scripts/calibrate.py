@@ -59,9 +59,12 @@ class Fit:
         self.published = dict(self.table.published)
         self.scenario = load_scenario(self.table.scenario)
         self.trials, self.seed = trials, seed
+        # The planners with published figures on the fitted table (the others, such as
+        # RRTX, are not in the paper and take no part in the fit).
+        self.planners = tuple(p for p in self.exp.planners if p in self.published)
         self.runners = {p: runtime.Runner(get_planner(p),
                                              experiment.episode_config(self.scenario))
-                        for p in self.exp.planners}
+                        for p in self.planners}
         self.log: list[str] = []
 
     def run(self, planner, speed, cps, w) -> float:
@@ -131,7 +134,7 @@ def main(argv=None) -> int:
         print(f"  objective {scores[(cps, w)]:.4f}", flush=True)
     cps, w = min(scores, key=scores.get)
     speed = fit.fit_speed(speed, cps, w, rounds=1)
-    final = {p: fit.run(p, speed, cps, w)[0] for p in fit.exp.planners}
+    final = {p: fit.run(p, speed, cps, w)[0] for p in fit.planners}
     res = {p: fit.residual(p, m) for p, m in final.items()}
     grid = "; ".join(f"({c:g}, {ww:g}) {s:.3f}" for (c, ww), s in sorted(scores.items()))
     cmd = ("python scripts/calibrate.py " + " ".join(argv if argv is not None else sys.argv[1:]))

@@ -446,7 +446,7 @@ def test_outputs_carry_the_cells_csv_ratios_calibration_and_paired_verdicts(cali
     assert out / "reproduction-cells.csv" in written and docs / "reproduction-cells.csv" in written
     text = (docs / "reproduction-cells.csv").read_text()
     assert text == (out / "reproduction-cells.csv").read_text()
-    assert len(text.splitlines()) == 1 + len(exp.tables) * len(exp.planners) * 4 == 121
+    assert len(text.splitlines()) == 1 + len(exp.tables) * len(exp.planners) * 4 == 141
     md = (docs / "reproduction.md").read_text()
     for part in ("## Calibration", "`dynamic-office`", "are validation: nothing was fitted",
                  "## Ours against the published figures", "published mean times within target",

@@ -78,7 +78,8 @@ def test_experiment_expands_into_cells_and_the_sweep_reuses_the_table_cell(exp_f
         str(exp_file), trials=7).fingerprint()
     paper = load_experiment("paper")
     n = len(paper.planners)
-    assert n == 6 and "rrt-epn" in paper.planners
+    assert n == 7 and "rrt-epn" in paper.planners and paper.planners[-1] == "rrtx"
+    assert all("rrtx" not in dict(t.published) for t in paper.tables)
     assert len(paper.cells()) == 5 * n + 4 * n  # five tables, four new sweep points
     assert dict(paper.tables[0].published)["drrt-noadv"].checks == 91644
     assert dict(paper.tables[4].published)["rrt-epn"].checks == 260688

@@ -44,7 +44,8 @@ PUBLISHED_TRIALS = 100  # runs per published cell
 Z95 = 1.96
 TARGET = 0.25  # "within target": ours within this fraction of the published mean time
 LABELS = {"multistage": "Multi-stage", "rrt-epn": "RRT-EP/N", "drrt-noadv": "DRRT-noadv",
-          "drrt-adv": "DRRT-adv", "mprrt-noadv": "MP-RRT-noadv", "mprrt-adv": "MP-RRT-adv"}
+          "drrt-adv": "DRRT-adv", "mprrt-noadv": "MP-RRT-noadv", "mprrt-adv": "MP-RRT-adv",
+          "rrtx": "RRTX (not in the paper)"}
 
 
 def _f(x, d=0):
