@@ -14,8 +14,8 @@ robot's link to the graph open, the choices are these (docs/planners.md, "RRTX")
   graph as a node;
 * each tick the robot's node must reach the goal and the segment to it must be free; when not
   (at the start, after a change cut it off), the robot links to the node of least
-  ``d + g`` within ``delta`` whose segment is free (one neighbour scan, the segments checked
-  in cost order until one is free); without one it waits;
+  ``d + g`` among its ``K`` nearest whose segment is free (one neighbour scan, the segments
+  checked in cost order until one is free); without one it waits;
 * when the graph is full (``capacity`` nodes) sampling stops; repairs go on.
 
 Every operation the other planners are charged for is charged here by the same rules
@@ -36,6 +36,7 @@ from jaxplan import collision, compact, cost, fastrng, validity
 from jaxplan.path import Path
 from jaxplan.planners.base import Carry, Planner, PlannerStats, Stage, step_of
 from jaxplan.trees import rrtx as X
+from jaxplan.trees import treeops as T
 from jaxplan.validity import Counters
 
 
@@ -189,9 +190,8 @@ def update(cfg: RRTXConfig, params, state: RRTXState, view: validity.View):
     b = jnp.clip(state.bot, 0)
     a, z = state.pos, graph.nodes[b]
     lo, hi = jnp.minimum(a, z), jnp.maximum(a, z)
-    bs = X.changed_boxes(state.prev, view.boxes, jnp.zeros((), jnp.int32), cfg.changed_chunk)
-    touched = (state.bot >= 0) & jnp.any((lo[0] <= bs.hix) & (hi[0] >= bs.lox)
-                                         & (lo[1] <= bs.hiy) & (hi[1] >= bs.loy))
+    touched = (state.bot >= 0) & jnp.any(T.changed_rows(state.prev, view.boxes) & (
+        X.meets(lo, hi, state.prev) | X.meets(lo, hi, view.boxes)))
     cut = touched & ~validity.segment_free(view, a, z)
     bot = jnp.where(cut, -1, state.bot).astype(jnp.int32)
     checks = checks + touched.astype(jnp.int32)
@@ -255,9 +255,9 @@ def grow(cfg: RRTXConfig, params, state: RRTXState, *, view, key, allowance, nn_
 
 def link_robot(cfg: RRTXConfig, params, state: RRTXState, view: validity.View):
     """The robot's node and its chain to the goal. A node that no longer reaches the goal is
-    replaced by the node of least ``d + g`` within ``delta`` whose segment from the robot is
-    free (one scan; the segments checked in cost order until one is free). Returns
-    ``(state, counters)``."""
+    replaced by the node of least ``d + g`` among the robot's ``K`` nearest whose segment from
+    the robot is free (one scan; the segments checked in cost order until one is free).
+    Returns ``(state, counters)``."""
     graph, k = state.graph, cfg.neighbours
     cap = cfg.path_capacity - 1
     keep = (state.bot >= 0) & X.reaches_goal(graph, state.bot, cap)

@@ -307,6 +307,11 @@ def changed_boxes(prev: collision.BoxSet, cur: collision.BoxSet, offset: chex.Ar
                             jnp.maximum(prev.mag, cur.mag))
 
 
+def meets(lo: chex.Array, hi: chex.Array, bs: collision.BoxSet) -> chex.Array:
+    """``(B,) bool``: the boxes of ``bs`` that the box ``[lo, hi]`` (each ``(2,)``) meets."""
+    return (lo[0] <= bs.hix) & (hi[0] >= bs.lox) & (lo[1] <= bs.hiy) & (hi[1] >= bs.loy)
+
+
 def entries_near(graph: Graph, prev: collision.BoxSet, cur: collision.BoxSet, *,
                  chunk: int = 64, block: int = 64) -> chex.Array:
     """``(N, K) bool``: used neighbour entries whose bounding box meets the old or the new
@@ -436,6 +441,6 @@ def reaches_goal(graph: Graph, v: chex.Array, cap: int) -> chex.Array:
 
 
 __all__ = ["INF", "Graph", "chain", "changed_boxes", "descendants",
-           "entries_near", "gamma", "init", "insert", "near", "radius", "recheck",
+           "entries_near", "gamma", "init", "insert", "meets", "near", "radius", "recheck",
            "reaches_goal", "reduce_inconsistency", "rewire_neighbors", "top", "update_edges",
            "update_lmc", "update_rows", "usable"]
