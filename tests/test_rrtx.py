@@ -285,3 +285,22 @@ def test_records_do_not_depend_on_the_batch(small, runners):
     assert _records(small, runners[3], "dynamic", 3) == alone
     assert _records(small, runners[3], "dynamic", 3, trials=3, first_trial=2) == alone[2:5]
     assert any(r["validation_checks"] > 0 for r in alone)  # the movers made it re-check
+
+
+def test_a_cut_robot_segment_unlinks_the_robot_and_it_links_again_around(grown):
+    st, params = grown
+    view = _view(WALL)
+    linked, _ = R.link_robot(CFG, params, st._replace(bot=jnp.asarray(-1, jnp.int32)), view)
+    assert bool(linked.has_plan) and int(linked.bot) > 0
+    pos, node = np.asarray(linked.pos), np.asarray(linked.graph.nodes[linked.bot])
+    mid = (pos + node) / 2
+    block = np.concatenate([WALL, [[mid[0] - 1, mid[1] - 1, mid[0] + 1, mid[1] + 1]]])
+    assert not np.allclose(pos, node)  # a segment to cut
+    out, checks, _ = R.update(CFG, params, linked._replace(prev=view.boxes), _view(block))
+    assert int(out.bot) == -1 and int(checks) >= 1
+    again, used = R.link_robot(CFG, params, out, _view(block))
+    b = int(again.bot)
+    assert b != int(linked.bot) or not bool(again.has_plan)
+    if bool(again.has_plan):
+        assert bool(validity.segment_free(_view(block), jnp.asarray(pos), again.graph.nodes[b]))
+    assert int(used.nn) == 1 and int(used.checks) >= 1
