@@ -272,8 +272,8 @@ def test_cells_csv_has_one_row_per_table_planner_and_metric():
     text = analysis.cells_csv(analysis.cell_rows(tables))
     assert text == analysis.cells_csv(analysis.cell_rows(tables))
     rows = list(csv.DictReader(io.StringIO(text)))
-    assert text.splitlines()[0] == ("table,planner,metric,ours,ours_lo,ours_hi,published,"
-                                    "published_std")
+    assert text.splitlines()[0] == ("table,planner,metric,ours,ours_lo,ours_hi,ours_std,"
+                                    "ours_max,published,published_std")
     assert len(rows) == 3 * 2 * 4
     assert [(r["table"], r["planner"], r["metric"]) for r in rows[:5]] == [
         ("t-dynamic", "multistage", m) for m in ("success", "checks", "nn", "time")] + [
@@ -290,6 +290,11 @@ def test_cells_csv_has_one_row_per_table_planner_and_metric():
             assert (r["published_std"] != "") == (r["metric"] == "time")
     ms_time = rows[3]
     assert (ms_time["published"], ms_time["published_std"]) == ("6.62", "0.7")
+    # Times carry our std and worst time (over the successful trials); the others do not.
+    for r in rows:
+        assert (r["ours_std"] != "") == (r["metric"] == "time") == (r["ours_max"] != "")
+        if r["metric"] == "time":
+            assert float(r["ours_max"]) >= float(r["ours"]) and float(r["ours_std"]) > 0
 
 
 # ---------------------------------------------------------------------------------------------

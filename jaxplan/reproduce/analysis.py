@@ -68,12 +68,18 @@ def table_rows(table: Table, results: dict[str, list[dict]]) -> list[dict]:
             nn=s["nn_lookups"]["mean"], nn_lo=s["nn_lookups"]["lo"],
             nn_hi=s["nn_lookups"]["hi"],
             time=s["time_s"]["mean"], time_std=s["time_s"]["std"], time_lo=s["time_s"]["lo"],
-            time_hi=s["time_s"]["hi"], contacts=s["contacts"]["mean"],
+            time_hi=s["time_s"]["hi"], time_max=worst_time(recs), contacts=s["contacts"]["mean"],
             path_length=s["path_length"]["mean"],
             paper_success=p.success if p else None, paper_checks=p.checks if p else None,
             paper_nn=p.nn if p else None, paper_time=p.time if p else None,
             paper_time_std=p.std if p else None))
     return rows
+
+
+def worst_time(recs: list[dict]) -> float:
+    """The worst time to goal over the successful trials (NaN without one)."""
+    t = [r["time_s"] for r in recs if r["success"]]
+    return float(max(t)) if t else float("nan")
 
 
 def markdown(table: Table, rows: list[dict]) -> str:
@@ -109,8 +115,8 @@ def csv_text(rows: list[dict]) -> str:
 # Ours against the published figures, cell by cell
 
 METRICS = ("success", "checks", "nn", "time")  # the CSV's metrics, as table_rows names them
-CELL_COLUMNS = ("table", "planner", "metric", "ours", "ours_lo", "ours_hi", "published",
-                "published_std")
+CELL_COLUMNS = ("table", "planner", "metric", "ours", "ours_lo", "ours_hi", "ours_std",
+                "ours_max", "published", "published_std")
 
 
 def _num(x) -> str:
@@ -122,13 +128,16 @@ def _num(x) -> str:
 
 def cell_rows(tables: list[tuple[Table, list[dict]]]) -> list[dict]:
     """One row per table x planner x metric (success %, checks, nn, time s), ours with its
-    95 % interval beside the published figure (and the published std, for times only)."""
+    95 % interval beside the published figure (for times also our std and worst time, and the
+    published std)."""
     out = []
     for t, rows in tables:
         for r in rows:
             for m in METRICS:
                 out.append(dict(table=t.name, planner=r["planner"], metric=m, ours=r[m],
                                 ours_lo=r[f"{m}_lo"], ours_hi=r[f"{m}_hi"],
+                                ours_std=r["time_std"] if m == "time" else None,
+                                ours_max=r["time_max"] if m == "time" else None,
                                 published=r[f"paper_{m}"],
                                 published_std=r["paper_time_std"] if m == "time" else None))
     return out
@@ -533,7 +542,7 @@ def _epn_claim(exp, by_env, results, base) -> dict:
 # Plots (matplotlib, the `plot` extra)
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -551,7 +560,7 @@ def sweep_summaries(exp: Experiment, sweep: dict[int, dict[str, list[dict]]]
 def sweep_plots(exp: Experiment, summaries: dict[int, dict[str, dict]], folder) -> list[str]:
     """Time and success rate against the number of moving obstacles (the thesis's figures);
     ``summaries`` from :func:`sweep_summaries`."""
-    plt = _plt()
+    plt = pyplot()
     movers = sorted(summaries)
     names = []
     for what in ("time", "success"):
@@ -576,14 +585,14 @@ def sweep_plots(exp: Experiment, summaries: dict[int, dict[str, dict]], folder) 
         ax.grid(alpha=0.3)
         name = f"{exp.sweep.name}-{what}.png"
         fig.tight_layout()
-        _save(fig, folder, name)
+        save_figure(fig, folder, name)
         names.append(name)
     return names
 
 
 def table_plot(table: Table, rows: list[dict], folder) -> str:
     """Bars of time, checks and NN per planner with 95 % CIs; the paper's figures as marks."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), dpi=100)
     x = np.arange(len(rows))
     for ax, (key, label) in zip(axes, (("time", "time to goal [s]"), ("checks", "collision checks"),
@@ -603,11 +612,11 @@ def table_plot(table: Table, rows: list[dict], folder) -> str:
     fig.suptitle(table.title, fontsize=11)
     fig.tight_layout()
     name = f"{table.name}.png"
-    _save(fig, folder, name)
+    save_figure(fig, folder, name)
     return name
 
 
-def _save(fig, folder, name: str) -> None:
+def save_figure(fig, folder, name: str) -> None:
     """Write a figure as PNG atomically (a failed write is one line, no partial file)."""
     from pathlib import Path
 
@@ -617,7 +626,7 @@ def _save(fig, folder, name: str) -> None:
         with outputs.atomic_path(Path(folder) / name) as tmp:
             fig.savefig(tmp, format="png", metadata={"Software": None})
     finally:
-        _plt().close(fig)
+        pyplot().close(fig)
 
 
 COST_FIELDS = ("cost_units", "validation_checks", "collision_checks", "busy_ticks",

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from jaxplan.outputs import write_bytes, write_text
 from jaxplan.report import write_json
-from jaxplan.reproduce import analysis
+from jaxplan.reproduce import analysis, shape
 from jaxplan.reproduce.cells import BadCell, cell_path, read_cell_end
 from jaxplan.reproduce.config import Experiment
 
@@ -77,7 +77,7 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
             written.append(tdir / f"{t.name}.{ext}")
         md_tables.append((t, md, rows))
     summaries = analysis.sweep_summaries(exp, sweep) if exp.sweep else {}
-    figs = _plots(exp, summaries, md_tables, fdir)
+    figs = _plots(exp, summaries, md_tables, tables, fdir)
     verdicts = analysis.claims(exp, tables)
     cal = exp.calibration
     cost_md = analysis.cost_markdown(analysis.cost_rows(exp, tables),
@@ -87,9 +87,12 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
     write_json(tdir / PROVENANCE_JSON, prov)
     written.append(tdir / PROVENANCE_JSON)
     prov_md = provenance_markdown(prov)
+    def shape_md(figdir):
+        return shape.markdown(exp, tables, figdir, set(figs), analysis.LABELS)
+
     write_text(out / "reproduction.md",
                _report(exp, md_tables, summaries, claims=verdicts, figdir="plots", cost_md=cost_md,
-                       prov_md=prov_md))
+                       prov_md=prov_md, shape_md=shape_md("plots")))
     write_text(out / CELLS_CSV, cells_csv)
     written += [out / "reproduction.md", out / CELLS_CSV]
     if docs is not None:
@@ -100,21 +103,23 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
             write_bytes(fig_dir / name, (fdir / name).read_bytes())
         write_text(docs / "reproduction.md",
                    _report(exp, md_tables, summaries, claims=verdicts,
-                           figdir="figures/reproduction",
-                           cost_md=cost_md, prov_md=prov_md))
+                           figdir="figures/reproduction", cost_md=cost_md, prov_md=prov_md,
+                           shape_md=shape_md("figures/reproduction")))
         write_text(docs / CELLS_CSV, cells_csv)
         written += [docs / "reproduction.md", docs / CELLS_CSV]
     return written
 
 
 
-def _plots(exp, summaries, md_tables, fdir) -> dict:
+def _plots(exp, summaries, md_tables, tables, fdir) -> dict:
     try:
         import matplotlib  # noqa: F401
     except ImportError:
         return {}
     fdir.mkdir(parents=True, exist_ok=True)
     names = {analysis.table_plot(t, rows, fdir): t.name for t, _, rows in md_tables}
+    names.update({shape.ecdf_plot(t, tables[t.name], fdir, analysis.LABELS): t.name
+                  for t, _, _ in md_tables})
     if exp.sweep:
         names.update({n: exp.sweep.name for n in analysis.sweep_plots(exp, summaries, fdir)})
     return names
@@ -223,7 +228,8 @@ def provenance_markdown(prov: dict) -> str:
     return "".join(lines)
 
 
-def _report(exp, md_tables, summaries, *, claims, figdir, cost_md="", prov_md="") -> str:
+def _report(exp, md_tables, summaries, *, claims, figdir, cost_md="", prov_md="",
+            shape_md="") -> str:
     out = [f"# Reproduction: {exp.name}\n\n",
            "Made by `jaxplan reproduce` from the cell files alone (trial records under "
            "`cells/`); rerun it to check. ", f"{exp.trials} trials per cell, seed {exp.seed}. "
@@ -258,6 +264,8 @@ def _report(exp, md_tables, summaries, *, claims, figdir, cost_md="", prov_md=""
         out += [f"**{exp.sweep.title}**: the thesis gives its sweep only as figures, which "
                 "RESULTS.md states in words; ours beside what can be compared:\n\n",
                 sw or "No published sweep figures in the experiment file.\n", "\n"]
+    if shape_md:
+        out += ["## The shape of the distributions\n\n", shape_md, "\n"]
     out.append("## The paper's claims\n\n")
     for c in claims:
         out += [f"### {c['claim']}: unpaired **{_verdict(c['holds'])}**, paired "
