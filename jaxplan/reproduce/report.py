@@ -155,6 +155,9 @@ Why our figures differ from the published ones (docs/planners.md, docs/scenarios
   population, the cost weights, the operators' constants and the offspring per tick are ours
   (docs/planners.md, chosen on seed 1000). Nothing of it was fitted to the tables: its rows
   are validation only.
+- **RRTX is not in the paper** (Otte & Frazzoli 2016, docs/planners.md): an extra row of every
+  table under the same cost and time model, charged by the same rules, with nothing published
+  beside it and no part in the calibration.
 - **What one honest model cannot fit at once.** In the published dynamic office table every
   baseline spends about 4,400-4,500 checks per second (C.C. / time) and takes 20-27 s. In ours
   DRRT, which only regrows while its solution is broken and trims what movers cut, spends about
