@@ -86,7 +86,7 @@ def test_an_empty_queue_leaves_every_cost_the_graphs_shortest_path(grown):
     st, params = grown
     g = st.graph
     r = R._radius(params, g, _view(WALL))
-    g, pops = X.reduce_inconsistency(g, jnp.asarray(-1), r, params.eps, 10_000)
+    g, pops = X.reduce_inconsistency(g, jnp.asarray(-1), r, params.eps, max_pops=10_000)
     assert int(pops) < 10_000
     _assert_consistent(g, r)
     n = int(g.count)
@@ -136,7 +136,7 @@ def test_a_new_obstacle_orphans_its_subtrees_and_the_cascade_repairs_the_costs(g
     st, params = grown
     before, after = _view(WALL), _view(np.concatenate([WALL, BLOCK]))
     r = R._radius(params, st.graph, before)
-    base, _ = X.reduce_inconsistency(st.graph, jnp.asarray(-1), r, params.eps, 10_000)
+    base, _ = X.reduce_inconsistency(st.graph, jnp.asarray(-1), r, params.eps, max_pops=10_000)
     st = st._replace(graph=base, bot=jnp.asarray(-1, jnp.int32))
     cut, checks, _ = jax.jit(_update)(st, params, before, after)
     g = cut.graph
@@ -159,14 +159,14 @@ def test_a_new_obstacle_orphans_its_subtrees_and_the_cascade_repairs_the_costs(g
     ok = par >= 0
     assert not np.any(hits[1:][ok] & (nbr[1:][ok] == par[ok, None]))
     # The cascade leaves the graph consistent around the block, some paths longer.
-    g, _ = X.reduce_inconsistency(g, jnp.asarray(-1), r, params.eps, 10_000)
+    g, _ = X.reduce_inconsistency(g, jnp.asarray(-1), r, params.eps, max_pops=10_000)
     _assert_consistent(g, r, rewired=False)
     assert np.any(np.asarray(g.g[:n]) > np.asarray(base.g[:n]) + 1.0)
     # The block goes: the freed edges and the cascade make the graph consistent again, every
     # cost finite, none longer than with the block and none shorter than before it (running
     # edges culled while their node was orphaned stay gone, as in the paper).
     gone, _, _ = jax.jit(_update)(cut._replace(graph=g), params, after, before)
-    g2, _ = X.reduce_inconsistency(gone.graph, jnp.asarray(-1), r, params.eps, 10_000)
+    g2, _ = X.reduce_inconsistency(gone.graph, jnp.asarray(-1), r, params.eps, max_pops=10_000)
     assert not np.any(np.asarray(g2.blocked[:n]) & (nbr >= 0))
     _assert_consistent(g2, r, rewired=False)
     c0, c1, c2 = (np.asarray(x.g[:n]) for x in (base, g, g2))

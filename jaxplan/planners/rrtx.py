@@ -240,7 +240,8 @@ def grow(cfg: RRTXConfig, params, state: RRTXState, *, view, key, allowance, nn_
         graph, v, checks = X.insert(graph, q, view, r, live & free)
         ok = v >= 0
         graph = X.rewire_neighbors(graph, jnp.clip(v, 0), r, params.eps, ok)
-        graph, _ = X.reduce_inconsistency(graph, state.bot, r, params.eps, cfg.max_pops, ok)
+        graph, _ = X.reduce_inconsistency(graph, state.bot, r, params.eps,
+                                          max_pops=cfg.max_pops, do=ok)
         looks = jnp.where(free, 2, 1) * live
         cnt = cnt.add(checks=live * (1 + jnp.where(free, checks, 0)), nn=looks,
                       scanned=looks * scan)

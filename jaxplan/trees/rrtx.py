@@ -181,7 +181,7 @@ def top(graph: Graph) -> tuple[chex.Array, chex.Array, chex.Array]:
     return i.astype(jnp.int32), m1, m2
 
 
-def reduce_inconsistency(graph: Graph, bot: chex.Array, r: chex.Array, eps: chex.Array,
+def reduce_inconsistency(graph: Graph, bot: chex.Array, r: chex.Array, eps: chex.Array, *,
                          max_pops: int, do: chex.Array | bool = True
                          ) -> tuple[Graph, chex.Array]:
     """``reduceInconsistency()``: pop the queue while it is not empty and the robot's node
@@ -397,7 +397,7 @@ def update_edges(graph: Graph, blocked: chex.Array, *, bot: chex.Array, r: chex.
     touched = jnp.any(freed, axis=1)
     graph = update_rows(graph, touched, r, rows)
     graph = graph._replace(inq=graph.inq | (touched & (graph.lmc != graph.g)))
-    graph, p1 = reduce_inconsistency(graph, bot, r, eps, max_pops)
+    graph, p1 = reduce_inconsistency(graph, bot, r, eps, max_pops=max_pops)
     # addNewObstacle + propogateDescendants (edges are in both lists: a cut parent edge is in
     # the child's, and an orphan's neighbours hold it in theirs)
     graph = graph._replace(blocked=graph.blocked | cut)
@@ -415,7 +415,7 @@ def update_edges(graph: Graph, blocked: chex.Array, *, bot: chex.Array, r: chex.
     graph, orphan = jax.lax.cond(jnp.any(orphan), propagate, lambda g, o: (g, o), graph, orphan)
     b = jnp.clip(bot, 0)
     graph = graph._replace(inq=graph.inq.at[b].set(graph.inq[b] | (bot >= 0)))
-    graph, p2 = reduce_inconsistency(graph, bot, r, eps, max_pops)
+    graph, p2 = reduce_inconsistency(graph, bot, r, eps, max_pops=max_pops)
     return graph, orphan, p1 + p2
 
 
