@@ -51,17 +51,8 @@ def main(argv=None) -> int:
 
     @jax.jit
     def grow_to(st, size, key):
-        def body(s):
-            st, i = s
-            st, _ = R.grow(cfg, params, st, view=view, key=jax.random.fold_in(key, i),
-                           allowance=jnp.float32(40.0), nn_weight=jnp.float32(0.0))
-            return st, i + 1
-
-        st = jax.lax.while_loop(lambda s: s[0].graph.count < size, body, (st, 0))[0]
-        linked, _ = R.link_robot(cfg, params, st, view)
-        b = jnp.clip(linked.bot, 0)
-        length = jnp.linalg.norm(start - st.graph.nodes[b]) + st.graph.g[b]
-        return st, jnp.where(linked.has_plan, length, jnp.inf)
+        st = R.grow_until(cfg, params, st, view=view, nodes=size, key=key)
+        return st, R.robot_path_length(cfg, params, st, view)[0]
 
     print(f"map {a.map}: shortest path {best:.2f}; length / shortest by graph size")
     print("seed " + " ".join(f"{n:>8d}" for n in a.nodes))

@@ -239,16 +239,8 @@ def test_static_office_path_shortens_to_within_a_few_percent_of_the_optimum():
 
     @jax.jit
     def until(st, c, key):
-        def body(s):
-            st, i = s
-            st, _ = R.grow(cfg, params, st, view=view, key=jax.random.fold_in(key, i),
-                           allowance=jnp.float32(40.0), nn_weight=jnp.float32(0.0))
-            return st, i + 1
-
-        st = jax.lax.while_loop(lambda s: s[0].graph.count < c, body, (st, 0))[0]
-        linked, _ = R.link_robot(cfg, params, st, view)
-        b = jnp.clip(linked.bot, 0)
-        return st, jnp.linalg.norm(start - st.graph.nodes[b]) + st.graph.g[b], linked.has_plan
+        st = R.grow_until(cfg, params, st, view=view, nodes=c, key=key)
+        return (st, *R.robot_path_length(cfg, params, st, view))
 
     lengths = []
     for c in (256, 1024, 4096):

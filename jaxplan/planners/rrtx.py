@@ -30,6 +30,7 @@ import dataclasses
 from typing import NamedTuple
 
 import chex
+import jax
 import jax.numpy as jnp
 
 from jaxplan import collision, compact, cost, fastrng, validity
@@ -281,3 +282,28 @@ def link_robot(cfg: RRTXConfig, params, state: RRTXState, view: validity.View):
                                scanned=jnp.where(look, graph.count, 0))
     return state._replace(bot=bot, route=rte, route_len=jnp.maximum(length, 1),
                           has_plan=has), used
+
+
+def grow_until(cfg: RRTXConfig, params, state: RRTXState, *, view, nodes, key,
+               units: float = 40.0) -> RRTXState:
+    """Grow on a fixed ``view`` until the graph holds ``nodes`` nodes (an anytime static
+    query), ``units`` time units of iterations per round; round ``i`` draws from
+    ``fold_in(key, i)``."""
+    def body(s):
+        st, i = s
+        st, _ = grow(cfg, params, st, view=view, key=fastrng.fold_in(key, i),
+                     allowance=jnp.float32(units), nn_weight=jnp.float32(0.0))
+        return st, i + 1
+
+    return jax.lax.while_loop(lambda s: s[0].graph.count < jnp.minimum(nodes, cfg.capacity),
+                              body, (state, jnp.zeros((), jnp.int32)))[0]
+
+
+def robot_path_length(cfg: RRTXConfig, params, state: RRTXState, view) -> tuple[chex.Array,
+                                                                               chex.Array]:
+    """``(length, has_plan)``: the robot's path once linked (:func:`link_robot`): its segment
+    to its node, then the node's cost-to-goal (inf without a plan)."""
+    linked, _ = link_robot(cfg, params, state, view)
+    b = jnp.clip(linked.bot, 0)
+    length = jnp.linalg.norm(state.pos - state.graph.nodes[b]) + state.graph.g[b]
+    return jnp.where(linked.has_plan, length, jnp.inf), linked.has_plan
