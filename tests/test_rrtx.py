@@ -26,6 +26,7 @@ from jaxplan.planners import get_planner
 from jaxplan.planners import rrtx as R
 from jaxplan.query import visibility
 from jaxplan.trees import rrtx as X
+from jaxplan.trees import rrtx_changes as C
 
 CFG = R.RRTXConfig(capacity=96, neighbours=24)
 WALL = np.array([[90.0, 0.0, 110.0, 150.0]], np.float32)  # a wall with a gap at the top
@@ -191,7 +192,7 @@ def test_descendants_close_the_orphans_under_children():
         if parent[v] >= 0 and want[parent[v]]:
             want[v] = True
     g = X.init(jnp.zeros(2), n, 4)._replace(parent=jnp.asarray(parent, jnp.int32))
-    np.testing.assert_array_equal(np.asarray(X.descendants(g, jnp.asarray(orphan))), want)
+    np.testing.assert_array_equal(np.asarray(C.descendants(g, jnp.asarray(orphan))), want)
 
 
 def test_the_ball_shrinks_by_the_papers_rule():

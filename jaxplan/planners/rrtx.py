@@ -37,6 +37,7 @@ from jaxplan import collision, compact, cost, fastrng, validity
 from jaxplan.path import Path
 from jaxplan.planners.base import Carry, Planner, PlannerStats, Stage, step_of
 from jaxplan.trees import rrtx as X
+from jaxplan.trees import rrtx_changes as C
 from jaxplan.trees import treeops as T
 from jaxplan.validity import Counters
 
@@ -179,20 +180,21 @@ def stages(cfg: RRTXConfig) -> tuple[Stage, ...]:
 def update(cfg: RRTXConfig, params, state: RRTXState, view: validity.View):
     """``updateObstacles``: re-check the neighbour edges near a changed obstacle's old or new
     place (charged one check per edge) and the robot's segment to its node (one check when
-    near), then repair the costs (:func:`jaxplan.trees.rrtx.update_edges`). Returns
-    ``(state, checks, pops)``; nothing is done when nothing changed."""
+    near), then repair the costs (:func:`jaxplan.trees.rrtx_changes.update_edges`). Returns
+    ``(state, checks, pops)``; when nothing changed no edge is re-checked (the robot's node is
+    still queued and settled, a no-op when it is consistent)."""
     graph = state.graph
     r = _radius(params, graph, view)
-    near = X.entries_near(graph, state.prev, view.boxes, chunk=cfg.changed_chunk)
-    blocked, checks = X.recheck(graph, near, view, cfg.recheck_rows)
-    graph, _, pops = X.update_edges(graph, blocked, bot=state.bot, r=r, eps=params.eps,
+    near = C.entries_near(graph, state.prev, view.boxes, chunk=cfg.changed_chunk)
+    blocked, checks = C.recheck(graph, near, view, cfg.recheck_rows)
+    graph, _, pops = C.update_edges(graph, blocked, bot=state.bot, r=r, eps=params.eps,
                                     max_pops=cfg.max_pops)
     # The robot's segment to its node.
     b = jnp.clip(state.bot, 0)
     a, z = state.pos, graph.nodes[b]
     lo, hi = jnp.minimum(a, z), jnp.maximum(a, z)
     touched = (state.bot >= 0) & jnp.any(T.changed_rows(state.prev, view.boxes) & (
-        X.meets(lo, hi, state.prev) | X.meets(lo, hi, view.boxes)))
+        C.meets(lo, hi, state.prev) | C.meets(lo, hi, view.boxes)))
     cut = touched & ~validity.segment_free(view, a, z)
     bot = jnp.where(cut, -1, state.bot).astype(jnp.int32)
     checks = checks + touched.astype(jnp.int32)
