@@ -297,3 +297,15 @@ def test_a_cut_robot_segment_unlinks_the_robot_and_it_links_again_around(grown):
     if bool(again.has_plan):
         assert bool(validity.segment_free(_view(block), jnp.asarray(pos), again.graph.nodes[b]))
     assert int(used.nn) == 1 and int(used.checks) >= 1
+
+
+def test_anytime_growth_ends_where_no_sample_can_join():
+    """Everything but a unit corner holding the goal is blocked: (almost) no sample joins, and
+    ``grow_until`` stops after its round limit instead of looping for ever."""
+    view = _view([[0.0, 1.0, 200.0, 200.0], [1.0, 0.0, 200.0, 1.0]])
+    planner = R.make_rrtx(CFG)
+    params = _params()
+    st = planner.init(params, None, jnp.asarray([100.0, 100.0]), jnp.asarray([0.5, 0.5]), view)
+    out = jax.jit(lambda s: R.grow_until(CFG, params, s, view=view, nodes=8,
+                                         key=jax.random.key(0)))(st)
+    assert int(out.graph.count) < 8

@@ -290,14 +290,16 @@ def grow_until(cfg: RRTXConfig, params, state: RRTXState, *, view, nodes, key,
                units: float = 40.0) -> RRTXState:
     """Grow on a fixed ``view`` until the graph holds ``nodes`` nodes (an anytime static
     query), ``units`` time units of iterations per round; round ``i`` draws from
-    ``fold_in(key, i)``."""
+    ``fold_in(key, i)``. At most ``64 x nodes`` rounds, so a map where samples stop joining
+    the graph ends the loop too."""
     def body(s):
         st, i = s
         st, _ = grow(cfg, params, st, view=view, key=fastrng.fold_in(key, i),
                      allowance=jnp.float32(units), nn_weight=jnp.float32(0.0))
         return st, i + 1
 
-    return jax.lax.while_loop(lambda s: s[0].graph.count < jnp.minimum(nodes, cfg.capacity),
+    want = jnp.minimum(nodes, cfg.capacity)
+    return jax.lax.while_loop(lambda s: (s[0].graph.count < want) & (s[1] < 64 * want),
                               body, (state, jnp.zeros((), jnp.int32)))[0]
 
 
