@@ -74,9 +74,9 @@ class RRTXParams(NamedTuple):
 
 
 def default_params() -> RRTXParams:
-    # delta 60 (six robot sizes): the office's doors are 30-40 units wide, so a ball of 60
-    # links both sides of a door; eps 0.5 (half a unit of path length, a twentieth of the
-    # robot); gamma 1.1 times the bound (the paper requires it strictly larger).
+    # delta 60 (six robot sizes), set by hand and not tuned on any table (seed 1000's runs,
+    # docs/planners.md, reached every goal with it); eps 0.5 (half a unit of path length, a
+    # twentieth of the robot); gamma 1.1 times the bound (the paper requires it larger).
     c = cost.default_params()
     return RRTXParams(start_bias=jnp.asarray(0.05), delta=jnp.asarray(60.0),
                       gamma_scale=jnp.asarray(1.1), eps=jnp.asarray(0.5),
@@ -265,19 +265,26 @@ def link_robot(cfg: RRTXConfig, params, state: RRTXState, view: validity.View):
     graph, k = state.graph, cfg.neighbours
     cap = cfg.path_capacity - 1
     keep = (state.bot >= 0) & X.reaches_goal(graph, state.bot, cap)
-    idx, d, inside = X.near(graph, state.pos, jnp.inf, k)
-    reach = jnp.isfinite(graph.g[idx]) & jnp.isfinite(graph.lmc[idx])
-    cost_ = jnp.where(inside & reach, d + graph.g[idx], jnp.inf)
-    order = jnp.argsort(cost_, stable=True)
-    cand = idx[order]
-    live = jnp.isfinite(cost_[order])
-    free = live & validity.segments_free(view, jnp.broadcast_to(state.pos, (k, 2)),
-                                         graph.nodes[cand])
-    first = jnp.argmax(free)
-    found = jnp.any(free)
-    tested = jnp.where(found, first + 1, jnp.sum(live.astype(jnp.int32)))
+
+    def relink(_):  # the robot's K nearest in cost order, the first with a free segment
+        idx, d, inside = X.near(graph, state.pos, jnp.inf, k)
+        reach = jnp.isfinite(graph.g[idx]) & jnp.isfinite(graph.lmc[idx])
+        cost_ = jnp.where(inside & reach, d + graph.g[idx], jnp.inf)
+        order = jnp.argsort(cost_, stable=True)
+        cand = idx[order]
+        live = jnp.isfinite(cost_[order])
+        free = live & validity.segments_free(view, jnp.broadcast_to(state.pos, (k, 2)),
+                                             graph.nodes[cand])
+        first = jnp.argmax(free)
+        found = jnp.any(free)
+        tested = jnp.where(found, first + 1, jnp.sum(live.astype(jnp.int32)))
+        return jnp.where(found, cand[first], -1).astype(jnp.int32), tested.astype(jnp.int32)
+
+    # Most ticks keep the node: a cond skips the scan and the segment tests (under vmap both
+    # branches run, as a select would).
     look = ~keep
-    bot = jnp.where(keep, state.bot, jnp.where(found, cand[first], -1)).astype(jnp.int32)
+    bot, tested = jax.lax.cond(look, relink, lambda _: (state.bot.astype(jnp.int32),
+                                                        jnp.zeros((), jnp.int32)), None)
     rte, length = X.chain(graph, bot, cap)
     has = (bot >= 0) & (length > 0) & (rte[jnp.maximum(length - 1, 0)] == 0)
     used = Counters.zero().add(checks=jnp.where(look, tested, 0), nn=look.astype(jnp.int32),
