@@ -17,6 +17,11 @@ from it by the same rule:
   known obstacles changed (InvalidateNodes), MP-RRT every node and edge of its trees and forest
   every tick (PruneAndPrepend).
 
+A check's **price** may grow with the obstacles it is tested against: :func:`check_price`,
+``1 + beta x n`` units for ``n`` known obstacles (beta = ``WorldParams.check_price_per_box``,
+0 by default, when every check costs one unit whatever the map). Lookups are not priced by
+the obstacles.
+
 A broad phase may skip work whose answer cannot change, but what is charged is what the
 original algorithm pays. The model's two traced parameters live in :class:`CostParams`
 (sweepable without recompiling; they enter through budget comparisons, so they have no useful
@@ -85,6 +90,17 @@ def tick_budget(params: CostParams, dt: chex.Array) -> Budget:
     dt = jnp.asarray(dt, jnp.float32)
     units = jnp.asarray(params.checks_per_second, jnp.float32) * dt
     return Budget(units, jnp.asarray(params.nn_weight, jnp.float32), dt)
+
+
+def check_price(per_box: chex.Array, known: chex.Array) -> chex.Array:
+    """``() float32``: the units one check (and one clearance or gap evaluation) costs when
+    ``known`` obstacles are known: ``1 + per_box x known``, exactly 1 when ``per_box`` is 0.
+
+    A check tests a segment against every known obstacle, so its work has a fixed part (the
+    call, the segment's setup) and a part per obstacle. The episode divides a tick's budget
+    and the lookup price by it (:func:`jaxplan.episode.plan_step`), so planners keep counting
+    in checks."""
+    return 1.0 + jnp.asarray(per_box, jnp.float32) * jnp.asarray(known, jnp.float32)
 
 
 def units(counters: Counters, nn_weight: chex.Array) -> chex.Array:

@@ -144,17 +144,23 @@ def budget(wp: WorldParams, params: Any) -> cost.Budget:
 
 
 def plan_step(planner: Planner, params: Any, ps: Any, *, view, key: chex.Array,
-              tick_budget: cost.Budget, debt: chex.Array, hook: Hook | None = None):
+              tick_budget: cost.Budget, debt: chex.Array, hook: Hook | None = None,
+              price: chex.Array | float = 1.0):
     """The planner's step under the time model: ``(state, debt, busy, spent)``.
 
     A planner still in debt by a whole tick's budget skips the tick (busy); otherwise it steps
     with what the debt leaves of the budget, and what it spends beyond that becomes debt.
+    ``price`` (:func:`jaxplan.cost.check_price`, ``()``) is what one check costs this tick:
+    the planner sees the budget and the lookup price divided by it (it counts in checks), the
+    debt and ``spent`` are in time units. At price 1 this is the unpriced model, bit for bit.
     With a ``hook``, the planner's stages run through it (``planner.stages``).
     """
-    w = tick_budget.nn_weight
+    price = jnp.asarray(price, jnp.float32)
+    w = tick_budget.nn_weight / price
     before = cost.units(planner.stats(ps).counters, w)
     busy = debt >= tick_budget.units
-    allowed = tick_budget._replace(units=jnp.maximum(tick_budget.units - debt, 0.0))
+    allowed = tick_budget._replace(units=jnp.maximum(tick_budget.units - debt, 0.0) / price,
+                                   nn_weight=w)
     # A select, not a cond: under vmap a cond whose branch holds the planners' compacted
     # stages (custom_vmap) fails to batch, and a vmapped cond runs both branches anyway.
     if hook is None or not planner.stages:
@@ -163,7 +169,7 @@ def plan_step(planner: Planner, params: Any, ps: Any, *, view, key: chex.Array,
         stepped = run_stages(planner.stages, params, ps, view=view, key=key, budget=allowed,
                              hook=hook).state
     ps = jax.tree.map(lambda a, b: jnp.where(busy, a, b), ps, stepped)
-    spent = cost.units(planner.stats(ps).counters, w) - before
+    spent = price * (cost.units(planner.stats(ps).counters, w) - before)
     debt = jnp.where(busy, debt - tick_budget.units,
                      jnp.maximum(debt + spent - tick_budget.units, 0.0))
     return ps, debt, busy, spent
@@ -182,8 +188,10 @@ def tick(planner: Planner, cfg: EpisodeConfig, wp: WorldParams, *, params: Any,
     else:
         obs = _hooked(hook, "observe", partial(observe, stepped=stepped))(wp, state, key)
     ws, view = obs.world, obs.view
+    price = cost.check_price(wp.check_price_per_box, jnp.sum(obs.mask.astype(jnp.int32)))
     ps, debt, busy, spent = plan_step(planner, params, state.planner, view=view, key=obs.key,
-                                      tick_budget=budget(wp, params), debt=state.debt, hook=hook)
+                                      tick_budget=budget(wp, params), debt=state.debt, hook=hook,
+                                      price=price)
     path, has_plan = planner.plan(ps)
     motion = _hooked(hook, "move", move)(cfg, wp, ws.robot, path, has_plan, view)
     moved_path, moved, motion_checks = motion.path, motion.moved, motion.checks

@@ -69,6 +69,10 @@ class Scenario:
     hidden: np.ndarray  # (H, 4) extra obstacles, unknown until sensed
     source: str = "<memory>"
     description: str = ""
+    # The cost model's beta (jaxplan.cost.check_price): a check costs 1 + beta x (known
+    # obstacles) time units. A property of the computer the planners ran on, not of the world,
+    # so no scenario file sets it: a calibration does (with_check_price).
+    check_price_per_box: float = 0.0
 
     @property
     def max_ticks(self) -> int:
@@ -80,6 +84,13 @@ class Scenario:
         if speed is None:
             return self
         return dataclasses.replace(self, robot=dataclasses.replace(self.robot, speed=speed))
+
+    def with_check_price(self, per_box: float | None) -> Scenario:
+        """This scenario with the cost model's check price per known obstacle replaced
+        (itself when ``per_box`` is None): where a calibration's fitted beta is applied."""
+        if per_box is None:
+            return self
+        return dataclasses.replace(self, check_price_per_box=float(per_box))
 
     def summary(self) -> str:
         env = []

@@ -1,49 +1,58 @@
-"""Fit the reproduction's free quantities on one published table, and only that one.
+"""Fit the reproduction's free quantities, each on one named published table only.
 
 The paper leaves the robot's speed and the computer's speed unstated, and our units of work
-are not the paper's. Three quantities are therefore fit, on the dynamic office table
-(``dynamic-office`` in ``configs/experiments/paper.toml``) and on seeds disjoint from the
-reported ones (``--seed 1000``; the tables use seed 0):
+are not the paper's. Four quantities are therefore fit (docs/planners.md, "The fidelity
+model"), on seeds disjoint from the reported ones (``--seed 1000``; the tables use seed 0):
 
-1. ``robot_speed`` (units/s; the movers' speeds are fractions of it, so it sets the time
-   scale): the multi-stage planner spends little of its budget, so its mean time is nearly
-   distance / speed. The speed is rescaled until its mean time matches the published 6.62 s.
-2. ``checks_per_second`` (the compute budget, :mod:`jaxplan.cost`) and ``nn_weight`` (time
-   units per node a nearest-neighbour lookup scans): chosen on a grid to minimise, over the
-   four baselines, the squared log ratio ours / published of the mean time (over successful
-   trials, as published) plus the squared success-rate miss in units of 10 points, with the
-   speed of step 1; then the speed is refit at the chosen budget.
+1. On the dynamic office table (``--table``), where 66 obstacles are always known, so that a
+   check's price ``c_o`` is a constant there and its trials depend on ``r / c_o`` and
+   ``nn_weight / c_o`` only:
 
-The fit's residuals (log ours / published mean time, every planner) are written beside the
-parameters into the ``[calibration]`` table of the experiment file. The other four tables and
-the mover sweep are the validation: nothing is fit on them. Run::
+   a. ``robot_speed`` (the movers' speeds are fractions of it, so it sets the time scale):
+      the multi-stage planner spends little of its budget, so its mean time is nearly
+      distance / speed; the speed is rescaled until its mean time matches the published one;
+   b. ``r_o`` (checks per second at the office's price) and ``w_o`` (time units per node a
+      lookup scans, at that price), on a grid that is widened until its minimum is inside it
+      (``w_o = 0`` is a bound): the loss is, over the four baselines, the squared log ratio
+      ours / published of the mean time (over successful trials, as published) plus the
+      squared success-rate miss in units of 10 points; then the speed is refit at the minimum.
 
-    python scripts/calibrate.py --write configs/experiments/paper.toml
+2. On the dynamic 800 table (``--price-table``): ``check_price_per_box`` (beta; a check costs
+   ``1 + beta x n`` units with ``n`` obstacles known) on a 1-D grid widened the same way, with
+   ``checks_per_second = r_o (1 + n_o beta)`` and ``nn_weight = w_o (1 + n_o beta)``, which keep
+   the office's trials as fitted; the same loss on the 800 table's baselines.
+
+The fit's residuals (log ours / published mean time) on both tables and its loss surfaces
+(``--plot``, into the docs) are written beside the parameters into the ``[calibration]``
+table of the experiment file. The other tables and the mover sweep are the validation: nothing
+is fit on them. Run::
+
+    python scripts/calibrate.py --plot docs/figures/calibration-loss.png \\
+        --write configs/experiments/paper.toml
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import itertools
 import math
 import re
 import sys
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
-from jaxplan import experiment, runtime
+from jaxplan import experiment, runtime, world
 from jaxplan.planners import get_planner
 from jaxplan.reproduce.config import load_experiment
 from jaxplan.scenario import load_scenario
 
 BASELINES = ("drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv")
 
-
 # A 10-point miss of the success rate weighs as much as a factor e in the mean time.
 SUCCESS_SCALE = 0.10
+GROW = 1.5  # a grid widened past its edge adds the next value at this ratio (budgets, betas)
 
 
 def summary(records) -> tuple[float, float]:
@@ -52,34 +61,37 @@ def summary(records) -> tuple[float, float]:
     return (float(np.mean(ok)) if ok else math.inf), len(ok) / len(records)
 
 
-class Fit:
-    def __init__(self, exp_file: str, table: str, trials: int, seed: int):
-        self.exp = load_experiment(exp_file)
-        self.table = next(t for t in self.exp.tables if t.name == table)
+def known_obstacles(sc) -> int:
+    """How many obstacles the scenario's planners know at the start (the price's ``n``)."""
+    wp = world.make_params(sc)
+    ws = world.reset(jax.random.key(0), wp)
+    return int(np.sum(np.asarray(world.known_obstacles(wp, ws)[1])))
+
+
+class TableFit:
+    """Runs of one table's planners on the fit's seeds, and the loss against the table."""
+
+    def __init__(self, exp, table: str, trials: int, seed: int, planners=None):
+        self.table = next(t for t in exp.tables if t.name == table)
         self.published = dict(self.table.published)
         self.scenario = load_scenario(self.table.scenario)
         self.trials, self.seed = trials, seed
-        # The planners with published figures on the fitted table (the others, such as
-        # RRTX, are not in the paper and take no part in the fit).
-        self.planners = tuple(p for p in self.exp.planners if p in self.published)
-        self.runners = {p: runtime.Runner(get_planner(p),
-                                             experiment.episode_config(self.scenario))
-                        for p in self.planners}
-        self.log: list[str] = []
+        # The planners with published figures on the table (RRTX, not in the paper, is not).
+        self.planners = tuple(p for p in (planners or exp.planners) if p in self.published)
+        cfg = experiment.episode_config(self.scenario)
+        self.runners = {p: runtime.Runner(get_planner(p), cfg) for p in self.planners}
 
-    def run(self, planner, speed, cps, w) -> float:
-        sc = dataclasses.replace(self.scenario,
-                                 robot=dataclasses.replace(self.scenario.robot, speed=speed))
+    def run(self, planner, speed, cps, w, beta=0.0) -> tuple[float, float]:
+        sc = self.scenario.with_robot_speed(speed).with_check_price(beta)
         t = time.perf_counter()
         recs = experiment.run_trials(sc, planner, self.trials, seed=self.seed,
                                      runner=self.runners[planner], checks_per_second=cps,
                                      nn_weight=w)
         m, sr = summary(recs)
         pub = self.published[planner]
-        line = (f"{planner:12s} speed {speed:7.2f} cps {cps:7.0f} w {w:.4f}: {m:7.2f} s, "
-                f"S.R. {100 * sr:3.0f} % (published {pub.time} s, {pub.success} %) "
-                f"[{time.perf_counter() - t:.0f} s]")
-        print(line, flush=True)
+        print(f"{self.table.name:14s} {planner:12s} speed {speed:7.2f} cps {cps:8.1f} "
+              f"w {w:.4f} beta {beta:.5f}: {m:7.2f} s, S.R. {100 * sr:3.0f} % (published "
+              f"{pub.time} s, {pub.success} %) [{time.perf_counter() - t:.0f} s]", flush=True)
         return m, sr
 
     def residual(self, planner, m) -> float:
@@ -89,14 +101,100 @@ class Fit:
         miss = (sr - self.published[planner].success / 100) / SUCCESS_SCALE
         return self.residual(planner, m) ** 2 + miss ** 2
 
+    def objective(self, speed, cps, w, beta=0.0) -> float:
+        total = sum(self.loss(p, *self.run(p, speed, cps, w, beta)) for p in BASELINES)
+        print(f"  loss {total:.4f}", flush=True)
+        return total
+
     def fit_speed(self, speed, cps, w, rounds=2) -> float:
         target = self.published["multistage"].time
         for _ in range(rounds):
             speed *= self.run("multistage", speed, cps, w)[0] / target
         return speed
 
-    def objective(self, speed, cps, w) -> float:
-        return sum(self.loss(p, *self.run(p, speed, cps, w)) for p in BASELINES)
+
+def widen(values: list[float], best: float, lower_bound: float | None, most: int) -> float | None:
+    """The value to add so that ``best`` is no longer on the grid's edge (None when it is
+    inside, on ``lower_bound``, or the grid already has ``most`` values)."""
+    if len(values) >= most:
+        return None
+    lo, hi = min(values), max(values)
+    if best == hi:
+        return hi * GROW if hi > 0 else 1.0
+    if best == lo and (lower_bound is None or lo > lower_bound):
+        return lo / GROW if lower_bound is None or lo / GROW > lower_bound else lower_bound
+    return None
+
+
+def bracket_2d(f, xs, ys, *, y_bound=0.0, most=8) -> dict[tuple[float, float], float]:
+    """``f(x, y)`` on the grid ``xs x ys``, widened (a row or column at a time) until the
+    minimum is inside it in both directions (``y_bound`` is a bound, not an edge)."""
+    xs, ys, scores = sorted(xs), sorted(ys), {}
+
+    def fill():
+        for x in xs:
+            for y in ys:
+                if (x, y) not in scores:
+                    scores[(x, y)] = f(x, y)
+
+    fill()
+    while True:
+        bx, by = min(scores, key=scores.get)
+        nx, ny = widen(xs, bx, None, most), widen(ys, by, y_bound, most)
+        if nx is None and ny is None:
+            return scores
+        if nx is not None:
+            xs = sorted([*xs, nx])
+        if ny is not None:
+            ys = sorted([*ys, ny])
+        fill()
+
+
+def bracket_1d(f, xs, *, bound=0.0, most=8) -> dict[float, float]:
+    """``f(x)`` on ``xs``, widened until the minimum is inside it (``bound`` is a bound)."""
+    xs, scores = sorted(xs), {}
+    while True:
+        for x in xs:
+            if x not in scores:
+                scores[x] = f(x)
+        nx = widen(xs, min(scores, key=scores.get), bound, most)
+        if nx is None:
+            return scores
+        xs = sorted([*xs, nx])
+
+
+def plot(path: Path, grid: dict, betas: dict, best: tuple, beta: float, names) -> None:
+    """The two loss surfaces: the office grid (r_o x w_o) and the 800 table's beta curve."""
+    from jaxplan.reproduce.analysis import pyplot, save_figure
+
+    plt = pyplot()
+    xs = sorted({x for x, _ in grid})
+    ys = sorted({y for _, y in grid})
+    z = np.full((len(ys), len(xs)), np.nan)
+    for (x, y), v in grid.items():
+        z[ys.index(y), xs.index(x)] = v
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    im = a.imshow(np.log10(z), origin="lower", cmap="viridis_r", aspect="auto")
+    for i in range(len(ys)):
+        for j in range(len(xs)):
+            if np.isfinite(z[i, j]):
+                a.text(j, i, f"{z[i, j]:.2f}", ha="center", va="center", fontsize=7,
+                       color="red" if (xs[j], ys[i]) == best else "white")
+    a.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], rotation=45)
+    a.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+    a.set_xlabel("r_o: checks per second at the office's price")
+    a.set_ylabel("w_o: units per node scanned")
+    a.set_title(f"{names[0]}: loss (log10 colour), minimum in red")
+    fig.colorbar(im, ax=a, label="log10 loss")
+    bx = sorted(betas)
+    b.plot(bx, [betas[x] for x in bx], "o-")
+    b.axvline(beta, color="red", lw=0.8)
+    b.set_xlabel("beta: extra units per check per known obstacle")
+    b.set_ylabel("loss")
+    b.set_title(f"{names[1]}: loss at the office's fit")
+    fig.tight_layout()
+    save_figure(fig, path.parent, path.name)
+    plt.close(fig)
 
 
 def write_calibration(path: Path, text: str) -> None:
@@ -107,52 +205,81 @@ def write_calibration(path: Path, text: str) -> None:
     path.write_text(src.rstrip("\n") + "\n\n" + text)
 
 
+def floats(text: str) -> list[float]:
+    return [float(x) for x in text.split(",")]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--experiment", default="configs/experiments/paper.toml")
     ap.add_argument("--table", default="dynamic-office")
-    ap.add_argument("--trials", type=int, default=16)
+    ap.add_argument("--price-table", default="dynamic-800",
+                    help="the table beta is fit on ('' to leave beta at 0)")
+    ap.add_argument("--trials", type=int, default=32)
     ap.add_argument("--seed", type=int, default=1000)
-    ap.add_argument("--speed", type=float, default=150.0, help="starting robot speed")
-    ap.add_argument("--budgets", default="6750,9000,13500")
-    ap.add_argument("--weights", default="0,0.005,0.02")
+    ap.add_argument("--speed", type=float, default=200.0, help="starting robot speed")
+    ap.add_argument("--budgets", default="4500,6750,10125", help="starting grid of r_o")
+    ap.add_argument("--weights", default="0,0.04,0.08", help="starting grid of w_o")
+    ap.add_argument("--betas", default="0,0.004,0.008", help="starting grid of beta")
+    ap.add_argument("--most", type=int, default=7, help="most values per grid axis")
+    ap.add_argument("--plot", type=Path, help="PNG of the loss surfaces")
     ap.add_argument("--write", help="experiment file to write the [calibration] table into")
     a = ap.parse_args(argv)
     from jaxplan.compile_options import enable_cache
     enable_cache()
-    if a.seed == load_experiment(a.experiment).seed:
+    exp = load_experiment(a.experiment)
+    if a.seed == exp.seed:
         print(f"--seed must differ from the reported seed {a.seed}", file=sys.stderr)
         return 2
-    fit = Fit(a.experiment, a.table, a.trials, a.seed)
-    budgets = [float(x) for x in a.budgets.split(",")]
-    weights = [float(x) for x in a.weights.split(",")]
-    mid = budgets[len(budgets) // 2]
-    speed = fit.fit_speed(a.speed, mid, weights[0])
-    scores = {}
-    for cps, w in itertools.product(budgets, weights):
-        scores[(cps, w)] = fit.objective(speed, cps, w)
-        print(f"  objective {scores[(cps, w)]:.4f}", flush=True)
-    cps, w = min(scores, key=scores.get)
-    speed = fit.fit_speed(speed, cps, w, rounds=1)
-    final = {p: fit.run(p, speed, cps, w)[0] for p in fit.planners}
-    res = {p: fit.residual(p, m) for p, m in final.items()}
-    grid = "; ".join(f"({c:g}, {ww:g}) {s:.3f}" for (c, ww), s in sorted(scores.items()))
-    cmd = ("python scripts/calibrate.py " + " ".join(argv if argv is not None else sys.argv[1:]))
+    t0 = time.perf_counter()
+    office = TableFit(exp, a.table, a.trials, a.seed)
+    speed = office.fit_speed(a.speed, floats(a.budgets)[1], floats(a.weights)[0])
+    grid = bracket_2d(lambda r, w: office.objective(speed, r, w), floats(a.budgets),
+                      floats(a.weights), most=a.most)
+    r_o, w_o = min(grid, key=grid.get)
+    speed = office.fit_speed(speed, r_o, w_o, rounds=1)
+    n_o = known_obstacles(office.scenario)
+    beta, betas = 0.0, {0.0: math.nan}
+    if a.price_table:
+        price = TableFit(exp, a.price_table, a.trials, a.seed, planners=BASELINES)
+        betas = bracket_1d(lambda b: price.objective(speed, r_o * (1 + n_o * b),
+                                                     w_o * (1 + n_o * b), b),
+                           floats(a.betas), most=a.most)
+        beta = min(betas, key=betas.get)
+    c_o = 1 + n_o * beta
+    cps, w = r_o * c_o, w_o * c_o
+    res = {p: office.residual(p, office.run(p, speed, cps, w, beta)[0]) for p in office.planners}
+    res_price = ({p: price.residual(p, price.run(p, speed, cps, w, beta)[0])
+                  for p in price.planners} if a.price_table else {})
+    if a.plot:
+        plot(a.plot, grid, betas, (r_o, w_o), beta, (a.table, a.price_table))
+    cmd = "python scripts/calibrate.py " + " ".join(argv if argv is not None else sys.argv[1:])
     text = "\n".join([
-        "# Written by scripts/calibrate.py: the free quantities, fit on one table only (seeds",
-        "# disjoint from the reported ones). The other tables and the sweep are validation.",
-        f"# Grid (checks_per_second, nn_weight) -> loss (log time ratios, success misses): {grid}",
+        "# Written by scripts/calibrate.py: the free quantities, each fit on one table only",
+        "# (seeds disjoint from the reported ones). The other tables and the sweep are",
+        "# validation. The office's fit is in units at its price: r_o = checks_per_second / c_o,",
+        f"# w_o = nn_weight / c_o, c_o = 1 + {n_o} x check_price_per_box ({n_o} known obstacles).",
+        "# Office grid (r_o, w_o) -> loss: "
+        + "; ".join(f"({x:g}, {y:g}) {s:.3f}" for (x, y), s in sorted(grid.items())),
+        "# Price grid beta -> loss: "
+        + "; ".join(f"{b:g} {s:.3f}" for b, s in sorted(betas.items())),
+        f"# Minimum: r_o {r_o:g}, w_o {w_o:g}, beta {beta:g}; fit took "
+        f"{time.perf_counter() - t0:.0f} s.",
         "[calibration]",
         f'table = "{a.table}"',
+        *([f'price_table = "{a.price_table}"'] if a.price_table else []),
         f"seed = {a.seed}",
         f"trials = {a.trials}",
         f'command = "{cmd}"',
         "[calibration.parameters]",
         f"robot_speed = {speed:.2f}",
-        f"checks_per_second = {cps:g}",
-        f"nn_weight = {w:g}",
+        f"checks_per_second = {cps:.6g}",
+        f"nn_weight = {w:.6g}",
+        f"check_price_per_box = {beta:.6g}",
         "[calibration.residuals]",
         *(f'"{p}" = {r:.4f}' for p, r in res.items()),
+        *(["[calibration.price_residuals]"] if res_price else []),
+        *(f'"{p}" = {r:.4f}' for p, r in res_price.items()),
         ""])
     print(text)
     if a.write:

@@ -98,6 +98,80 @@ def test_an_overrunning_step_keeps_the_planner_busy_until_paid(spend):
     assert steps == pytest.approx(min(40, 40 * units / spend), abs=1.5)
 
 
+def test_check_price_is_one_plus_beta_per_known_obstacle():
+    assert float(cost.check_price(0.0, 434)) == 1.0  # beta 0: the unpriced model, exactly
+    assert float(cost.check_price(0.005, 66)) == pytest.approx(1.33)
+    assert float(cost.check_price(0.005, 434)) == pytest.approx(3.17)
+
+
+class _Watcher:
+    """A planner that records the budget it was given and spends checks and scans."""
+
+    def __init__(self, checks, scanned):
+        self.checks, self.scanned, self.seen = checks, scanned, []
+
+    def planner(self):
+        p = get_planner("multistage")
+
+        def step(params, state, view, key, budget):
+            self.seen.append((float(budget.units), float(budget.nn_weight)))
+            return state._replace(counters=state.counters.add(checks=self.checks,
+                                                              scanned=self.scanned))
+
+        return p._replace(step=step)
+
+
+@pytest.mark.parametrize("price", [1.0, 1.5, 3.25])
+def test_a_priced_check_divides_the_budget_and_charges_its_price(price):
+    """The planner counts in checks: it sees the budget and the lookup price divided by the
+    check's price; what it spends and owes is in time units (checks at the price, scans at
+    nn_weight)."""
+    watcher = _Watcher(checks=40, scanned=300)
+    planner = watcher.planner()
+    sc = load_scenario("office-dynamic")
+    wp = world.make_params(sc)
+    params = planner.default_params()._replace(nn_weight=jnp.float32(0.1))
+    state = episode.init(planner, wp, params, jax.random.key(0))
+    budget = episode.budget(wp, params)
+    units = float(budget.units)
+    ps, d = state.planner, jnp.float32(0.0)
+    debt = 0.0
+    for _ in range(6):
+        before = debt
+        ps, d, busy, spent = episode.plan_step(planner, params, ps, view=None,
+                                               key=jax.random.key(0), tick_budget=budget,
+                                               debt=d, price=price)
+        if bool(busy):
+            debt -= units
+            continue
+        seen_units, seen_w = watcher.seen[-1]
+        assert seen_units == pytest.approx(max(units - before, 0.0) / price, rel=1e-6)
+        assert seen_w == pytest.approx(0.1 / price, rel=1e-6)
+        assert float(spent) == pytest.approx(40 * price + 0.1 * 300, rel=1e-5)
+        debt = max(debt + 40 * price + 30.0 - units, 0.0)
+        assert float(d) == pytest.approx(debt, abs=1e-2)
+
+
+def test_the_episode_prices_checks_by_the_known_obstacles_it_sees():
+    """``WorldParams.check_price_per_box`` reaches the planner through the tick: a higher price
+    leaves fewer checks per tick (at beta 0 the budget is the unpriced one, exactly)."""
+    watcher = _Watcher(checks=1, scanned=0)
+    planner = watcher.planner()
+    sc = load_scenario("office-dynamic")
+    for beta in (0.0, 0.01):
+        wp = world.make_params(sc.with_check_price(beta))
+        params = planner.default_params()
+        state = episode.init(planner, wp, params, jax.random.key(0))
+        watcher.seen.clear()
+        episode.tick(planner, episode.EpisodeConfig(), wp, params=params, state=state,
+                     key=jax.random.key(1))
+        n = int(np.sum(np.asarray(world.known_obstacles(wp, state.world)[1])))
+        units = float(episode.budget(wp, params).units)
+        assert watcher.seen[-1][0] == pytest.approx(units / (1 + beta * n), rel=1e-6)
+        if beta == 0.0:
+            assert watcher.seen[-1][0] == units
+
+
 def test_point_robot_sees_raw_obstacles_and_contacts_use_the_square():
     sc = load_scenario("office-dynamic")
     assert sc.robot.shape == "point"
@@ -203,6 +277,12 @@ def test_validation_charges_follow_the_mode(mode):
         got = replan.validation_checks(cfg, state, jnp.asarray([changed]), near_s, near_g)
         # "path": the route's edges 1, 2 plus the near edges 3, 4 of the robot tree, 1 of goal.
         assert int(got) == want[mode], (changed, int(got))
+        # MP-RRT's PruneAndPrepend only when something changed (the fidelity model): "tree"
+        # charges nothing on an unchanged tick; the other modes ignore the switch.
+        lazy = replan.validation_checks(cfg, state, jnp.asarray([changed]), near_s, near_g,
+                                        validate_unchanged=0.0)
+        lazy_want = 0 if (mode == "tree" and not changed) else want[mode]
+        assert int(lazy) == lazy_want, (changed, int(lazy))
 
 
 def test_run_calibration_applies_the_experiments_fit_unless_overridden(tmp_path, monkeypatch,

@@ -17,6 +17,7 @@ from jaxplan.planners.replan import ReplanConfig, ReplanParams, make_replan
 # Waypoint-cache bias 0.4 (the paper, after Ferguson et al.). The vicinity of a waypoint is a
 # square of half-width 20 units (two robot sizes) around it: not stated anywhere.
 DEFAULT = ReplanParams(goal_bias=0.05, waypoint_bias=0.4, waypoint_radius=20.0, forest_bias=0.0,
+                       validate_unchanged=1.0,
                        checks_per_second=cost.DEFAULT_CHECKS_PER_SECOND,
                        nn_weight=cost.DEFAULT_NN_WEIGHT)
 

@@ -19,6 +19,7 @@ from jaxplan import cost
 from jaxplan.planners.replan import ReplanConfig, ReplanParams, make_replan
 
 DEFAULT = ReplanParams(goal_bias=0.05, waypoint_bias=0.0, waypoint_radius=0.0, forest_bias=0.1,
+                       validate_unchanged=1.0,
                        checks_per_second=cost.DEFAULT_CHECKS_PER_SECOND,
                        nn_weight=cost.DEFAULT_NN_WEIGHT)
 # CONNECT toward a forest root: with the blocked-midpoint EXTEND each step halves the gap to

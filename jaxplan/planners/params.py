@@ -25,11 +25,13 @@ PARAM_DOMAINS = {
     "waypoint_bias": (0.0, 1.0, False),
     "forest_bias": (0.0, 1.0, False),
     "waypoint_radius": (0.0, 1e6, False),
+    "validate_unchanged": (0.0, 1.0, False),
     "checks_per_second": (0.0, MAX_CHECKS_PER_SECOND, True),
     "nn_weight": (0.0, MAX_NN_WEIGHT, False),
 }
 """Each sweepable parameter's domain: vicinity > 0 (world units), restart_after >= 0 (s),
-probabilities in [0, 1], waypoint_radius >= 0, checks_per_second in (0, 100000], nn_weight in
+probabilities in [0, 1], waypoint_radius >= 0, validate_unchanged in [0, 1],
+checks_per_second in (0, 100000], nn_weight in
 [0, 1000] (time units per scanned node)."""
 
 

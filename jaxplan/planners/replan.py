@@ -93,6 +93,9 @@ class ReplanParams(NamedTuple):
     waypoint_bias: chex.Array  # () DRRT: near a cached (trimmed) node
     waypoint_radius: chex.Array  # () half-width of the square "vicinity" of a waypoint
     forest_bias: chex.Array  # () MP-RRT: the root of a forest subtree
+    # () validation "tree" (MP-RRT): 1 charges PruneAndPrepend every tick, 0 only on the ticks
+    # whose known obstacles changed (no node can turn invalid on the others); docs/planners.md
+    validate_unchanged: chex.Array
     checks_per_second: chex.Array  # () the compute budget (jaxplan.cost), units per second
     nn_weight: chex.Array  # () units per node scanned by a nearest-neighbour lookup
 
@@ -211,7 +214,8 @@ def stages(cfg: ReplanConfig) -> tuple[Stage, ...]:
                                        cfg.edge_block)
         cut_g, near_g = T.near_changed(state.goal_tree, t.view.boxes, changed,
                                        cfg.changed_chunk, cfg.edge_block)
-        used = validation_checks(cfg, state, changed, near_s, near_g)
+        used = validation_checks(cfg, state, changed, near_s, near_g,
+                                 validate_unchanged=t.params.validate_unchanged)
         return Carry(state, used, (cut_s, cut_g))
 
     # Only the trials whose prune could change something run it (a cond for one trial).
@@ -260,11 +264,17 @@ def stages(cfg: ReplanConfig) -> tuple[Stage, ...]:
             Stage("plan", plan_))
 
 
-def validation_checks(cfg, state, changed, near_s, near_g) -> chex.Array:
-    """``() int32``: the checks this tick's validation is charged (``cfg.validation``)."""
+def validation_checks(cfg, state, changed, near_s, near_g, *,
+                      validate_unchanged: chex.Array | float = 1.0) -> chex.Array:
+    """``() int32``: the checks this tick's validation is charged (``cfg.validation``).
+
+    ``validate_unchanged`` (``"tree"`` only; ``ReplanParams.validate_unchanged``): above 0,
+    every tick is charged; 0, only a tick whose known obstacles changed."""
     n = cfg.rrt.capacity
     if cfg.validation == "tree":  # every node: its edge, or for a root a point check
-        return state.start.count + state.goal_tree.count
+        every = state.start.count + state.goal_tree.count
+        charged = jnp.any(changed) | (jnp.asarray(validate_unchanged) > 0)
+        return jnp.where(charged, every, 0).astype(every.dtype)
     if cfg.validation == "all":
         edges = sum(jnp.sum(T.edges(t)[2].astype(jnp.int32))
                     for t in (state.start, state.goal_tree))

@@ -190,8 +190,9 @@ def _ratio_text(ours, published) -> str:
     return f"{ours / published:.2f}"
 
 
-def ratio_markdown(tables: list[tuple[Table, list[dict]]]) -> str:
-    """Ours / published for every table x planner and metric, and the time target column."""
+def ratio_markdown(tables: list[tuple[Table, list[dict]]], fitted: tuple[str, ...] = ()) -> str:
+    """Ours / published for every table x planner and metric, and the time target column;
+    the hits counted apart on the ``fitted`` tables and the others (held out)."""
     out = ["| Table | Algorithm | Time | S.R. | C.C. | N.N. | Time within target |\n",
            "|---|---|---|---|---|---|---|\n"]
     for t, rows in tables:
@@ -207,7 +208,13 @@ def ratio_markdown(tables: list[tuple[Table, list[dict]]]) -> str:
     k, n = target_count(tables)
     out.append(f"\n**{k} of {n} published mean times within target** (ours within ±25 % of "
                "the published mean, or inside its 95 % interval, mean ± 1.96 std / "
-               f"sqrt({PUBLISHED_TRIALS})).\n")
+               f"sqrt({PUBLISHED_TRIALS})).")
+    if fitted:
+        fk, fn = target_count([(t, r) for t, r in tables if t.name in fitted])
+        hk, hn = target_count([(t, r) for t, r in tables if t.name not in fitted])
+        out.append(f" Held out: **{hk} of {hn}**; on the fitted tables "
+                   f"({', '.join(f'`{n}`' for n in fitted)}): {fk} of {fn}.")
+    out.append("\n")
     return "".join(out)
 
 
@@ -306,25 +313,30 @@ def calibration_markdown(exp: Experiment) -> str:
 
     titles = {t.name: t.title for t in exp.tables}
     fitted = f"`{c.table}` ({titles[c.table]})" if c.table else "not stated"
-    out = [f"- fitted on: {fitted}\n",
-           f"- seed: {stated(c.seed)} (the reported trials use seed {exp.seed})\n",
-           f"- trials per planner at the fit: {stated(c.trials)}\n",
-           f"- command: {'`' + c.command + '`' if c.command else 'not stated'}\n\n"]
+    out = [f"- fitted on: {fitted}\n"]
+    if c.price_table:
+        out.append(f"- the check price per known obstacle (`check_price_per_box`) fitted on: "
+                   f"`{c.price_table}` ({titles[c.price_table]}), the others held\n")
+    out += [f"- seed: {stated(c.seed)} (the reported trials use seed {exp.seed})\n",
+            f"- trials per planner at the fit: {stated(c.trials)}\n",
+            f"- command: {'`' + c.command + '`' if c.command else 'not stated'}\n\n"]
     if c.parameters:
         out += ["| Parameter | Fitted value |\n|---|---|\n"]
         out += [f"| `{k}` | {v:.6g} |\n" for k, v in c.parameters]
         out.append("\n")
-    if c.residuals:
-        out += ["| Algorithm | Residual log(ours / published mean time) | ours / published |\n",
-                "|---|---|---|\n"]
-        out += [f"| {LABELS.get(k, k)} | {v:+.3f} | {math.exp(v):.3f} |\n"
-                for k, v in c.residuals]
-        out.append("\n")
-    others = [t.name for t in exp.tables if t.name != c.table]
+    for table, res in ((c.table, c.residuals), (c.price_table, c.price_residuals)):
+        if res:
+            out += [f"| Algorithm | Residual log(ours / published mean time), `{table}` "
+                    "| ours / published |\n", "|---|---|---|\n"]
+            out += [f"| {LABELS.get(k, k)} | {v:+.3f} | {math.exp(v):.3f} |\n" for k, v in res]
+            out.append("\n")
+    others = [t.name for t in exp.tables if t.name not in c.fitted_tables]
     sweep = f" and the sweep (`{exp.sweep.name}`)" if exp.sweep else ""
     if c.table:
-        out.append(f"Only `{c.table}` was fitted, on seeds other than the reported ones. The "
-                   f"other tables ({', '.join(f'`{n}`' for n in others) or 'none'}){sweep} are "
+        named = " and ".join(f"`{n}`" for n in c.fitted_tables)
+        out.append(f"Only {named} {'was' if len(c.fitted_tables) == 1 else 'were'} fitted, on "
+                   f"seeds other than the reported ones. The other tables "
+                   f"({', '.join(f'`{n}`' for n in others) or 'none'}){sweep} are "
                    "validation: nothing was fitted on them.\n")
     else:
         out.append("The calibration does not name the table it was fitted on.\n")

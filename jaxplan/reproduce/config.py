@@ -77,8 +77,9 @@ class Sweep:
 
 
 # The quantities a calibration may fit, and what they set: the scenario's robot speed, the
-# cost model's budget and lookup price (jaxplan.cost).
-CALIBRATED = ("robot_speed", *cost_model.FITTED)
+# cost model's budget and lookup price (jaxplan.cost) and the check's price per known obstacle
+# (jaxplan.cost.check_price, carried by the scenario: Scenario.with_check_price).
+CALIBRATED = ("robot_speed", *cost_model.FITTED, "check_price_per_box")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,19 +92,29 @@ class Calibration:
     fingerprint.
     """
 
-    table: str | None = None  # the one table fitted on
+    table: str | None = None  # the table the robot speed, budget and lookup price were fit on
     seed: int | None = None  # disjoint from the reported trials' experiment.seed
     trials: int | None = None
     command: str | None = None
     parameters: tuple[tuple[str, float], ...] = ()
     residuals: tuple[tuple[str, float], ...] = ()
+    # the table the check price per known obstacle (beta) was fit on, and the residuals there
+    price_table: str | None = None
+    price_residuals: tuple[tuple[str, float], ...] = ()
 
     def value(self, name: str) -> float | None:
         return dict(self.parameters).get(name)
 
+    @property
+    def fitted_tables(self) -> tuple[str, ...]:
+        """Every table something was fit on (the others are validation)."""
+        return tuple(t for t in (self.table, self.price_table) if t)
+
     def scenario(self, sc):
-        """``sc`` with the fitted robot speed (unchanged when none was fitted)."""
-        return sc.with_robot_speed(self.value("robot_speed"))
+        """``sc`` with the fitted robot speed and check price per known obstacle (each
+        unchanged when not fitted)."""
+        return (sc.with_robot_speed(self.value("robot_speed"))
+                .with_check_price(self.value("check_price_per_box")))
 
     def cost(self) -> dict[str, float]:
         """The fitted cost-model values, as ``run_trials`` keywords (those fitted)."""
@@ -171,12 +182,16 @@ class Experiment:
     def as_dict(self) -> dict:
         """The experiment as JSON data (``experiment.json``), without the file's location.
 
-        Empty ``params`` (the experiment's, a table's) are left out, so an experiment without
-        them reads, and hashes, as before the field existed."""
+        Empty ``params`` (the experiment's, a table's) and an unset price fit are left out, so
+        an experiment without them reads, and hashes, as before the fields existed."""
         d = dataclasses.asdict(dataclasses.replace(self, file=""))
         for t in [d, *d["tables"]]:
             if not t["params"]:
                 del t["params"]
+        if d["calibration"] is not None:
+            for k in ("price_table", "price_residuals"):
+                if not d["calibration"][k]:
+                    del d["calibration"][k]
         return d
 
     def fingerprint(self) -> str:
@@ -358,6 +373,11 @@ def _calibration(c: Fields, exp: dict, tables: list[str]) -> Calibration:
         if out["table"] not in tables:
             raise c.error("table", f"{out['table']!r} is not a [[table]] of this experiment "
                           f"({', '.join(tables) or 'none'})")
+    if c.has("price_table"):
+        out["price_table"] = c.string("price_table")
+        if out["price_table"] not in tables:
+            raise c.error("price_table", f"{out['price_table']!r} is not a [[table]] of this "
+                          f"experiment ({', '.join(tables) or 'none'})")
     if c.has("seed"):
         out["seed"] = c.integer("seed", min=0)
         if out["seed"] == exp["seed"]:
@@ -370,9 +390,9 @@ def _calibration(c: Fields, exp: dict, tables: list[str]) -> Calibration:
     if c.has("parameters"):
         out["parameters"] = _named_numbers(c.table_of("parameters"), CALIBRATED,
                                            "the calibrated quantities", positive=True)
-    if c.has("residuals"):
-        out["residuals"] = _named_numbers(c.table_of("residuals"), exp["planners"],
-                                          "experiment.planners")
+    for key in ("residuals", "price_residuals"):
+        if c.has(key):
+            out[key] = _named_numbers(c.table_of(key), exp["planners"], "experiment.planners")
     c.done()
     return Calibration(**out)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from jaxplan.outputs import write_bytes, write_text
 from jaxplan.report import write_json
-from jaxplan.reproduce import analysis, shape
+from jaxplan.reproduce import analysis, predictions, shape
 from jaxplan.reproduce.cells import BadCell, cell_path, read_cell_end
 from jaxplan.reproduce.config import Experiment
 
@@ -90,9 +90,14 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
     def shape_md(figdir):
         return shape.markdown(exp, tables, figdir, set(figs), analysis.LABELS)
 
+    pred_md = ""
+    if docs is not None and (Path(docs) / predictions.CSV_NAME).exists():
+        pred_md = predictions.beside(predictions.read(Path(docs) / predictions.CSV_NAME),
+                                     tables, sweep, exp)
+
     write_text(out / "reproduction.md",
                _report(exp, md_tables, summaries, claims=verdicts, figdir="plots", cost_md=cost_md,
-                       prov_md=prov_md, shape_md=shape_md("plots")))
+                       prov_md=prov_md, shape_md=shape_md("plots"), pred_md=pred_md))
     write_text(out / CELLS_CSV, cells_csv)
     written += [out / "reproduction.md", out / CELLS_CSV]
     if docs is not None:
@@ -104,7 +109,7 @@ def write_outputs(exp: Experiment, out: Path, docs: Path | None = None) -> list[
         write_text(docs / "reproduction.md",
                    _report(exp, md_tables, summaries, claims=verdicts,
                            figdir="figures/reproduction", cost_md=cost_md, prov_md=prov_md,
-                           shape_md=shape_md("figures/reproduction")))
+                           shape_md=shape_md("figures/reproduction"), pred_md=pred_md))
         write_text(docs / CELLS_CSV, cells_csv)
         written += [docs / "reproduction.md", docs / CELLS_CSV]
     return written
@@ -142,15 +147,19 @@ def _sweep_md(exp, summaries) -> str:
 DIFFERENCES = """\
 Why our figures differ from the published ones (docs/planners.md, docs/scenarios.md):
 
-- **The time model** (`jaxplan.cost`). The paper ran in real time on a 2009 PC; we simulate.
-  Every planner gets the same budget of time units per simulated second and pays for every
-  check, every nearest-neighbour scan (`nn_weight` per node) and the validation its original
-  does; an overrun keeps it busy. The robot's speed, the budget and `nn_weight` were fit on
-  the dynamic office table alone (Calibration, above); everything else is validation.
-- **The baselines as published.** DRRT validates every edge whenever the world changed
-  (Ferguson et al.'s InvalidateNodes), MP-RRT every node and edge of its trees and forest every
-  tick (PruneAndPrepend) and CONNECTs toward forest roots; both smooth a new solution greedily
-  inside the tree (docs/planners.md gives the published evidence for each choice).
+- **The time model** (`jaxplan.cost`, docs/planners.md "The fidelity model"). The paper ran
+  in real time on a 2009 PC; we simulate. Every planner gets the same budget of time units per
+  simulated second and pays for every check (`1 + check_price_per_box x` the known obstacles
+  units, when the calibration sets a price), every nearest-neighbour scan (`nn_weight` per
+  node) and the validation its original does; an overrun keeps it busy. The robot's speed, the
+  budget and `nn_weight` were fit on the dynamic office table alone, the check price on the
+  table the calibration names for it (Calibration, above); everything else is validation.
+- **The baselines as published.** DRRT validates every edge whenever the known obstacles
+  changed (Ferguson et al.'s InvalidateNodes); MP-RRT every node and edge of its trees and
+  forest (PruneAndPrepend), every tick or, where the experiment sets
+  `validate_unchanged = 0`, on the ticks whose known obstacles changed (Planner parameters,
+  above), and CONNECTs toward forest roots; both smooth a new solution greedily inside the tree
+  (docs/planners.md gives the evidence for each choice).
 - **RRT-EP/N is rebuilt from the thesis's words.** No code or parameters were published: the
   population, the cost weights, the operators' constants and the offspring per tick are ours
   (docs/planners.md, chosen on seed 1000). Nothing of it was fitted to the tables: its rows
@@ -232,7 +241,7 @@ def provenance_markdown(prov: dict) -> str:
 
 
 def _report(exp, md_tables, summaries, *, claims, figdir, cost_md="", prov_md="",
-            shape_md="") -> str:
+            shape_md="", pred_md="") -> str:
     out = [f"# Reproduction: {exp.name}\n\n",
            "Made by `jaxplan reproduce` from the cell files alone (trial records under "
            "`cells/`); rerun it to check. ", f"{exp.trials} trials per cell, seed {exp.seed}. "
@@ -257,7 +266,9 @@ def _report(exp, md_tables, summaries, *, claims, figdir, cost_md="", prov_md=""
     out += ["## Ours against the published figures\n\n",
             "Ours / published, per table and planner (time: mean time to goal; S.R.: success "
             "rate; C.C., N.N.: mean collision checks and nearest-neighbour lookups, counted in "
-            "our units, see *Where we differ*):\n\n", analysis.ratio_markdown(rows), "\n",
+            "our units, see *Where we differ*):\n\n",
+            analysis.ratio_markdown(rows, exp.calibration.fitted_tables
+                                    if exp.calibration else ()), "\n",
             "**Order of the planners by mean time**, per table, for the pairs whose published "
             f"95 % intervals (mean ± 1.96 std / sqrt({analysis.PUBLISHED_TRIALS})) do not "
             "overlap:\n\n",
@@ -267,6 +278,10 @@ def _report(exp, md_tables, summaries, *, claims, figdir, cost_md="", prov_md=""
         out += [f"**{exp.sweep.title}**: the thesis gives its sweep only as figures, which "
                 "RESULTS.md states in words; ours beside what can be compared:\n\n",
                 sw or "No published sweep figures in the experiment file.\n", "\n"]
+    if pred_md:
+        out += ["## Predictions beside outcomes\n\n", "Each held-out cell's prediction "
+                "(docs/predictions.md: the frozen model on other seeds, committed before this "
+                "run) beside what this run gave:\n\n", pred_md, "\n"]
     if shape_md:
         out += ["## The shape of the distributions\n\n", shape_md, "\n"]
     out.append("## The paper's claims\n\n")

@@ -62,10 +62,11 @@ def pooled_failures(exp: Experiment, tables: dict[str, dict[str, list[dict]]]) -
     """The paper's baselines' failed runs, ours and the paper's, pooled over all tables and
     over the tables not fitted (rows ``which``, ``ours``, ``ours_n``, ``paper``, ``paper_n``,
     ``p`` two-sided Fisher)."""
-    fitted = exp.calibration.table if exp.calibration else None
+    fitted = exp.calibration.fitted_tables if exp.calibration else ()
     out = []
+    held_out = [t.name for t in exp.tables if t.name not in fitted]
     for which, names in (("all tables", [t.name for t in exp.tables]),
-                         ("tables not fitted", [t.name for t in exp.tables if t.name != fitted])):
+                         ("tables not fitted", held_out)):
         ours = ours_n = paper = paper_n = 0
         for t in exp.tables:
             if t.name not in names:

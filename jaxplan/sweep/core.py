@@ -57,6 +57,7 @@ class SweepSpec:
     robot_speed: float | None = None
     checks_per_second: float | None = None
     nn_weight: float | None = None
+    check_price_per_box: float | None = None
 
     def items(self) -> list[tuple[int, int]]:
         """(value index, trial) pairs in slot order: value-major."""
@@ -67,15 +68,18 @@ class SweepSpec:
         return cost_model.fitted(self.checks_per_second, self.nn_weight)
 
     def scenario_of(self, scenario: Scenario) -> Scenario:
-        """``scenario`` with the calibrated robot speed (unchanged when none is set)."""
+        """``scenario`` with the calibrated robot speed and check price (each unchanged when
+        not set)."""
         return scenario.with_robot_speed(
-            None if self.robot_speed is None else float(self.robot_speed))
+            None if self.robot_speed is None else float(self.robot_speed)).with_check_price(
+            self.check_price_per_box)
 
 
 def calibrated_spec(spec: SweepSpec, name: str, cal) -> SweepSpec:
     """``spec`` with the fitted values of ``cal`` (a :class:`jaxplan.reproduce.config.
     Calibration`) of experiment ``name``."""
     return dataclasses.replace(spec, calibration=name, robot_speed=cal.value("robot_speed"),
+                               check_price_per_box=cal.value("check_price_per_box"),
                                **cal.cost())
 
 

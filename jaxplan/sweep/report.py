@@ -102,7 +102,8 @@ def plot(spec: SweepSpec, rows: list[dict], best: dict, path: Path,
     plt.close(fig)
 
 
-CALIBRATION_FIELDS = ("calibration", "robot_speed", "checks_per_second", "nn_weight")
+CALIBRATION_FIELDS = ("calibration", "robot_speed", "checks_per_second", "nn_weight",
+                      "check_price_per_box")
 
 
 def spec_dict(spec: SweepSpec) -> dict:

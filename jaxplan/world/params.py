@@ -43,4 +43,5 @@ def make_params(s: Scenario, capacity: Capacity | None = None, dtype=jnp.float32
         mover_speed_range=f([m.speed_min * s.robot.speed, m.speed_max * s.robot.speed]),
         turn_rate=f(1.0 / m.turn_interval if m.model == "random-turns" else 0.0),
         heading_noise=f(m.heading_noise if m.model == "brownian" else 0.0),
+        check_price_per_box=f(s.check_price_per_box),
     )

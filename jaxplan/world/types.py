@@ -38,6 +38,9 @@ class WorldParams(NamedTuple):
     mover_speed_range: chex.Array  # (2,) units / s
     turn_rate: chex.Array  # () random-turns: new headings per second (0 disables)
     heading_noise: chex.Array  # () brownian: rad / sqrt(s) (0 disables)
+    # () the cost model's beta (jaxplan.cost.check_price): a check costs 1 + beta x (known
+    # obstacles) time units; 0 (the default) prices every check at 1 unit
+    check_price_per_box: chex.Array
 
 
 class WorldState(NamedTuple):
