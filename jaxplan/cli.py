@@ -123,6 +123,21 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--docs", type=Path, default=None,
                     help="also write reproduction.md and its figures into this folder")
 
+    rb = sub.add_parser("robustness", help="the paper's claims at every level of the "
+                                           "quantities it leaves unstated (docs/robustness.md)")
+    rb.add_argument("--experiment", default="paper",
+                    help="built-in experiment name or path (default paper; it must have a "
+                         "[calibration])")
+    rb.add_argument("--trials", type=int, default=50, help="trials per cell (default 50)")
+    rb.add_argument("--out", type=Path, default=Path("results/robustness"),
+                    help="output folder, resumed where it stopped (default results/robustness)")
+    rb.add_argument("--docs", type=Path, default=None,
+                    help="also write robustness.md into this folder")
+    rb.add_argument("--no-factorial", action="store_true",
+                    help="only the one-at-a-time levels")
+    rb.add_argument("--levels", nargs="*", default=(),
+                    help="only these levels (names as in robustness.md; the base level always)")
+
     sw = sub.add_parser("sweep", help="one planner parameter over a grid of values x trials: "
                                       "table and plot with 95 %% CIs")
     _scenario_arg(sw)
@@ -242,6 +257,8 @@ def main(argv: list[str] | None = None) -> int:
             return _reproduce(args)
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "robustness":
+            return _robustness(args)
         if args.command == "tune-vicinity":
             from jaxplan.tuning import command as tune_command
 
@@ -496,6 +513,37 @@ def _distributed_shard(coordinator: str | None, num_processes: int | None,
     shard = jax.process_index(), jax.process_count()
     jax.distributed.shutdown()
     return shard
+
+
+def _robustness(args) -> int:
+    from jaxplan import compile_options, reproduce
+    from jaxplan.reproduce import robustness
+
+    limits.integer("--trials", args.trials, lo=2, hi=limits.MAX_TRIALS)
+    out = outputs.check_folder(args.out, "--out")
+    docs = outputs.check_folder(args.docs, "--docs") if args.docs is not None else None
+    exp = reproduce.load_experiment(args.experiment)
+    if exp.calibration is None:
+        raise ConfigError(exp.file, "calibration", "the experiment has no [calibration]: "
+                          "robustness varies a fitted model")
+    known = {lv.name for lv in robustness.levels()} | {
+        lv.name for lv in robustness.factorial_levels(())}
+    for name in args.levels:
+        if name not in known:
+            raise ConfigError("--levels", name, f"not a level (known: {', '.join(sorted(known))})")
+    compile_options.enable_cache()
+    with outputs.lock(out / ".jaxplan.lock", what=str(out)):
+        verdicts = robustness.run(exp, out, args.trials, factorial=not args.no_factorial,
+                                  only=tuple(args.levels))
+    command = "jaxplan robustness " + " ".join(
+        [f"--trials {args.trials}"] + (["--no-factorial"] if args.no_factorial else [])
+        + ([f"--levels {' '.join(args.levels)}"] if args.levels else []))
+    text = robustness.markdown(exp, verdicts, args.trials, command)
+    outputs.write_text(out / "robustness.md", text)
+    if docs is not None:
+        outputs.write_text(docs / "robustness.md", text)
+    print(f"wrote {out / 'robustness.md'}" + (f" and {docs / 'robustness.md'}" if docs else ""))
+    return 0
 
 
 def _reproduce(args) -> int:

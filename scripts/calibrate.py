@@ -4,23 +4,22 @@ The paper leaves the robot's speed and the computer's speed unstated, and our un
 are not the paper's. Four quantities are therefore fit (docs/planners.md, "The fidelity
 model"), on seeds disjoint from the reported ones (``--seed 1000``; the tables use seed 0):
 
+The loss, on one table: over the multi-stage planner and the four baselines, the squared log
+ratio ours / published of the mean time (over successful trials, as published) plus the
+squared success-rate miss in units of 10 points.
+
 1. On the dynamic office table (``--table``), where 66 obstacles are always known, so that a
    check's price ``c_o`` is a constant there and its trials depend on ``r / c_o`` and
-   ``nn_weight / c_o`` only:
-
-   a. ``robot_speed`` (the movers' speeds are fractions of it, so it sets the time scale):
-      the multi-stage planner spends little of its budget, so its mean time is nearly
-      distance / speed; the speed is rescaled until its mean time matches the published one;
-   b. ``r_o`` (checks per second at the office's price) and ``w_o`` (time units per node a
-      lookup scans, at that price), on a grid that is widened until its minimum is inside it
-      (``w_o = 0`` is a bound): the loss is, over the four baselines, the squared log ratio
-      ours / published of the mean time (over successful trials, as published) plus the
-      squared success-rate miss in units of 10 points; then the speed is refit at the minimum.
+   ``nn_weight / c_o`` only: ``robot_speed`` (the movers' speeds are fractions of it),
+   ``r_o`` (checks per second at the office's price) and ``w_o`` (time units per node a
+   lookup scans, at that price), by coordinate descent on the loss: the speed on a 1-D grid,
+   then (r_o, w_o) on a 2-D grid, each widened until its minimum is inside it (``w_o = 0`` is
+   a bound) and narrowed halfway to its neighbours, rounds until the loss stops falling.
 
 2. On the dynamic 800 table (``--price-table``): ``check_price_per_box`` (beta; a check costs
-   ``1 + beta x n`` units with ``n`` obstacles known) on a 1-D grid widened the same way, with
-   ``checks_per_second = r_o (1 + n_o beta)`` and ``nn_weight = w_o (1 + n_o beta)``, which keep
-   the office's trials as fitted; the same loss on the 800 table's baselines.
+   ``1 + beta x n`` units with ``n`` obstacles known) on a 1-D grid widened and narrowed the
+   same way, with ``checks_per_second = r_o (1 + n_o beta)`` and ``nn_weight = w_o (1 + n_o
+   beta)``, which keep the office's trials as fitted; the same loss on the 800 table.
 
 The fit's residuals (log ours / published mean time) on both tables and its loss surfaces
 (``--plot``, into the docs) are written beside the parameters into the ``[calibration]``
@@ -49,6 +48,9 @@ from jaxplan.reproduce.config import load_experiment
 from jaxplan.scenario import load_scenario
 
 BASELINES = ("drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv")
+# One loss for every fitted quantity: the multi-stage planner and the four baselines (RRT-EP/N
+# is rebuilt from the thesis's words and fitted on nothing; RRTX is not in the paper).
+FITTED_PLANNERS = ("multistage", *BASELINES)
 
 # A 10-point miss of the success rate weighs as much as a factor e in the mean time.
 SUCCESS_SCALE = 0.10
@@ -102,15 +104,11 @@ class TableFit:
         return self.residual(planner, m) ** 2 + miss ** 2
 
     def objective(self, speed, cps, w, beta=0.0) -> float:
-        total = sum(self.loss(p, *self.run(p, speed, cps, w, beta)) for p in BASELINES)
+        """The loss over :data:`FITTED_PLANNERS` (those the table publishes)."""
+        total = sum(self.loss(p, *self.run(p, speed, cps, w, beta)) for p in FITTED_PLANNERS
+                    if p in self.published)
         print(f"  loss {total:.4f}", flush=True)
         return total
-
-    def fit_speed(self, speed, cps, w, rounds=2) -> float:
-        target = self.published["multistage"].time
-        for _ in range(rounds):
-            speed *= self.run("multistage", speed, cps, w)[0] / target
-        return speed
 
 
 def widen(values: list[float], best: float, lower_bound: float | None, most: int) -> float | None:
@@ -163,6 +161,24 @@ def bracket_1d(f, xs, *, bound=0.0, most=8) -> dict[float, float]:
         xs = sorted([*xs, nx])
 
 
+def refine(f, scores: dict, *, coord, make, geometric: bool, rounds: int = 2) -> None:
+    """Narrow a bracketed minimum along one axis: ``rounds`` times, evaluate ``f`` halfway
+    between the best point and each neighbour on its line (``coord(point)`` its value on the
+    axis, ``make(best, value)`` the point of ``best``'s line at ``value``); halfway is the
+    geometric mean for ``geometric`` axes (budgets)."""
+    for _ in range(rounds):
+        best = min(scores, key=scores.get)
+        line = sorted({coord(p) for p in scores})  # the axis's values, on any line
+        i = line.index(coord(best))
+        for j in (i - 1, i + 1):
+            if 0 <= j < len(line):
+                a, b = line[i], line[j]
+                mid = math.sqrt(a * b) if geometric and a > 0 and b > 0 else (a + b) / 2
+                point = make(best, mid)
+                if point not in scores:
+                    scores[point] = f(point)
+
+
 def plot(path: Path, grid: dict, betas: dict, best: tuple, beta: float, names) -> None:
     """The two loss surfaces: the office grid (r_o x w_o) and the 800 table's beta curve."""
     from jaxplan.reproduce.analysis import pyplot, save_figure
@@ -180,8 +196,8 @@ def plot(path: Path, grid: dict, betas: dict, best: tuple, beta: float, names) -
             if np.isfinite(z[i, j]):
                 a.text(j, i, f"{z[i, j]:.2f}", ha="center", va="center", fontsize=7,
                        color="red" if (xs[j], ys[i]) == best else "white")
-    a.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], rotation=45)
-    a.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+    a.set_xticks(range(len(xs)), [f"{x:.4g}" for x in xs], rotation=45)
+    a.set_yticks(range(len(ys)), [f"{y:.3g}" for y in ys])
     a.set_xlabel("r_o: checks per second at the office's price")
     a.set_ylabel("w_o: units per node scanned")
     a.set_title(f"{names[0]}: loss (log10 colour), minimum in red")
@@ -222,6 +238,12 @@ def main(argv=None) -> int:
     ap.add_argument("--weights", default="0,0.04,0.08", help="starting grid of w_o")
     ap.add_argument("--betas", default="0,0.004,0.008", help="starting grid of beta")
     ap.add_argument("--most", type=int, default=7, help="most values per grid axis")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="most rounds of the office's coordinate descent (default 3)")
+    ap.add_argument("--settle", type=float, default=0.05,
+                    help="stop once a round lowers the loss by less than this")
+    ap.add_argument("--refine", type=int, default=2,
+                    help="rounds of narrowing the bracketed minimum, per axis (default 2)")
     ap.add_argument("--plot", type=Path, help="PNG of the loss surfaces")
     ap.add_argument("--write", help="experiment file to write the [calibration] table into")
     a = ap.parse_args(argv)
@@ -233,18 +255,50 @@ def main(argv=None) -> int:
         return 2
     t0 = time.perf_counter()
     office = TableFit(exp, a.table, a.trials, a.seed)
-    speed = office.fit_speed(a.speed, floats(a.budgets)[1], floats(a.weights)[0])
-    grid = bracket_2d(lambda r, w: office.objective(speed, r, w), floats(a.budgets),
-                      floats(a.weights), most=a.most)
-    r_o, w_o = min(grid, key=grid.get)
-    speed = office.fit_speed(speed, r_o, w_o, rounds=1)
+    # Coordinate descent on one loss (the five published planners): the speed (1-D), then
+    # (r_o, w_o) (2-D), each bracketed (widened until the minimum is inside) and narrowed;
+    # every step can only lower the loss, so the rounds settle.
+    speed, xs, ys = a.speed, floats(a.budgets), floats(a.weights)
+    r_o, w_o = xs[len(xs) // 2], ys[len(ys) // 2]
+    history, prev = [], math.inf
+    for rnd in range(a.rounds):
+        speeds = bracket_1d(lambda v, r=r_o, w=w_o: office.objective(v, r, w),
+                            [speed / 1.1, speed, speed * 1.1], bound=None, most=a.most)
+        refine(lambda v, r=r_o, w=w_o: office.objective(v, r, w), speeds, coord=lambda v: v,
+               make=lambda b, v: v, geometric=True, rounds=a.refine)
+        speed = min(speeds, key=speeds.get)
+        grid = bracket_2d(lambda r, w, v=speed: office.objective(v, r, w), xs, ys, most=a.most)
+
+        def on_grid(point, v=speed):
+            return office.objective(v, *point)
+
+        refine(on_grid, grid, coord=lambda p: p[0], make=lambda b, v: (v, b[1]),
+               geometric=True, rounds=a.refine)
+        refine(on_grid, grid, coord=lambda p: p[1], make=lambda b, v: (b[0], v),
+               geometric=False, rounds=a.refine)
+        r_o, w_o = min(grid, key=grid.get)
+        now = grid[(r_o, w_o)]
+        history.append((rnd, dict(speeds), speed, dict(grid)))
+        print(f"round {rnd}: speed {speed:.2f}, minimum ({r_o:g}, {w_o:g}), loss {now:.3f}",
+              flush=True)
+        if prev - now < a.settle:
+            break
+        prev = now
+        xs = [r_o / GROW, r_o, r_o * GROW]
+        ys = sorted({max(w_o - 0.1, 0.0), w_o, w_o + 0.1})
     n_o = known_obstacles(office.scenario)
     beta, betas = 0.0, {0.0: math.nan}
     if a.price_table:
-        price = TableFit(exp, a.price_table, a.trials, a.seed, planners=BASELINES)
+        price = TableFit(exp, a.price_table, a.trials, a.seed, planners=FITTED_PLANNERS)
         betas = bracket_1d(lambda b: price.objective(speed, r_o * (1 + n_o * b),
                                                      w_o * (1 + n_o * b), b),
                            floats(a.betas), most=a.most)
+
+        def at_beta(b):
+            return price.objective(speed, r_o * (1 + n_o * b), w_o * (1 + n_o * b), b)
+
+        refine(at_beta, betas, coord=lambda b: b, make=lambda best, v: v, geometric=False,
+               rounds=a.refine)
         beta = min(betas, key=betas.get)
     c_o = 1 + n_o * beta
     cps, w = r_o * c_o, w_o * c_o
@@ -259,8 +313,11 @@ def main(argv=None) -> int:
         "# (seeds disjoint from the reported ones). The other tables and the sweep are",
         "# validation. The office's fit is in units at its price: r_o = checks_per_second / c_o,",
         f"# w_o = nn_weight / c_o, c_o = 1 + {n_o} x check_price_per_box ({n_o} known obstacles).",
-        "# Office grid (r_o, w_o) -> loss: "
-        + "; ".join(f"({x:g}, {y:g}) {s:.3f}" for (x, y), s in sorted(grid.items())),
+        *(f"# Office round {rnd}: speed -> loss "
+          + "; ".join(f"{v:.2f} {x:.3f}" for v, x in sorted(sp.items()))
+          + f"; at speed {best:.2f}, (r_o, w_o) -> loss: "
+          + "; ".join(f"({x:.6g}, {y:.4g}) {v:.3f}" for (x, y), v in sorted(g.items()))
+          for rnd, sp, best, g in history),
         "# Price grid beta -> loss: "
         + "; ".join(f"{b:g} {s:.3f}" for b, s in sorted(betas.items())),
         f"# Minimum: r_o {r_o:g}, w_o {w_o:g}, beta {beta:g}; fit took "

@@ -55,10 +55,11 @@ def main(argv=None) -> int:
     rows = []
     for t in held:
         pub = dict(t.published)
-        rows += [P.row(t.name, p, None, tables[t.name][p], a.seed, pub.get(p))
+        rows += [P.row(t.name, p, None, tables[t.name][p], seed=a.seed, published=pub.get(p))
                  for p in exp.planners]
     for m in sorted(sweep):
-        rows += [P.row(exp.sweep.name, p, m, sweep[m][p], a.seed, None) for p in exp.planners]
+        rows += [P.row(exp.sweep.name, p, m, sweep[m][p], seed=a.seed, published=None)
+                 for p in exp.planners]
     a.docs.mkdir(parents=True, exist_ok=True)
     outputs.write_text(a.docs / P.CSV_NAME, P.to_csv(rows))
     pred_rows = P.read(a.docs / P.CSV_NAME)

@@ -342,7 +342,10 @@ def test_the_calibration_table_is_parsed_reported_and_fingerprinted(calibrated):
         residuals=(("multistage", 0.01), ("drrt-adv", -0.2)))
     assert isinstance(c.parameters[1][1], float)
     bare = calibrated.parent / "bare.toml"
-    bare.write_text(_uncalibrated())
+    # Without the calibration and without the shipped [params.*] tables.
+    bare.write_text("\n".join(line for line in _uncalibrated().splitlines()
+                               if not line.startswith(("[params.", "validate_unchanged")))
+                    + "\n")
     plain = load_experiment(str(bare))
     assert plain.calibration is None
     assert exp.fingerprint() != plain.fingerprint()

@@ -65,7 +65,9 @@ class ReplanConfig:
     # What validation charges (the answer is the same; jaxplan.cost): "near" the edges whose
     # bounding box meets a changed obstacle; "all" every edge whenever anything changed;
     # "path" (DRRT) the solution path's edges every tick and the edges near changed obstacles;
-    # "tree" (MP-RRT's PruneAndPrepend) every node and edge of both trees and the forest.
+    # "tree" (MP-RRT's PruneAndPrepend) every node and edge of both trees and the forest;
+    # "tree-lazy" the same but the forest's subtrees unpriced (validated lazily: a robustness
+    # level, docs/robustness.md; their invalid edges are still cut, only the charge differs).
     validation: str = "near"
     # MP-RRT: a forest-root sample is CONNECTed (EXTEND repeated while it advances, at most
     # this many times), as in Zucker et al.; 0 = one EXTEND like any sample.
@@ -77,8 +79,8 @@ class ReplanConfig:
     group: int = 8
 
     def __post_init__(self):
-        if self.validation not in ("near", "all", "path", "tree"):
-            raise ValueError("validation must be 'near', 'all', 'path' or 'tree', "
+        if self.validation not in ("near", "all", "path", "tree", "tree-lazy"):
+            raise ValueError("validation must be 'near', 'all', 'path', 'tree' or 'tree-lazy', "
                              f"got {self.validation!r}")
         if self.edge_block < 1:
             raise ValueError(f"edge_block must be >= 1, got {self.edge_block}")
@@ -275,6 +277,12 @@ def validation_checks(cfg, state, changed, near_s, near_g, *,
         every = state.start.count + state.goal_tree.count
         charged = jnp.any(changed) | (jnp.asarray(validate_unchanged) > 0)
         return jnp.where(charged, every, 0).astype(every.dtype)
+    if cfg.validation == "tree-lazy":  # the main trees only: the forest's subtrees unpriced
+        idx = jnp.arange(n)
+        main = sum(jnp.sum(((idx < t.count) & (state.ups[k] == 0)).astype(jnp.int32))
+                   for k, t in enumerate((state.start, state.goal_tree)))
+        charged = jnp.any(changed) | (jnp.asarray(validate_unchanged) > 0)
+        return jnp.where(charged, main, 0).astype(jnp.int32)
     if cfg.validation == "all":
         edges = sum(jnp.sum(T.edges(t)[2].astype(jnp.int32))
                     for t in (state.start, state.goal_tree))

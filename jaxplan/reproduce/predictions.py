@@ -26,7 +26,7 @@ def _num(v):
     return None if v in ("", None) else float(v)
 
 
-def row(table: str, planner: str, movers, records: list[dict], seed: int, published) -> dict:
+def row(table: str, planner: str, movers, records: list[dict], *, seed: int, published) -> dict:
     """One prediction (or outcome) row from a cell's records; ``published`` the table's
     figure for the planner (a :class:`~jaxplan.reproduce.config.Published`) or None."""
     s = summarize(records)
@@ -105,7 +105,8 @@ def beside(predicted: list[dict], tables: dict, sweep: dict, exp) -> str:
         if not recs:
             continue
         pub = pubs.get(p["table"], {}).get(p["planner"]) if p["movers"] is None else None
-        o = row(p["table"], p["planner"], p["movers"], recs, recs[0].get("seed", 0), pub)
+        o = row(p["table"], p["planner"], p["movers"], recs, seed=recs[0].get("seed", 0),
+                published=pub)
         close = "-"
         if not math.isnan(o["time_mean"]) and p["time_mean"] and not math.isnan(p["time_mean"]):
             ok = abs(o["time_mean"] - p["time_mean"]) <= 0.25 * p["time_mean"]

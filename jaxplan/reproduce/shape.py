@@ -103,6 +103,17 @@ def spread_rows(exp: Experiment, tables: dict[str, dict[str, list[dict]]]) -> li
     return out
 
 
+SPREAD_TOLERANCE = 0.30  # issue 31's target: DRRT's std/mean within this of the paper's
+
+
+def drrt_spread_count(rows: list[dict]) -> tuple[int, int]:
+    """(DRRT cells whose std/mean is within :data:`SPREAD_TOLERANCE` of the paper's, cells)."""
+    d = [r for r in rows if r["planner"].startswith("drrt") and r["paper"]]
+    ok = sum(abs(r["ours"] / r["paper"] - 1) <= SPREAD_TOLERANCE for r in d
+             if r["ours"] == r["ours"])
+    return ok, len(d)
+
+
 def markdown(exp: Experiment, tables: dict[str, dict[str, list[dict]]], figdir: str,
              figs: set[str], labels: dict) -> str:
     """The section: the pooled failures, the spread per cell, the ECDF figures."""
@@ -124,6 +135,9 @@ def markdown(exp: Experiment, tables: dict[str, dict[str, list[dict]]], figdir: 
             out.append(f"| {r['table']} | {labels.get(r['planner'], r['planner'])} "
                        f"| {_g(r['ours'])} | {_g(r['paper'])} | {_g(ratio)} "
                        f"| {_g(r['worst'], 1)} |\n")
+        k, n = drrt_spread_count(rows)
+        out.append(f"\nDRRT's std/mean within ±{SPREAD_TOLERANCE:.0%} of the paper's: **{k} of "
+                   f"{n}** cells.\n")
     out.append("\n")
     for t in exp.tables:
         name = f"{t.name}-ecdf.png"
