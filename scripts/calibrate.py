@@ -43,7 +43,7 @@ import jax
 import numpy as np
 
 from jaxplan import experiment, runtime, world
-from jaxplan.planners import get_planner
+from jaxplan.planners.registry import configured
 from jaxplan.reproduce.config import load_experiment
 from jaxplan.scenario import load_scenario
 
@@ -81,7 +81,8 @@ class TableFit:
         # The planners with published figures on the table (RRTX, not in the paper, is not).
         self.planners = tuple(p for p in (planners or exp.planners) if p in self.published)
         cfg = experiment.episode_config(self.scenario)
-        self.runners = {p: runtime.Runner(get_planner(p), cfg) for p in self.planners}
+        self.runners = {p: runtime.Runner(configured(p, exp.static_of(p)), cfg)
+                        for p in self.planners}
 
     def run(self, planner, speed, cps, w, beta=0.0) -> tuple[float, float]:
         sc = self.scenario.with_robot_speed(speed).with_check_price(beta)

@@ -60,7 +60,7 @@ def test_levels_have_unique_names_and_change_what_they_say():
         assert c["checks_per_second"] / office_price == pytest.approx(
             base_cost["checks_per_second"] / fitted_price)
     # Only the planners a level re-runs are rebuilt, and only in the way it says.
-    assert R.planner_for(by["nosmooth"], "drrt-adv").name == "drrt-adv"
+    assert R.planner_for(by["nosmooth"], "drrt-adv", exp).name == "drrt-adv"
     assert R.cells_of(by["sensing-30"], exp) and all(
         k.split("/")[0] in ("partial-office", "partial-800", "unknown-office")
         for k, *_ in R.cells_of(by["sensing-30"], exp))
@@ -68,8 +68,9 @@ def test_levels_have_unique_names_and_change_what_they_say():
 
 def _recs(times, checks, nn, ok=None):
     ok = [True] * len(times) if ok is None else ok
+    rows = zip(times, checks, nn, ok, strict=True)
     return [dict(trial=i, success=s, time_s=float(t), collision_checks=int(c),
-                 nn_lookups=int(n)) for i, (t, c, n, s) in enumerate(zip(times, checks, nn, ok))]
+                 nn_lookups=int(n)) for i, (t, c, n, s) in enumerate(rows)]
 
 
 def test_claims_hold_on_a_clear_margin_and_fail_where_a_baseline_is_faster():
@@ -125,7 +126,9 @@ def test_the_command_refuses_bad_input_in_one_line(tmp_path, capsys):
     assert cli.main(["robustness", "--trials", "1", "--out", str(tmp_path / "r")]) == 2
     assert "--trials" in capsys.readouterr().err
     bare = tmp_path / "bare.toml"
-    text = (load_experiment("paper").file and open(load_experiment("paper").file).read())
+    from pathlib import Path
+
+    text = Path(load_experiment("paper").file).read_text()
     bare.write_text(text.split("\n# Written by scripts/calibrate.py")[0] + "\n")
     assert cli.main(["robustness", "--experiment", str(bare), "--out", str(tmp_path / "r")]) == 2
     assert "calibration" in capsys.readouterr().err

@@ -124,6 +124,31 @@ def _load(name: str) -> Factory:
     return factory
 
 
+# Static settings an experiment file may give a built-in planner (``[static.<planner>]``):
+# name -> (the planners that take it, lowest, highest). They change the compiled program.
+STATIC = {"tree_capacity": (("drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv"), 64, 65536)}
+
+
+def configured(name: str, static: tuple[tuple[str, float], ...] = ()) -> Planner:
+    """The planner called ``name`` with the static settings ``static`` (:data:`STATIC`; none:
+    :func:`get_planner`). ``tree_capacity``: nodes per tree of DRRT's and MP-RRT's trees."""
+    if not static:
+        return get_planner(name)
+    import dataclasses
+
+    from jaxplan.planners.drrt import make_drrt
+    from jaxplan.planners.mprrt import make_mprrt
+    from jaxplan.trees import rrt
+
+    settings = dict(static)
+    unknown_keys = set(settings) - set(STATIC)
+    if unknown_keys or name not in STATIC["tree_capacity"][0]:
+        raise ConfigError(name, "static", f"no static settings {sorted(settings)} for {name}")
+    make = make_drrt if name.startswith("drrt") else make_mprrt
+    cap = dataclasses.replace(rrt.PLANNER_RRT, capacity=int(settings["tree_capacity"]))
+    return make(advance=name.endswith("-adv"), rrt=cap)
+
+
 def get_planner(name: str) -> Planner:
     """The planner called ``name`` (see :func:`planner_names`), freshly built."""
     builtins = _builtins()

@@ -32,6 +32,7 @@ from jaxplan.errors import ConfigError
 from jaxplan.planners import get_planner
 from jaxplan.planners.base import Planner
 from jaxplan.planners.params import set_param
+from jaxplan.planners.registry import configured
 from jaxplan.report import write_json, write_text
 from jaxplan.reproduce.config import Calibration, Cell, Experiment
 from jaxplan.scenario import Scenario, contents_sha256, load_scenario
@@ -231,9 +232,9 @@ class CellRunner:
         self.compile_s = 0.0
 
     def runner(self, cell: Cell, sc: Scenario):
-        key = (cell.planner, sc.map.name, sc.clock.dt, sc.max_ticks)
+        key = (cell.planner, cell.static, sc.map.name, sc.clock.dt, sc.max_ticks)
         if key not in self._runners:
-            planner = get_planner(cell.planner)
+            planner = configured(cell.planner, cell.static)
             self._runners[key] = self._make(planner, experiment.episode_config(sc))
         return self._runners[key]
 

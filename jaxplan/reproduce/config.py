@@ -130,6 +130,7 @@ class Cell:
     planner: str
     movers: int | None = None  # override of the scenario's mover count
     params: Settings = ()  # the planner's parameters set by the experiment file
+    static: Settings = ()  # the planner's static settings ([static.<planner>])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,6 +144,7 @@ class Experiment:
     file: str = ""
     calibration: Calibration | None = None
     params: PlannerSettings = ()  # [params.<planner>]: for every table and the sweep
+    static: PlannerSettings = ()  # [static.<planner>]: static settings (registry.STATIC)
 
     def settings(self, planner: str, table: Table | None = None) -> Settings:
         """The parameters the file sets for ``planner``: the experiment's ``params``, with
@@ -152,9 +154,12 @@ class Experiment:
             merged.update(dict(table.params).get(planner, ()))
         return tuple(sorted(merged.items()))
 
+    def static_of(self, planner: str) -> Settings:
+        return dict(self.static).get(planner, ())
+
     def table_cell(self, table: Table, planner: str) -> Cell:
         return Cell(f"{table.name}/{planner}", table.scenario, planner,
-                    params=self.settings(planner, table))
+                    params=self.settings(planner, table), static=self.static_of(planner))
 
     def cells(self) -> list[Cell]:
         """Every cell, tables first; a sweep point equal to a table's scenario at its own
@@ -177,7 +182,8 @@ class Experiment:
             for t in self.tables:  # the same run: same scenario, same parameters
                 if t.scenario == s.scenario and self.settings(planner, t) == want:
                     return self.table_cell(t, planner)
-        return Cell(f"{s.name}-{movers}/{planner}", s.scenario, planner, movers, want)
+        return Cell(f"{s.name}-{movers}/{planner}", s.scenario, planner, movers, want,
+                    static=self.static_of(planner))
 
     def as_dict(self) -> dict:
         """The experiment as JSON data (``experiment.json``), without the file's location.
@@ -188,6 +194,8 @@ class Experiment:
         for t in [d, *d["tables"]]:
             if not t["params"]:
                 del t["params"]
+        if not d["static"]:
+            del d["static"]
         if d["calibration"] is not None:
             for k in ("price_table", "price_residuals"):
                 if not d["calibration"][k]:
@@ -238,6 +246,8 @@ def load_experiment(name_or_path: str, trials: int | None = None) -> Experiment:
     ex.done()
     if top.has("params"):
         exp["params"] = _params(top.table_of("params"), exp["planners"])
+    if top.has("static"):
+        exp["static"] = _static(top.table_of("static"), exp["planners"])
     tables = tuple(_table(t, file, exp["planners"]) for t in top.list_of_tables("table"))
     names = [t.name for t in tables]
     for i, n in enumerate(names):
@@ -311,6 +321,31 @@ def _params(p: Fields, planners: tuple[str, ...]) -> PlannerSettings:
             value = q.number(name)
             set_param(default, name, value, q.name(name), p.file)  # raises for a bad value
             settings.append((name, value))
+        q.done()
+        if settings:
+            out.append((planner, tuple(sorted(settings))))
+    p.done()
+    return tuple(sorted(out))
+
+
+def _static(p: Fields, planners: tuple[str, ...]) -> PlannerSettings:
+    """A ``static`` table: ``static.<planner>.<name> = integer`` (``registry.STATIC``)."""
+    from jaxplan.planners.registry import STATIC
+
+    out = []
+    for planner in list(p.table):
+        if planner not in planners:
+            raise p.error(planner, f"{planner!r} is not one of experiment.planners "
+                          f"({', '.join(planners)})")
+        q = p.table_of(planner)
+        settings = []
+        for name in list(q.table):
+            takes = [k for k, (who, _, _) in STATIC.items() if planner in who]
+            if name not in takes:
+                raise q.error(name, f"not a static setting of {planner} (available: "
+                              f"{', '.join(takes) or 'none'})")
+            _, lo, hi = STATIC[name]
+            settings.append((name, q.integer(name, min=lo, max=hi)))
         q.done()
         if settings:
             out.append((planner, tuple(sorted(settings))))

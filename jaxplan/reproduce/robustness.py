@@ -27,10 +27,10 @@ import numpy as np
 from scipy import stats as st
 
 from jaxplan import experiment, outputs, runtime
-from jaxplan.planners import get_planner
 from jaxplan.planners.drrt import make_drrt
 from jaxplan.planners.mprrt import make_mprrt
 from jaxplan.planners.params import set_param
+from jaxplan.planners.registry import configured
 from jaxplan.reproduce.analysis import FAR, PAPER_BASELINES, matched
 from jaxplan.reproduce.cells import capacities, cell_params
 from jaxplan.reproduce.config import Cell, Experiment
@@ -99,8 +99,8 @@ def levels() -> list[Level]:
                   planners=PAPER_BASELINES),
             Level("lazy-forest", "MP-RRT's forest validation", "lazy (main trees only)",
                   variant="lazy", planners=("mprrt-noadv", "mprrt-adv")),
-            Level("capacity-4096", "tree capacity", "4,096 nodes per tree",
-                  variant="capacity4096", planners=PAPER_BASELINES)]
+            Level("capacity-1024", "baselines' tree capacity", "1,024 nodes per tree",
+                  variant="capacity1024", planners=PAPER_BASELINES)]
     out += [Level(f"vicinity-{v:g}", "multi-stage vicinity", f"{v:g} units",
                   params=(("multistage", "vicinity", v),), planners=("multistage",))
             for v in (20.0, 80.0)]
@@ -193,17 +193,22 @@ def cost_for(level: Level, exp: Experiment) -> dict[str, float]:
 OFFICE_KNOWN = 66  # obstacles the dynamic office's planners know (32 boxes, 30 movers, 4 walls)
 
 
-def planner_for(level: Level, name: str):
+def planner_for(level: Level, name: str, exp: Experiment):
+    """The planner of ``name`` at ``level``: the experiment's (its static settings), or the
+    level's variant of it."""
+    static = exp.static_of(name)
     if not level.variant or name not in level.planners:
-        return get_planner(name)
+        return configured(name, static)
+    if level.variant == "capacity1024":
+        return configured(name, (("tree_capacity", 1024),))
     adv = name.endswith("-adv")
     make = make_drrt if name.startswith("drrt") else make_mprrt
+    cap = dict(static).get("tree_capacity", rrt.PLANNER_RRT.capacity)
+    tree = dataclasses.replace(rrt.PLANNER_RRT, capacity=int(cap))
     if level.variant == "nosmooth":
-        return make(adv, smooth=False)
+        return make(adv, smooth=False, rrt=tree)
     if level.variant == "lazy":
-        return make(adv, validation="tree-lazy")
-    if level.variant == "capacity4096":
-        return make(adv, rrt=dataclasses.replace(rrt.PLANNER_RRT, capacity=4096))
+        return make(adv, validation="tree-lazy", rrt=tree)
     raise ValueError(f"unknown variant {level.variant!r}")
 
 
@@ -246,7 +251,7 @@ def run_level(level: Level, exp: Experiment, out: Path, trials: int, *,
         if read_cell(path, fp) is not None:
             continue
         sc = scenario_for(level, exp, scenario, movers)
-        planner = planner_for(level, p)
+        planner = planner_for(level, p, exp)
         rk = (level.variant if p in level.planners else "", p, sc.map.name, sc.clock.dt)
         if rk not in runners:
             runners[rk] = runtime.Runner(planner, experiment.episode_config(sc))
