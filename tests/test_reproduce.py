@@ -196,6 +196,14 @@ def test_resume_refuses_a_folder_of_another_experiment(exp_file, make_runner, tm
     (('planners = ["multistage"]',
       'planners = ["multistage", "rrt-epn"]\n\n[params.rrt-epn]\noffspring = 2.5'),
      "params.rrt-epn.offspring: offspring must be an integer, got 2.5"),
+    # Static settings: only the built-in baselines' tree capacity, an integer in range.
+    (("[sweep]", "[static.multistage]\ntree_capacity = 2048\n\n[sweep]"),
+     "static.multistage.tree_capacity: not a static setting of multistage (available: none)"),
+    (('planners = ["multistage"]',
+      'planners = ["multistage", "drrt-adv"]\n\n[static.drrt-adv]\ntree_capacity = 10'),
+     "static.drrt-adv.tree_capacity"),
+    (("[sweep]", "[static.drrt-adv]\ntree_capacity = 2048\n\n[sweep]"),
+     "static.drrt-adv: 'drrt-adv' is not one of experiment.planners (multistage)"),
 ])
 def test_bad_experiment_files_are_one_line_exit_2(exp_file, capsys, edit, fragment):
     exp_file.write_text(exp_file.read_text().replace(*edit))
@@ -251,11 +259,43 @@ def test_params_set_the_traced_parameters_of_their_planner_only(exp_file):
     cell = dataclasses.replace(exp.cells()[0], params=(("nn_weight", 0.25),))
     p = cells.cell_params(cal, cell)
     assert (float(p.checks_per_second), float(p.nn_weight)) == (9000.0, 0.25)
-    # The shipped experiment sets none: its cells and fingerprint are as before the field.
-    paper = load_experiment("paper")
-    assert paper.params == () and all(c.params == () for c in paper.cells())
-    d = paper.as_dict()
+    # The previous model's experiment sets none: its cells and fingerprint are as before the
+    # field; the paper experiment sets MP-RRT's validation switch (the fidelity model).
+    old = load_experiment("paper-unpriced")
+    assert old.params == () and all(c.params == () for c in old.cells())
+    d = old.as_dict()
     assert "params" not in d and not any("params" in t for t in d["tables"])
+    assert "static" not in d
+    paper = load_experiment("paper")
+    assert dict(paper.params)["mprrt-adv"] == (("validate_unchanged", 0.0),)
+
+
+def test_static_settings_build_their_planner_and_enter_the_fingerprint(exp_file):
+    """``[static.<planner>]``: a baseline's tree capacity, carried by its cells, in the
+    fingerprint, and built into the planner the cells run (a compiled shape)."""
+    from jaxplan.planners.registry import configured
+
+    text = exp_file.read_text().replace('planners = ["multistage"]',
+                                        'planners = ["multistage", "drrt-adv"]')
+    exp_file.write_text(text)
+    base = load_experiment(str(exp_file))
+    exp_file.write_text(text.replace("[sweep]", "[static.drrt-adv]\ntree_capacity = 2048\n\n"
+                                                "[sweep]"))
+    exp = load_experiment(str(exp_file))
+    assert exp.fingerprint() != base.fingerprint()
+    got = {c.key: c.static for c in exp.cells()}
+    assert got["t-static/drrt-adv"] == (("tree_capacity", 2048),)
+    assert got["t-static/multistage"] == ()
+    import jax
+    import jax.numpy as jnp
+
+    from jaxplan import validity
+
+    planner = configured("drrt-adv", got["t-static/drrt-adv"])
+    view = validity.make_view(jnp.zeros((1, 4)), jnp.zeros(1, bool), jnp.asarray([10.0, 10.0]))
+    state = planner.init(planner.default_params(), jax.random.key(0), jnp.zeros(2),
+                         jnp.ones(2), view)
+    assert state.start.nodes.shape[0] == 2048
 
 
 def test_params_change_the_records_of_their_cells_without_recompiling(
