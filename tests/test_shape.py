@@ -40,8 +40,10 @@ def test_pooled_failures_read_the_published_success_rates():
                                                                                   2000)
     assert whole["p"] == pytest.approx(fisher_exact([[6, 1994], [18, 1982]])[1])
     assert whole["p"] == pytest.approx(0.022, abs=0.001)
-    held = rows["tables not fitted"]  # dynamic-office (fitted) held 3 of ours, 8 of theirs
-    assert (held["ours"], held["ours_n"], held["paper"], held["paper_n"]) == (3, 1600, 10, 1600)
+    # Fitted: dynamic-office (3 of ours, 8 of theirs) and dynamic-800 (beta; 1 of ours, 1).
+    held = rows["tables not fitted"]
+    assert exp.calibration.fitted_tables == ("dynamic-office", "dynamic-800")
+    assert (held["ours"], held["ours_n"], held["paper"], held["paper_n"]) == (2, 1200, 9, 1200)
     md = shape.markdown(exp, tables, "figs", {f"{t.name}-ecdf.png" for t in exp.tables}, {})
     assert "| all tables | 6 of 2,000 | 18 of 2,000 |" in md
     for t in exp.tables:

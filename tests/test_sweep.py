@@ -224,7 +224,9 @@ def test_calibration_enters_the_spec_fingerprint_and_the_runner(small, tmp_path)
     cal = load_calibration("paper")
     spec = sweep.calibrated_spec(plain, "paper", cal)
     assert (spec.calibration, spec.robot_speed) == ("paper", cal.value("robot_speed"))
-    assert spec.cost() == cal.cost() and spec.checks_per_second == 9000
+    assert spec.cost() == cal.cost()
+    assert spec.checks_per_second == cal.value("checks_per_second")
+    assert spec.check_price_per_box == cal.value("check_price_per_box")
     assert sweep_report.fingerprint(spec) != sweep_report.fingerprint(plain)
     # resume never mixes calibrated and uncalibrated items, from the file or the journal
     out = tmp_path / "s.json"
@@ -238,15 +240,16 @@ def test_calibration_enters_the_spec_fingerprint_and_the_runner(small, tmp_path)
     # a swept cost field wins over the calibration's
     p = sweep.stacked_params("multistage", "checks_per_second", (100.0, 200.0), 1, spec.cost())
     np.testing.assert_array_equal(p.checks_per_second, [100.0, 200.0])
-    np.testing.assert_allclose(p.nn_weight, [0.08, 0.08])
+    np.testing.assert_allclose(p.nn_weight, [cal.value("nn_weight")] * 2)
 
     class Recorder:  # the runner's inputs, no episode run
-        per_slot_params, seen = False, []
+        per_slot_params, seen, prices = False, [], []
 
         def warm(self, wp, params, n):
             pass
 
         def run(self, wp, params, keys, rows, *, progress, batch, out):
+            self.prices.append(float(wp.check_price_per_box))
             self.seen.append((float(wp.robot_speed), float(params.checks_per_second),
                               float(params.nn_weight), float(params.vicinity)))
             for i in rows:
@@ -255,9 +258,12 @@ def test_calibration_enters_the_spec_fingerprint_and_the_runner(small, tmp_path)
     rec = Recorder()
     sweep.run_sweep(spec, small.scenario("dynamic"), batch=1, workers=1, runner=rec)
     np.testing.assert_allclose([s[:3] for s in rec.seen],
-                               [(cal.value("robot_speed"), 9000.0, 0.08)] * len(VALUES) * TRIALS,
+                               [(cal.value("robot_speed"), cal.value("checks_per_second"),
+                                 cal.value("nn_weight"))] * len(VALUES) * TRIALS,
                                rtol=1e-6)
     assert sorted({s[3] for s in rec.seen}) == list(VALUES)
+    # The calibration's check price reaches the world (jaxplan.cost.check_price).
+    np.testing.assert_allclose(rec.prices, cal.value("check_price_per_box"), rtol=1e-6)
 
 
 @pytest.mark.parametrize("name, frag", [("nope", "unknown experiment"),

@@ -345,7 +345,8 @@ def test_command_calibration():
 
     cal = load_calibration("paper")
     c = command.config_from_args(_args("--calibration", "paper"), cal)
-    assert (c.harvest.checks_per_second, c.harvest.nn_weight) == (9000, 0.08)
+    assert (c.harvest.checks_per_second, c.harvest.nn_weight) == (
+        cal.value("checks_per_second"), cal.value("nn_weight"))
     assert command.config_from_args(_args()).harvest.checks_per_second is None
     with pytest.raises(ConfigError, match="horizon"):
         command.config_from_args(_args("--horizon", "-1"))

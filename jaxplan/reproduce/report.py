@@ -167,14 +167,15 @@ Why our figures differ from the published ones (docs/planners.md, docs/scenarios
 - **RRTX is not in the paper** (Otte & Frazzoli 2016, docs/planners.md): an extra row of every
   table under the same cost and time model, charged by the same rules, with nothing published
   beside it and no part in the calibration.
-- **What one honest model cannot fit at once.** In the published dynamic office table every
-  baseline spends about 4,400-4,500 checks per second (C.C. / time) and takes 20-27 s. In ours
-  DRRT, which only regrows while its solution is broken and trims what movers cut, spends about
-  half the budget and repairs within a tick or two, so it is 2-7x faster than published on the
-  dynamic maps; MP-RRT spends nearly all of it validating its trees and forest (the *Where the
-  compute went* table) and waits for plans, so its checks are 2.5-5x the published ones. A
-  smaller budget slows DRRT toward the paper but starves MP-RRT further (the calibration's grid
-  in `configs/experiments/paper.toml`), so the fit settles between them.
+- **What the model does not reach** (read off the outcomes, after the model was frozen: an
+  explanation, not a change). DRRT stays too fast on both dynamic maps and on partial-800: it
+  regrows only while its solution is broken, repairs within a tick or two after a mover cuts
+  it, and its trimmed trees are cheap to validate. A check price near the 2.5x that the
+  published rates suggest for the 800 map would slow it, but the fit keeps beta at 0.001,
+  because MP-RRT, which validates its trees and forest (hundreds of nodes a tick), starves
+  first (docs/planners.md, "The fidelity model", 5). In the unknown office the multi-stage
+  planner and RRT-EP/N are slower than published, with every trial restarting its RRT at
+  least once: not explained further here.
 - **The unit of a collision check.** Ours is one segment against the whole known obstacle set.
   The paper's multi-stage planner reports 20 checks per nearest-neighbour lookup on the
   dynamic office map, ours about 4: their unit was finer (per obstacle or per discretisation

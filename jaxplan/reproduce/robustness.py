@@ -423,7 +423,9 @@ def run(exp: Experiment, out: Path, trials: int, *, factorial: bool = True,
         only: tuple[str, ...] = (), log: Callable = print) -> dict[str, dict]:
     """Run every level (resumable) and return each level's claims."""
     out = Path(out)
-    fac_tables = tuple(t.name for t in exp.tables if t.environment in ("dynamic", "partial"))
+    # The factorial on the dynamic tables (C1, C2, C4 there): the partially known ones run
+    # one quantity at a time only (the factorial's dt = 0.02 runs cost 2.5x the ticks).
+    fac_tables = tuple(t.name for t in exp.tables if t.environment == "dynamic")
     todo = levels() + (factorial_levels(fac_tables) if factorial else [])
     if only:
         todo = [lv for lv in todo if lv.name in only or lv.name == "base"]
@@ -487,8 +489,8 @@ def markdown(exp: Experiment, verdicts: dict[str, dict], trials: int, command: s
                 f"Factors {', '.join(names)} at two levels each (budget 0.5x / 2x fitted, "
                 "speed 170 / 300, beta 0 / 2.5x fitted, dt 0.02 / 0.1 s, movers turning every "
                 "0.25 / 5 s), 16 runs with movers = budget x speed x beta x dt (resolution V: "
-                "main effects and two-factor interactions unconfounded), on the dynamic and "
-                "partial tables.\n\n",
+                "main effects and two-factor interactions unconfounded), on the dynamic "
+                "tables.\n\n",
                 "| Run | " + " | ".join(names) + " | " + " | ".join(fclaims) + " |\n",
                 "|---|" + "---|" * (len(names) + len(fclaims)) + "\n"]
         for v, signs in zip(fac, design(), strict=True):
