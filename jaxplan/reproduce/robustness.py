@@ -23,6 +23,7 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
+import jax
 import numpy as np
 from scipy import stats as st
 
@@ -439,7 +440,12 @@ def run(exp: Experiment, out: Path, trials: int, *, factorial: bool = True,
         log(f"[{ran[0]} run of at most {total} cells] {msg}")
 
     for lv in todo:
-        run_level(lv, exp, out, trials, log=counted, runners=runners)
+        if run_level(lv, exp, out, trials, log=counted, runners=runners):
+            # A level's programs are rarely the next one's (dt, variants): free them, so a
+            # long run does not exhaust the process's mapped memory (LLVM's "Unable to allocate
+            # section memory" after about 400 cells); the persistent cache reloads the others.
+            runners.clear()
+            jax.clear_caches()
     verdicts = {}
     for lv in todo:
         tables, sweep = results_of(lv, base, exp, out, trials)
