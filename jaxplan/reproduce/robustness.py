@@ -53,7 +53,7 @@ class Level:
     calibration: tuple[tuple[str, float], ...] = ()  # factors on fitted values (name, x)
     absolute: tuple[tuple[str, float], ...] = ()  # fitted values replaced (name, value)
     scenario: tuple[tuple[str, object], ...] = ()  # ("clock.dt", 0.02), ("movers.model", ...)
-    variant: str = ""  # a planner configuration: "nosmooth", "lazy", "capacity4096"
+    variant: str = ""  # a planner configuration: "nosmooth", "lazy", "capacity1024"
     params: tuple[tuple[str, str, float], ...] = ()  # (planner, name, value)
     planners: tuple[str, ...] = PLANNERS  # the planners it re-runs (others: the base level's)
     tables: tuple[str, ...] | None = None  # the tables it re-runs (None: every table)
@@ -443,7 +443,7 @@ def run(exp: Experiment, out: Path, trials: int, *, factorial: bool = True,
         if run_level(lv, exp, out, trials, log=counted, runners=runners):
             # A level's programs are rarely the next one's (dt, variants): free them, so a
             # long run does not exhaust the process's mapped memory (LLVM's "Unable to allocate
-            # section memory" after about 400 cells); the persistent cache reloads the others.
+            # section memory" in a long run); the persistent cache reloads the others.
             runners.clear()
             jax.clear_caches()
     verdicts = {}
