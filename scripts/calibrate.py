@@ -39,12 +39,12 @@ import sys
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
-from jaxplan import experiment, runtime, world
+from jaxplan import experiment, runtime
 from jaxplan.planners.registry import configured
 from jaxplan.reproduce.config import load_experiment
+from jaxplan.reproduce.robustness import known_at_start
 from jaxplan.scenario import load_scenario
 
 BASELINES = ("drrt-noadv", "drrt-adv", "mprrt-noadv", "mprrt-adv")
@@ -61,13 +61,6 @@ def summary(records) -> tuple[float, float]:
     """``(mean time over the successful trials, success rate)``: the published statistics."""
     ok = [r["time_s"] for r in records if r["success"]]
     return (float(np.mean(ok)) if ok else math.inf), len(ok) / len(records)
-
-
-def known_obstacles(sc) -> int:
-    """How many obstacles the scenario's planners know at the start (the price's ``n``)."""
-    wp = world.make_params(sc)
-    ws = world.reset(jax.random.key(0), wp)
-    return int(np.sum(np.asarray(world.known_obstacles(wp, ws)[1])))
 
 
 class TableFit:
@@ -287,7 +280,7 @@ def main(argv=None) -> int:
         prev = now
         xs = [r_o / GROW, r_o, r_o * GROW]
         ys = sorted({max(w_o - 0.1, 0.0), w_o, w_o + 0.1})
-    n_o = known_obstacles(office.scenario)
+    n_o = known_at_start(office.scenario)
     beta, betas = 0.0, {0.0: math.nan}
     if a.price_table:
         price = TableFit(exp, a.price_table, a.trials, a.seed, planners=FITTED_PLANNERS)

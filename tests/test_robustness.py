@@ -55,8 +55,9 @@ def test_levels_have_unique_names_and_change_what_they_say():
         c = R.cost_for(by[name], exp)
         assert R.scenario_for(by[name], exp, "800-dynamic", None).check_price_per_box == \
             pytest.approx(b)
-        office_price = 1 + R.OFFICE_KNOWN * b
-        fitted_price = 1 + R.OFFICE_KNOWN * beta
+        assert R.fitted_table_known(exp) == 66  # 32 boxes, 30 movers, 4 walls
+        office_price = 1 + 66 * b
+        fitted_price = 1 + 66 * beta
         assert c["checks_per_second"] / office_price == pytest.approx(
             base_cost["checks_per_second"] / fitted_price)
     # Only the planners a level re-runs are rebuilt, and only in the way it says.

@@ -27,7 +27,7 @@ import jax
 import numpy as np
 from scipy import stats as st
 
-from jaxplan import experiment, outputs, runtime
+from jaxplan import experiment, outputs, runtime, world
 from jaxplan.planners.drrt import make_drrt
 from jaxplan.planners.mprrt import make_mprrt
 from jaxplan.planners.params import set_param
@@ -178,7 +178,7 @@ def cost_for(level: Level, exp: Experiment) -> dict[str, float]:
                                     beta0 * dict(level.calibration).get("check_price_per_box",
                                                                         1.0))
     if beta != beta0 and cps is not None:
-        n_o = OFFICE_KNOWN
+        n_o = fitted_table_known(exp)
         scale = (1 + n_o * beta) / (1 + n_o * beta0)
         cps, w = cps * scale, (w or 0.0) * scale
     for k, f in level.calibration:
@@ -191,7 +191,18 @@ def cost_for(level: Level, exp: Experiment) -> dict[str, float]:
     return {k: v for k, v in (("checks_per_second", cps), ("nn_weight", w)) if v is not None}
 
 
-OFFICE_KNOWN = 66  # obstacles the dynamic office's planners know (32 boxes, 30 movers, 4 walls)
+def known_at_start(sc: Scenario) -> int:
+    """How many obstacles the scenario's planners know at the start (the check price's ``n``;
+    the dynamic office's 66 stay known throughout: boxes, movers, walls)."""
+    wp = world.make_params(sc)
+    ws = world.reset(jax.random.key(0), wp)
+    return int(np.sum(np.asarray(world.known_obstacles(wp, ws)[1])))
+
+
+def fitted_table_known(exp: Experiment) -> int:
+    """``n_o``: the known obstacles of the table the budget was fit on (scripts/calibrate.py)."""
+    table = next(t for t in exp.tables if t.name == exp.calibration.table)
+    return known_at_start(load_scenario(table.scenario))
 
 
 def planner_for(level: Level, name: str, exp: Experiment):
