@@ -14,7 +14,7 @@ import io
 import math
 from pathlib import Path
 
-from jaxplan.reproduce.analysis import LABELS, PAPER_BASELINES, summarize, time_target
+from jaxplan.reproduce.analysis import LABELS, TARGET, summarize, time_target
 
 FIELDS = ("table", "planner", "movers", "trials", "seed", "success_pct", "time_mean",
           "time_std", "restart_trials", "published_success", "published_time",
@@ -109,7 +109,7 @@ def beside(predicted: list[dict], tables: dict, sweep: dict, exp) -> str:
                 published=pub)
         close = "-"
         if not math.isnan(o["time_mean"]) and p["time_mean"] and not math.isnan(p["time_mean"]):
-            ok = abs(o["time_mean"] - p["time_mean"]) <= 0.25 * p["time_mean"]
+            ok = abs(o["time_mean"] - p["time_mean"]) <= TARGET * p["time_mean"]
             close = "yes" if ok else "no"
             counts["closable"] += 1
             counts["close"] += ok
@@ -129,6 +129,3 @@ def beside(predicted: list[dict], tables: dict, sweep: dict, exp) -> str:
                "prediction.\n")
     return "".join(out)
 
-
-def baselines_only(rows: list[dict]) -> list[dict]:
-    return [r for r in rows if r["planner"] in PAPER_BASELINES]
